@@ -1,0 +1,1 @@
+//! The simulated cell in rapier. Not built yet: see issue 3.

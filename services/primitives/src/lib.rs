@@ -1,0 +1,1 @@
+//! Interaction ProMP inference and the anticipative executive. Not built yet: see issue 4.

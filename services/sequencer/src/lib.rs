@@ -1,0 +1,1 @@
+//! Sequence prediction service (lookup table, eq. 1). Not built yet: see issue 4.

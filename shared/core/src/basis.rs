@@ -1,0 +1,162 @@
+//! Radial basis functions over the movement phase `z ∈ [0, 1]`.
+//!
+//! A trajectory of one DoF is `y(z) = φ(z)ᵀ w` (the building block of eq. 2 and 3 of the paper).
+
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+/// Gaussian radial basis `φ_k(z) = exp(-(z - c_k)² / (2h))`, optionally normalised so that the
+/// activations sum to 1 at each `z`.
+///
+/// `width` is `h`, a *variance* in phase units (the convention of the `movement_primitives`
+/// library, checked against it in the tests).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GaussianBasis {
+    /// Centres `c_k`, usually `linspace(0, 1, K)`.
+    pub centers: Vec<f64>,
+    /// `h`, the variance of each Gaussian.
+    pub width: f64,
+    /// Normalise the activations to sum 1 at each phase.
+    pub normalized: bool,
+}
+
+impl GaussianBasis {
+    /// `K` Gaussians with centres `linspace(0, 1, K)`.
+    pub fn linspace(k: usize, width: f64, normalized: bool) -> Self {
+        let centers = match k {
+            0 => vec![],
+            1 => vec![0.5],
+            _ => (0..k).map(|i| i as f64 / (k - 1) as f64).collect(),
+        };
+        GaussianBasis { centers, width, normalized }
+    }
+
+    /// The default width for `K` centres: `h = Δ²` with `Δ = 1/(K-1)` the centre spacing, so
+    /// that neighbouring Gaussians cross at about 0.6 of their peak.
+    pub fn default_width(k: usize) -> f64 {
+        if k < 2 { 0.25 } else { (1.0 / (k - 1) as f64).powi(2) }
+    }
+
+    /// Number of basis functions `K`.
+    pub fn len(&self) -> usize {
+        self.centers.len()
+    }
+
+    /// True when there are no basis functions.
+    pub fn is_empty(&self) -> bool {
+        self.centers.is_empty()
+    }
+
+    /// Checks the parameters: at least one centre, finite centres, a positive finite width.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.centers.is_empty() {
+            return Err("basis has no centres".into());
+        }
+        if let Some(c) = self.centers.iter().find(|c| !c.is_finite()) {
+            return Err(format!("basis centre {c} is not finite"));
+        }
+        if !(self.width.is_finite() && self.width > 0.0) {
+            return Err(format!("basis width {} must be positive and finite", self.width));
+        }
+        Ok(())
+    }
+
+    /// Writes `φ(z)` into `out` (length `K`), without allocating.
+    pub fn eval_into(&self, z: f64, out: &mut [f64]) {
+        debug_assert_eq!(out.len(), self.centers.len());
+        let inv = -0.5 / self.width;
+        let mut sum = 0.0;
+        for (o, c) in out.iter_mut().zip(&self.centers) {
+            let d = z - c;
+            *o = (d * d * inv).exp();
+            sum += *o;
+        }
+        if self.normalized && sum > 0.0 {
+            for o in out.iter_mut() {
+                *o /= sum;
+            }
+        }
+    }
+
+    /// `φ(z)`, the activations of all `K` basis functions at phase `z`.
+    pub fn eval(&self, z: f64) -> DVector<f64> {
+        let mut v = DVector::zeros(self.len());
+        self.eval_into(z, v.as_mut_slice());
+        v
+    }
+
+    /// The design matrix `Φ` with one row `φ(z_t)ᵀ` per phase sample (`T × K`).
+    pub fn design(&self, phases: &[f64]) -> DMatrix<f64> {
+        let k = self.len();
+        let mut m = DMatrix::zeros(phases.len(), k);
+        let mut row = vec![0.0; k];
+        for (t, &z) in phases.iter().enumerate() {
+            self.eval_into(z, &mut row);
+            for j in 0..k {
+                m[(t, j)] = row[j];
+            }
+        }
+        m
+    }
+}
+
+/// Ridge regression of one DoF's samples onto the basis: `w = (ΦᵀΦ + λI)⁻¹ Φᵀ y`.
+///
+/// This is the per-DoF linear regression that turns one demonstrated trajectory into the weight
+/// block `w_p` of eq. (2). `phases` and `values` have the same length.
+pub fn ridge_fit(basis: &GaussianBasis, phases: &[f64], values: &[f64], lambda: f64) -> Option<DVector<f64>> {
+    assert_eq!(phases.len(), values.len(), "ridge_fit: phases and values differ in length");
+    let phi = basis.design(phases);
+    let y = DVector::from_column_slice(values);
+    let mut a = phi.tr_mul(&phi);
+    for i in 0..a.nrows() {
+        a[(i, i)] += lambda;
+    }
+    let b = phi.tr_mul(&y);
+    // Cholesky is the right tool for an SPD system; fall back to LU if λ = 0 makes it singular-ish.
+    match a.clone().cholesky() {
+        Some(ch) => Some(ch.solve(&b)),
+        None => a.lu().solve(&b),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unnormalised_basis_peaks_at_one_on_its_centre() {
+        let b = GaussianBasis::linspace(5, 0.01, false);
+        let v = b.eval(0.25);
+        assert!((v[1] - 1.0).abs() < 1e-15);
+        // one centre spacing (0.25) away: exp(-0.0625 / 0.02)
+        assert!((v[0] - (-0.0625f64 / 0.02).exp()).abs() < 1e-15);
+    }
+
+    #[test]
+    fn normalised_basis_sums_to_one_everywhere() {
+        let b = GaussianBasis::linspace(7, 0.02, true);
+        for i in 0..=50 {
+            let s: f64 = b.eval(i as f64 / 50.0).iter().sum();
+            assert!((s - 1.0).abs() < 1e-12, "sum {s}");
+        }
+    }
+
+    #[test]
+    fn ridge_reproduces_a_trajectory_in_the_span_of_the_basis() {
+        let b = GaussianBasis::linspace(8, GaussianBasis::default_width(8), false);
+        let w_true = DVector::from_vec(vec![0.3, -1.0, 2.0, 0.5, 0.0, -0.7, 1.1, 0.2]);
+        let z: Vec<f64> = (0..100).map(|i| i as f64 / 99.0).collect();
+        let y: Vec<f64> = z.iter().map(|&zz| b.eval(zz).dot(&w_true)).collect();
+        let w = ridge_fit(&b, &z, &y, 1e-12).unwrap();
+        assert!((w - w_true).amax() < 1e-6);
+    }
+
+    #[test]
+    fn validate_rejects_bad_widths() {
+        assert!(GaussianBasis::linspace(3, 0.0, false).validate().is_err());
+        assert!(GaussianBasis::linspace(3, f64::NAN, false).validate().is_err());
+        assert!(GaussianBasis::linspace(0, 0.1, false).validate().is_err());
+        assert!(GaussianBasis::linspace(3, 0.1, false).validate().is_ok());
+    }
+}

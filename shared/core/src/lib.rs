@@ -1,0 +1,25 @@
+//! `aip-core`: the algorithms of *Anticipative Interaction Primitives for Human-Robot
+//! Collaboration* (Maeda et al.), with no I/O beyond reading the files they are defined over, and
+//! no async.
+//!
+//! | paper | here |
+//! |---|---|
+//! | eq. (1), lookup table, both initialisations | [`lookup`] |
+//! | eq. (2), (3): basis, ridge fit, weight distribution | [`basis`], [`promp`] |
+//! | eq. (4)–(6): recognition | [`ipromp::recognize`] |
+//! | eq. (5), (7): likelihood, conditioning | [`promp`] (dense reference and fast low-rank form), [`ipromp`] |
+//! | demonstrations, model files | [`demos`], [`model`] |
+
+pub mod basis;
+pub mod demos;
+pub mod ipromp;
+pub mod lookup;
+pub mod model;
+pub mod promp;
+pub mod stats;
+
+pub use basis::GaussianBasis;
+pub use ipromp::{InteractionPrimitive, Recognition};
+pub use lookup::{Init, LookupTable, Prediction};
+pub use model::Model;
+pub use promp::{LatentPosterior, LowRankGaussian, Observation};

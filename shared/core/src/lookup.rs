@@ -1,0 +1,536 @@
+//! The lookup table of demonstrated assembly sequences and its nearest-neighbour prediction
+//! (eq. 1 of the paper).
+//!
+//! Text format (documented in `docs/formats.md`): one demonstrated sequence per line, labels
+//! separated by white space, `#` starts a comment, blank lines are skipped. Every data line has
+//! the same number of labels.
+//!
+//! Prediction scans the *distinct* sequences of the table once, each packed into 64-bit words
+//! with a few bits per label, and counts differing labels with a branch-free bit trick; a table
+//! of a million 17-step rows is searched in a few milliseconds.
+
+use std::collections::HashMap;
+use std::fmt;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+/// Where a table came from, for error messages.
+fn src_name(source: &str) -> &str {
+    if source.is_empty() { "<table>" } else { source }
+}
+
+/// A table that could not be read.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TableError {
+    /// The file could not be read at all.
+    #[error("{source_name}: cannot read: {message}")]
+    Io { source_name: String, message: String },
+    /// No data line.
+    #[error("{source_name}: the table has no sequences (every line is blank or a comment)")]
+    Empty { source_name: String },
+    /// A row whose length differs from the first row's.
+    #[error("{source_name}:{line}: row has {found} labels, expected {expected} like line {first_line}")]
+    Ragged { source_name: String, line: usize, found: usize, expected: usize, first_line: usize },
+    /// A label outside the given alphabet.
+    #[error("{source_name}:{line}: label {label:?} is not in the alphabet [{}]", alphabet.join(" "))]
+    UnknownLabel { source_name: String, line: usize, label: String, alphabet: Vec<String> },
+    /// The alphabet itself is unusable.
+    #[error("{source_name}: bad alphabet: {message}")]
+    BadAlphabet { source_name: String, message: String },
+}
+
+/// A history that cannot be matched against the table.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PredictError {
+    /// Longer than the table's rows.
+    #[error("history has {found} steps but the table's sequences have only {len}")]
+    TooLong { found: usize, len: usize },
+    /// A label the table does not know.
+    #[error("history step {step} is {label:?}, which is not in the table's alphabet [{}]", alphabet.join(" "))]
+    UnknownLabel { step: usize, label: String, alphabet: Vec<String> },
+}
+
+/// What to do before the first action is seen (`K = 0`), the paper's two initialisations.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Init {
+    /// Do not predict; wait for the human's first action.
+    Wait,
+    /// Assume the sequence that occurs most often in the table.
+    #[default]
+    MostFrequent,
+}
+
+impl std::str::FromStr for Init {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "wait" => Ok(Init::Wait),
+            "most-frequent" => Ok(Init::MostFrequent),
+            _ => Err(format!("unknown init {s:?}: use wait or most-frequent")),
+        }
+    }
+}
+
+impl fmt::Display for Init {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Init::Wait => "wait",
+            Init::MostFrequent => "most-frequent",
+        })
+    }
+}
+
+/// The result of eq. (1) on a history.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Prediction {
+    /// `S*[K+1]`, the predicted next label; `None` when waiting (`K = 0`, init `wait`) or when the
+    /// history is already as long as the rows.
+    pub next: Option<String>,
+    /// The whole predicted sequence `S*` (the nearest row), empty when waiting.
+    pub sequence: Vec<String>,
+    /// 0-based index of the nearest row, counting data lines only.
+    pub row: Option<usize>,
+    /// Eq. (1): number of the first `K` steps where the row differs from the history.
+    pub distance: Option<usize>,
+    /// Share of the rows at the minimal distance that agree on `next`.
+    pub confidence: Option<f64>,
+    /// Why there is no `next`, when there is none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+}
+
+/// The lookup table `L` of the paper (`D` rows of `N` labels).
+#[derive(Debug, Clone)]
+pub struct LookupTable {
+    source: String,
+    alphabet: Vec<String>,
+    index: HashMap<String, u16>,
+    len: usize,
+    rows: usize,
+    /// Codes of the distinct sequences, `len` per sequence, in order of first occurrence.
+    unique_codes: Vec<u16>,
+    /// Per distinct sequence: first data row and number of occurrences.
+    unique_first: Vec<u32>,
+    unique_count: Vec<u32>,
+    /// Packed codes, `words` u64 per distinct sequence.
+    packed: Vec<u64>,
+    words: usize,
+    bits: u32,
+}
+
+impl LookupTable {
+    /// Reads a table file. With `alphabet`, every label must belong to it.
+    pub fn from_path(path: &Path, alphabet: Option<&[String]>) -> Result<Self, TableError> {
+        let name = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| TableError::Io { source_name: name.clone(), message: e.to_string() })?;
+        Self::parse(&text, &name, alphabet)
+    }
+
+    /// Parses the table format; `source` names the input in errors.
+    pub fn parse(text: &str, source: &str, alphabet: Option<&[String]>) -> Result<Self, TableError> {
+        let sname = src_name(source).to_string();
+        let mut rows: Vec<(usize, Vec<&str>)> = Vec::new();
+        for (i, raw) in text.lines().enumerate() {
+            let line = raw.split('#').next().unwrap_or("");
+            let labels: Vec<&str> = line.split_whitespace().collect();
+            if labels.is_empty() {
+                continue;
+            }
+            if let Some((first_line, first)) = rows.first() {
+                if labels.len() != first.len() {
+                    return Err(TableError::Ragged { source_name: sname, line: i + 1, found: labels.len(), expected: first.len(), first_line: *first_line });
+                }
+            }
+            rows.push((i + 1, labels));
+        }
+        if rows.is_empty() {
+            return Err(TableError::Empty { source_name: sname });
+        }
+        let alphabet_given = alphabet.is_some();
+        let mut alpha: Vec<String> = match alphabet {
+            Some(a) => {
+                let mut seen = std::collections::HashSet::new();
+                for l in a {
+                    if l.is_empty() || l.contains(char::is_whitespace) || l.contains('#') {
+                        return Err(TableError::BadAlphabet { source_name: sname, message: format!("label {l:?} is empty or holds white space or '#'") });
+                    }
+                    if !seen.insert(l.as_str()) {
+                        return Err(TableError::BadAlphabet { source_name: sname, message: format!("label {l:?} appears twice") });
+                    }
+                }
+                a.to_vec()
+            }
+            None => Vec::new(),
+        };
+        let mut index: HashMap<String, u16> = alpha.iter().enumerate().map(|(i, l)| (l.clone(), i as u16)).collect();
+        let len = rows[0].1.len();
+        let mut codes = Vec::with_capacity(rows.len() * len);
+        for (line, labels) in &rows {
+            for l in labels {
+                let c = match index.get(*l) {
+                    Some(c) => *c,
+                    None if alphabet_given => {
+                        return Err(TableError::UnknownLabel { source_name: sname, line: *line, label: l.to_string(), alphabet: alpha });
+                    }
+                    None => {
+                        if alpha.len() >= u16::MAX as usize {
+                            return Err(TableError::BadAlphabet { source_name: sname, message: "more than 65535 distinct labels".into() });
+                        }
+                        let c = alpha.len() as u16;
+                        alpha.push(l.to_string());
+                        index.insert(l.to_string(), c);
+                        c
+                    }
+                };
+                codes.push(c);
+            }
+        }
+        Ok(Self::from_codes(source.to_string(), alpha, index, len, &codes))
+    }
+
+    fn from_codes(source: String, alphabet: Vec<String>, index: HashMap<String, u16>, len: usize, codes: &[u16]) -> Self {
+        let rows = codes.len() / len.max(1);
+        let mut seen: HashMap<&[u16], usize> = HashMap::new();
+        let mut unique_codes = Vec::new();
+        let mut unique_first = Vec::new();
+        let mut unique_count: Vec<u32> = Vec::new();
+        for r in 0..rows {
+            let row = &codes[r * len..(r + 1) * len];
+            match seen.get(row) {
+                Some(&u) => unique_count[u] += 1,
+                None => {
+                    seen.insert(row, unique_first.len());
+                    unique_codes.extend_from_slice(row);
+                    unique_first.push(r as u32);
+                    unique_count.push(1);
+                }
+            }
+        }
+        let bits: u32 = if alphabet.len() <= 16 {
+            4
+        } else if alphabet.len() <= 256 {
+            8
+        } else {
+            16
+        };
+        let per_word = (64 / bits) as usize;
+        let words = len.div_ceil(per_word).max(1);
+        let n_unique = unique_first.len();
+        let mut packed = vec![0u64; n_unique * words];
+        for u in 0..n_unique {
+            pack_into(&unique_codes[u * len..(u + 1) * len], bits, &mut packed[u * words..(u + 1) * words]);
+        }
+        LookupTable { source, alphabet, index, len, rows, unique_codes, unique_first, unique_count, packed, words, bits }
+    }
+
+    /// Number of data rows `D`.
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    /// Length `N` of every sequence.
+    pub fn sequence_len(&self) -> usize {
+        self.len
+    }
+
+    /// The labels, in order of first appearance (or as given).
+    pub fn alphabet(&self) -> &[String] {
+        &self.alphabet
+    }
+
+    /// Number of distinct sequences.
+    pub fn distinct(&self) -> usize {
+        self.unique_first.len()
+    }
+
+    /// Where the table came from.
+    pub fn source(&self) -> &str {
+        &self.source
+    }
+
+    /// Codes of a history, checked against the table.
+    pub fn encode_history<S: AsRef<str>>(&self, history: &[S]) -> Result<Vec<u16>, PredictError> {
+        if history.len() > self.len {
+            return Err(PredictError::TooLong { found: history.len(), len: self.len });
+        }
+        history
+            .iter()
+            .enumerate()
+            .map(|(i, l)| {
+                self.index.get(l.as_ref()).copied().ok_or_else(|| PredictError::UnknownLabel { step: i + 1, label: l.as_ref().to_string(), alphabet: self.alphabet.clone() })
+            })
+            .collect()
+    }
+
+    /// Eq. (1): the nearest row to `history` over its `K = history.len()` steps, with the
+    /// paper's initialisation for `K = 0`.
+    ///
+    /// Ties at the minimal distance go to the row whose whole sequence occurs most often in the
+    /// table, then to the earliest row. For `K = 0` every row is at distance 0, so `most-frequent`
+    /// is eq. (1) with this tie rule.
+    pub fn predict<S: AsRef<str>>(&self, history: &[S], init: Init) -> Result<Prediction, PredictError> {
+        let codes = self.encode_history(history)?;
+        Ok(self.predict_codes(&codes, init, |_| true))
+    }
+
+    /// Eq. (1) restricted to rows whose next label (at step `K + 1`) satisfies `allow`: used when
+    /// recognition has told the *type* of the next part and the table must say which part it is.
+    /// Rows with no next label are never allowed; if none is allowed, nothing is predicted.
+    pub fn predict_where<S: AsRef<str>>(&self, history: &[S], allow: impl Fn(&str) -> bool) -> Result<Prediction, PredictError> {
+        let codes = self.encode_history(history)?;
+        if codes.len() == self.len {
+            return Ok(self.predict_codes(&codes, Init::MostFrequent, |_| true));
+        }
+        let allowed: Vec<bool> = self.alphabet.iter().map(|l| allow(l)).collect();
+        let k = codes.len();
+        Ok(self.predict_codes(&codes, Init::MostFrequent, |u| allowed[self.unique_codes[u * self.len + k] as usize]))
+    }
+
+    fn predict_codes(&self, codes: &[u16], init: Init, allow: impl Fn(usize) -> bool) -> Prediction {
+        let k = codes.len();
+        if k == 0 && init == Init::Wait {
+            return Prediction {
+                next: None,
+                sequence: vec![],
+                row: None,
+                distance: None,
+                confidence: None,
+                reason: Some("init wait: no prediction before the first confirmed action".into()),
+            };
+        }
+        let mut hist = vec![0u64; self.words];
+        pack_into(codes, self.bits, &mut hist);
+        let (low, high) = field_masks(self.bits, k, self.words);
+
+        let mut best_d = u32::MAX;
+        let mut best_u = usize::MAX;
+        let mut best_count = 0u32;
+        let mut total = 0u64;
+        let mut next_counts = vec![0u64; if k < self.len { self.alphabet.len() } else { 0 }];
+        let w = self.words;
+        for (u, row) in self.packed.chunks_exact(w).enumerate() {
+            let mut d = 0u32;
+            for i in 0..w {
+                let x = row[i] ^ hist[i];
+                d += ((((x & low[i]).wrapping_add(low[i])) | x) & high[i]).count_ones();
+            }
+            if d > best_d || !allow(u) {
+                continue;
+            }
+            if d < best_d {
+                best_d = d;
+                best_u = usize::MAX;
+                best_count = 0;
+                total = 0;
+                next_counts.iter_mut().for_each(|c| *c = 0);
+            }
+            let count = self.unique_count[u];
+            total += count as u64;
+            if k < self.len {
+                next_counts[self.unique_codes[u * self.len + k] as usize] += count as u64;
+            }
+            if count > best_count {
+                best_count = count;
+                best_u = u;
+            }
+        }
+        if best_u == usize::MAX {
+            return Prediction { next: None, sequence: vec![], row: None, distance: None, confidence: None, reason: Some("no row of the table is allowed".into()) };
+        }
+        let seq: Vec<String> = self.unique_codes[best_u * self.len..(best_u + 1) * self.len].iter().map(|&c| self.alphabet[c as usize].clone()).collect();
+        let (next, confidence, reason) = if k < self.len {
+            let nc = self.unique_codes[best_u * self.len + k] as usize;
+            (Some(seq[k].clone()), Some(next_counts[nc] as f64 / total as f64), None)
+        } else {
+            (None, None, Some(format!("history is complete: all {} steps are done", self.len)))
+        };
+        Prediction { next, sequence: seq, row: Some(self.unique_first[best_u] as usize), distance: Some(best_d as usize), confidence, reason }
+    }
+}
+
+/// Masks for counting non-zero `bits`-wide fields among the first `k` positions: `low` holds the
+/// lower `bits - 1` bits of each field, `high` the top bit.
+fn field_masks(bits: u32, k: usize, words: usize) -> (Vec<u64>, Vec<u64>) {
+    let per_word = (64 / bits) as usize;
+    let mut low = vec![0u64; words];
+    let mut high = vec![0u64; words];
+    let field_low = (1u64 << (bits - 1)) - 1;
+    for j in 0..k {
+        let sh = (j % per_word) as u32 * bits;
+        low[j / per_word] |= field_low << sh;
+        high[j / per_word] |= 1u64 << (sh + bits - 1);
+    }
+    (low, high)
+}
+
+fn pack_into(codes: &[u16], bits: u32, out: &mut [u64]) {
+    let per_word = (64 / bits) as usize;
+    out.iter_mut().for_each(|w| *w = 0);
+    for (j, &c) in codes.iter().enumerate() {
+        out[j / per_word] |= (c as u64) << ((j % per_word) as u32 * bits);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The three example rows of the paper.
+    const PAPER: &str = "# the paper's three example users\n\
+FP SP SC SC FP SC SC BP MP SC SC BP SP\n\
+FP SP SC SC FP SC SC BP MP SC SC BP SP\n\
+\n\
+FP SC SC SP SC SC FP BP MP SC SC BP SP  # user 3 asks for one plate, then its screws\n";
+
+    fn h(s: &str) -> Vec<String> {
+        s.split_whitespace().map(String::from).collect()
+    }
+
+    #[test]
+    fn paper_table_parses() {
+        let t = LookupTable::parse(PAPER, "paper.txt", None).unwrap();
+        assert_eq!(t.rows(), 3);
+        assert_eq!(t.sequence_len(), 13);
+        assert_eq!(t.distinct(), 2);
+        assert_eq!(t.alphabet(), &h("FP SP SC BP MP")[..]);
+    }
+
+    #[test]
+    fn paper_history_fp_sp_sc_predicts_the_first_users_screw() {
+        let t = LookupTable::parse(PAPER, "paper.txt", None).unwrap();
+        let p = t.predict(&h("FP SP SC"), Init::Wait).unwrap();
+        assert_eq!(p.next.as_deref(), Some("SC"));
+        assert_eq!(p.row, Some(0));
+        assert_eq!(p.distance, Some(0));
+        assert_eq!(p.confidence, Some(1.0));
+        assert_eq!(p.sequence, h("FP SP SC SC FP SC SC BP MP SC SC BP SP"));
+    }
+
+    #[test]
+    fn paper_mismatch_is_recomputed_with_the_corrected_history() {
+        // Most frequent start predicts FP then SP; the third user asks for SC second.
+        let t = LookupTable::parse(PAPER, "paper.txt", None).unwrap();
+        let p0 = t.predict::<String>(&[], Init::MostFrequent).unwrap();
+        assert_eq!((p0.next.as_deref(), p0.row, p0.distance), (Some("FP"), Some(0), Some(0)));
+        assert_eq!(p0.confidence, Some(1.0));
+        let p1 = t.predict(&h("FP"), Init::MostFrequent).unwrap();
+        assert_eq!(p1.next.as_deref(), Some("SP"));
+        assert!((p1.confidence.unwrap() - 2.0 / 3.0).abs() < 1e-12);
+        // the human asked for SC: mismatch, call eq. (1) again on the corrected history
+        let p2 = t.predict(&h("FP SC"), Init::MostFrequent).unwrap();
+        assert_eq!((p2.next.as_deref(), p2.row, p2.distance), (Some("SC"), Some(2), Some(0)));
+        let p3 = t.predict(&h("FP SC SC"), Init::MostFrequent).unwrap();
+        assert_eq!(p3.next.as_deref(), Some("SP"));
+        assert_eq!(p3.row, Some(2));
+    }
+
+    #[test]
+    fn wait_init_gives_no_prediction_for_an_empty_history() {
+        let t = LookupTable::parse(PAPER, "paper.txt", None).unwrap();
+        let p = t.predict::<String>(&[], Init::Wait).unwrap();
+        assert_eq!(p.next, None);
+        assert_eq!(p.row, None);
+        assert!(p.reason.unwrap().contains("wait"));
+    }
+
+    #[test]
+    fn a_complete_history_has_no_next_label_and_says_so() {
+        let t = LookupTable::parse(PAPER, "paper.txt", None).unwrap();
+        let p = t.predict(&h("FP SC SC SP SC SC FP BP MP SC SC BP SP"), Init::Wait).unwrap();
+        assert_eq!(p.next, None);
+        assert_eq!(p.row, Some(2));
+        assert_eq!(p.distance, Some(0));
+        assert!(p.reason.unwrap().contains("complete"));
+        let e = t.predict(&h("FP SC SC SP SC SC FP BP MP SC SC BP SP SC"), Init::Wait).unwrap_err();
+        assert_eq!(e, PredictError::TooLong { found: 14, len: 13 });
+    }
+
+    #[test]
+    fn ties_go_to_the_most_frequent_whole_sequence_then_the_earliest_row() {
+        let text = "A B C\nA C C\nA C C\nA B B\n";
+        let t = LookupTable::parse(text, "t", None).unwrap();
+        // history "A": all four rows at distance 0; "A C C" occurs twice and wins over row 0
+        let p = t.predict(&h("A"), Init::Wait).unwrap();
+        assert_eq!((p.row, p.next.as_deref()), (Some(1), Some("C")));
+        assert!((p.confidence.unwrap() - 0.5).abs() < 1e-12);
+        // history "A B": rows 0 and 3 tie with one occurrence each: the earliest wins
+        let p = t.predict(&h("A B"), Init::Wait).unwrap();
+        assert_eq!((p.row, p.next.as_deref()), (Some(0), Some("C")));
+        assert!((p.confidence.unwrap() - 0.5).abs() < 1e-12);
+        // history "B B": nearest rows are at distance 1
+        let p = t.predict(&h("B B"), Init::Wait).unwrap();
+        assert_eq!((p.row, p.distance), (Some(0), Some(1)));
+    }
+
+    #[test]
+    fn predict_where_restricts_the_next_label() {
+        let t = LookupTable::parse(PAPER, "paper.txt", None).unwrap();
+        // history FP: nearest rows say SP next; if the human was seen to want a screw, row 2 says SC
+        let p = t.predict_where(&h("FP"), |l| l == "SC").unwrap();
+        assert_eq!((p.next.as_deref(), p.row, p.distance), (Some("SC"), Some(2), Some(0)));
+        let p = t.predict_where(&h("FP"), |l| l == "XX").unwrap();
+        assert_eq!(p.next, None);
+    }
+
+    #[test]
+    fn bad_tables_name_the_file_and_line() {
+        let e = LookupTable::parse("# only a comment\n\n   \n", "empty.txt", None).unwrap_err();
+        assert_eq!(e.to_string(), "empty.txt: the table has no sequences (every line is blank or a comment)");
+        let e = LookupTable::parse("A B C\n# c\nA B\n", "ragged.txt", None).unwrap_err();
+        assert_eq!(e.to_string(), "ragged.txt:3: row has 2 labels, expected 3 like line 1");
+        let alpha = h("FP SP BP MP SC");
+        let e = LookupTable::parse("FP SP\nFP XX\n", "bad.txt", Some(&alpha)).unwrap_err();
+        assert_eq!(e.to_string(), "bad.txt:2: label \"XX\" is not in the alphabet [FP SP BP MP SC]");
+        let e = LookupTable::from_path(Path::new("/nonexistent/table.txt"), None).unwrap_err();
+        assert!(e.to_string().starts_with("/nonexistent/table.txt: cannot read"));
+    }
+
+    #[test]
+    fn unknown_history_labels_are_an_error() {
+        let t = LookupTable::parse(PAPER, "paper.txt", None).unwrap();
+        let e = t.predict(&h("FP ZZ"), Init::Wait).unwrap_err();
+        assert!(e.to_string().contains("step 2 is \"ZZ\""));
+    }
+
+    /// Brute force eq. (1), straight from the paper, for the property test.
+    fn brute(rows: &[Vec<u16>], hist: &[u16]) -> (usize, usize) {
+        let dist = |r: &Vec<u16>| r.iter().zip(hist).filter(|(a, b)| a != b).count();
+        let dmin = rows.iter().map(dist).min().unwrap();
+        let count = |r: &Vec<u16>| rows.iter().filter(|x| *x == r).count();
+        let mut best = None;
+        for (i, r) in rows.iter().enumerate() {
+            if dist(r) == dmin && best.map(|(_, c)| count(r) > c).unwrap_or(true) {
+                best = Some((i, count(r)));
+            }
+        }
+        (best.unwrap().0, dmin)
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn packed_search_equals_brute_force(
+            n_labels in 1usize..40,
+            len in 1usize..40,
+            seed in 0u64..10_000,
+            rows in 1usize..30,
+            k_frac in 0.0f64..1.0,
+        ) {
+            let mut s = seed.wrapping_add(1);
+            let mut next = |m: usize| { s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407); ((s >> 33) as usize) % m };
+            // few distinct labels per position so that ties and duplicates happen
+            let table: Vec<Vec<u16>> = (0..rows).map(|_| (0..len).map(|_| next(n_labels.min(3)) as u16).collect()).collect();
+            let names: Vec<String> = (0..n_labels).map(|i| format!("L{i}")).collect();
+            let text: String = table.iter().map(|r| r.iter().map(|&c| names[c as usize].clone()).collect::<Vec<_>>().join(" ") + "\n").collect();
+            let t = LookupTable::parse(&text, "prop", Some(&names)).unwrap();
+            let k = ((len as f64) * k_frac) as usize;
+            let hist: Vec<u16> = (0..k).map(|_| next(n_labels) as u16).collect();
+            let hist_s: Vec<String> = hist.iter().map(|&c| names[c as usize].clone()).collect();
+            let p = t.predict(&hist_s, Init::MostFrequent).unwrap();
+            let (row, d) = brute(&table, &hist);
+            proptest::prop_assert_eq!(p.row, Some(row));
+            proptest::prop_assert_eq!(p.distance, Some(d));
+        }
+    }
+}

@@ -1,0 +1,518 @@
+//! Probabilistic Movement Primitives over stacked weights: the maths of eq. (2), (3), (5) and (7).
+//!
+//! Weights are stacked dof-major: the weight of DoF `d` and basis function `k` is at index
+//! `d * K + k`, and in an Interaction ProMP the human DoFs come first (eq. 2).
+//!
+//! Two implementations of the Gaussian algebra live here:
+//! - the *dense* functions ([`observation_matrix`], [`log_likelihood_dense`], [`condition_dense`])
+//!   spell eq. (5) and (7) literally with a full `Hᵀ`; they are the reference;
+//! - [`LowRankGaussian`] factors the prior `Σ_w = F Fᵀ` once and exploits that `Hᵀ` has `K`
+//!   non-zeros per row, so that recognition and conditioning cost `O(n r K + n r²)` for `n`
+//!   observed values and a factor of rank `r` (at most the number of demonstrations), instead of
+//!   `O(n² D_w + n³)`. Tests check both give the same numbers.
+
+use crate::basis::GaussianBasis;
+use nalgebra::{DMatrix, DVector};
+
+const LN_2PI: f64 = 1.837_877_066_409_345_5;
+
+/// Observed values of some DoFs at some phases (not necessarily a prefix, not necessarily evenly
+/// spaced): `values[(i, j)]` is DoF `dofs[j]` at phase `phases[i]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Observation {
+    /// Phase of each observed sample.
+    pub phases: Vec<f64>,
+    /// Indices (into the stacked DoFs) of the observed DoFs, the columns of `values`.
+    pub dofs: Vec<usize>,
+    /// One row per sample, one column per observed DoF.
+    pub values: DMatrix<f64>,
+}
+
+impl Observation {
+    /// An observation with no samples yet of the given DoFs.
+    pub fn empty(dofs: Vec<usize>) -> Self {
+        let p = dofs.len();
+        Observation { phases: vec![], dofs, values: DMatrix::zeros(0, p) }
+    }
+
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.phases.len()
+    }
+
+    /// True when nothing was observed.
+    pub fn is_empty(&self) -> bool {
+        self.phases.is_empty()
+    }
+
+    /// The observations stacked sample-major, `y = [y_1(z_1) .. y_P(z_1), y_1(z_2), ..]`.
+    pub fn stacked(&self) -> DVector<f64> {
+        let (m, p) = self.values.shape();
+        DVector::from_fn(m * p, |r, _| self.values[(r / p, r % p)])
+    }
+}
+
+/// Eq. (2): the stacked weight vector of one demonstration, one ridge fit per DoF.
+///
+/// `trajectory` has one row per sample (at `phases`) and one column per DoF, human DoFs first.
+pub fn stack_weights(basis: &GaussianBasis, phases: &[f64], trajectory: &DMatrix<f64>, ridge: f64) -> Option<DVector<f64>> {
+    let k = basis.len();
+    let dofs = trajectory.ncols();
+    let mut w = DVector::zeros(dofs * k);
+    for d in 0..dofs {
+        let col: Vec<f64> = trajectory.column(d).iter().copied().collect();
+        let wd = crate::basis::ridge_fit(basis, phases, &col, ridge)?;
+        w.rows_mut(d * k, k).copy_from(&wd);
+    }
+    Some(w)
+}
+
+/// Eq. (3): mean and (unbiased, `1/(D-1)`) covariance of the demonstrations' weight vectors.
+/// With a single demonstration the covariance is zero.
+pub fn weight_statistics(weights: &[DVector<f64>]) -> (DVector<f64>, DMatrix<f64>) {
+    assert!(!weights.is_empty(), "weight_statistics needs at least one demonstration");
+    let n = weights[0].len();
+    let d = weights.len() as f64;
+    let mut mean = DVector::zeros(n);
+    for w in weights {
+        mean += w;
+    }
+    mean /= d;
+    let mut cov = DMatrix::zeros(n, n);
+    if weights.len() > 1 {
+        for w in weights {
+            let c = w - &mean;
+            cov.ger(1.0, &c, &c, 1.0);
+        }
+        cov /= d - 1.0;
+    }
+    (mean, cov)
+}
+
+/// Eq. (3) at one phase: the mean (per DoF) and covariance (DoF × DoF) of the trajectories of the
+/// given DoFs at phase `z`, under weights `N(mean, cov)`.
+pub fn trajectory_moments(basis: &GaussianBasis, mean: &DVector<f64>, cov: &DMatrix<f64>, dofs: &[usize], z: f64) -> (DVector<f64>, DMatrix<f64>) {
+    let ht = observation_matrix(basis, mean.len() / basis.len(), dofs, &[z]);
+    (&ht * mean, &ht * cov * ht.transpose())
+}
+
+/// `Hᵀ` of eq. (5) and (7), dense: one row per (sample, observed DoF), sample-major, with `φ(z_i)ᵀ`
+/// placed in the block of that DoF. `total_dofs` is the number of stacked DoFs (human + robot).
+pub fn observation_matrix(basis: &GaussianBasis, total_dofs: usize, dofs: &[usize], phases: &[f64]) -> DMatrix<f64> {
+    let k = basis.len();
+    let p = dofs.len();
+    let mut ht = DMatrix::zeros(phases.len() * p, total_dofs * k);
+    let mut phi = vec![0.0; k];
+    for (i, &z) in phases.iter().enumerate() {
+        basis.eval_into(z, &mut phi);
+        for (j, &d) in dofs.iter().enumerate() {
+            for (kk, v) in phi.iter().enumerate() {
+                ht[(i * p + j, d * k + kk)] = *v;
+            }
+        }
+    }
+    ht
+}
+
+/// Eq. (5), dense reference: `log N(y | Hᵀ μ_w, Hᵀ Σ_w H + σ² I)`.
+pub fn log_likelihood_dense(mean: &DVector<f64>, cov: &DMatrix<f64>, ht: &DMatrix<f64>, y: &DVector<f64>, noise_var: f64) -> Option<f64> {
+    let n = y.len();
+    let s = ht * cov * ht.transpose() + DMatrix::identity(n, n) * noise_var;
+    let ch = s.cholesky()?;
+    let r = y - ht * mean;
+    let alpha = ch.solve(&r);
+    let logdet: f64 = 2.0 * ch.l().diagonal().iter().map(|v| v.ln()).sum::<f64>();
+    Some(-0.5 * (n as f64 * LN_2PI + logdet + r.dot(&alpha)))
+}
+
+/// Eq. (7), dense and literal: `K = Σ_w H (Σ_y + Hᵀ Σ_w H)⁻¹`, `μ⁺ = μ_w + K (y - Hᵀ μ_w)`,
+/// `Σ⁺ = Σ_w - K Hᵀ Σ_w`, with `Σ_y = σ² I`.
+pub fn condition_dense(mean: &DVector<f64>, cov: &DMatrix<f64>, ht: &DMatrix<f64>, y: &DVector<f64>, noise_var: f64) -> Option<(DVector<f64>, DMatrix<f64>)> {
+    let n = y.len();
+    let hs = ht * cov; // Hᵀ Σ_w
+    let s = &hs * ht.transpose() + DMatrix::identity(n, n) * noise_var;
+    let ch = s.cholesky()?;
+    // Kᵀ = S⁻¹ Hᵀ Σ_w (S and Σ_w symmetric)
+    let kt = ch.solve(&hs);
+    let r = y - ht * mean;
+    let mean_post = mean + kt.tr_mul(&r);
+    let mut cov_post = cov - kt.tr_mul(&hs);
+    symmetrize(&mut cov_post);
+    Some((mean_post, cov_post))
+}
+
+/// Makes a square matrix exactly symmetric (averages it with its transpose).
+pub fn symmetrize(m: &mut DMatrix<f64>) {
+    let n = m.nrows();
+    for i in 0..n {
+        for j in (i + 1)..n {
+            let v = 0.5 * (m[(i, j)] + m[(j, i)]);
+            m[(i, j)] = v;
+            m[(j, i)] = v;
+        }
+    }
+}
+
+/// Differential entropy of a Gaussian with covariance `cov` (natural log), `½ log det(2πe Σ)`.
+/// `None` when `cov` is not positive definite.
+pub fn gaussian_entropy(cov: &DMatrix<f64>) -> Option<f64> {
+    let n = cov.nrows() as f64;
+    let ch = cov.clone().cholesky()?;
+    let logdet: f64 = 2.0 * ch.l().diagonal().iter().map(|v| v.ln()).sum::<f64>();
+    Some(0.5 * (n * (1.0 + LN_2PI) + logdet))
+}
+
+/// A Gaussian over stacked weights whose covariance is held as a factor, `Σ_w = F Fᵀ`.
+///
+/// `F` is `D_w × r`. For a covariance estimated from `D` demonstrations `r ≤ D - 1`, which is what
+/// makes recognition and conditioning fast (see the module documentation).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LowRankGaussian {
+    /// `μ_w`.
+    pub mean: DVector<f64>,
+    /// `F` with `Σ_w = F Fᵀ`.
+    pub factor: DMatrix<f64>,
+    /// Number of basis functions per DoF.
+    pub k: usize,
+}
+
+impl LowRankGaussian {
+    /// Factors a symmetric PSD covariance by its eigen-decomposition, keeping the directions whose
+    /// eigenvalue exceeds `rel_tol` times the largest (`1e-12` keeps everything that matters in
+    /// double precision). Fails if `cov` has a clearly negative eigenvalue or a non-finite entry.
+    pub fn from_covariance(mean: DVector<f64>, cov: &DMatrix<f64>, k: usize, rel_tol: f64) -> Result<Self, String> {
+        let n = mean.len();
+        if cov.shape() != (n, n) {
+            return Err(format!("covariance is {}x{}, the mean has {} entries", cov.nrows(), cov.ncols(), n));
+        }
+        if k == 0 || n % k != 0 {
+            return Err(format!("{n} weights are not a whole number of DoFs of {k} basis functions"));
+        }
+        if cov.iter().any(|v| !v.is_finite()) || mean.iter().any(|v| !v.is_finite()) {
+            return Err("mean or covariance has a non-finite entry".into());
+        }
+        let asym = (cov - cov.transpose()).amax();
+        let scale = cov.amax().max(f64::MIN_POSITIVE);
+        if asym > 1e-9 * scale {
+            return Err(format!("covariance is not symmetric (largest asymmetry {asym:e})"));
+        }
+        let mut c = cov.clone();
+        symmetrize(&mut c);
+        let eig = c.symmetric_eigen();
+        let lmax = eig.eigenvalues.iter().cloned().fold(0.0, f64::max);
+        let lmin = eig.eigenvalues.iter().cloned().fold(f64::INFINITY, f64::min);
+        if lmin < -1e-8 * lmax.max(f64::MIN_POSITIVE) {
+            return Err(format!("covariance is not positive semi-definite (eigenvalue {lmin:e})"));
+        }
+        let keep: Vec<usize> = (0..n).filter(|&i| eig.eigenvalues[i] > rel_tol * lmax && lmax > 0.0).collect();
+        let mut f = DMatrix::zeros(n, keep.len());
+        for (j, &i) in keep.iter().enumerate() {
+            let s = eig.eigenvalues[i].sqrt();
+            f.set_column(j, &(eig.eigenvectors.column(i) * s));
+        }
+        Ok(LowRankGaussian { mean, factor: f, k })
+    }
+
+    /// Rank `r` of the factor.
+    pub fn rank(&self) -> usize {
+        self.factor.ncols()
+    }
+
+    /// Number of stacked DoFs.
+    pub fn dofs(&self) -> usize {
+        self.mean.len() / self.k
+    }
+
+    /// `Σ_w = F Fᵀ`, materialised.
+    pub fn covariance(&self) -> DMatrix<f64> {
+        &self.factor * self.factor.transpose()
+    }
+
+    /// Row `φ(z)ᵀ F[block d]` of `G = Hᵀ F` into `out` (length `r`), and `φ(z)ᵀ μ[block d]`.
+    fn projected_row(&self, phi: &[f64], d: usize, out: &mut [f64]) -> f64 {
+        let k = self.k;
+        let r = self.rank();
+        out.iter_mut().for_each(|v| *v = 0.0);
+        let mut m = 0.0;
+        for (kk, &p) in phi.iter().enumerate() {
+            let row = d * k + kk;
+            m += p * self.mean[row];
+            if p == 0.0 {
+                continue;
+            }
+            // F is column-major: walk the row with stride nrows.
+            for (c, o) in out.iter_mut().enumerate().take(r) {
+                *o += p * self.factor[(row, c)];
+            }
+        }
+        m
+    }
+
+    /// `G = Hᵀ F` (`n × r`) and the residual `y - Hᵀ μ_w` for an observation, using the block
+    /// structure of `Hᵀ`.
+    fn project(&self, basis: &GaussianBasis, obs: &Observation) -> (DMatrix<f64>, DVector<f64>) {
+        let p = obs.dofs.len();
+        let n = obs.len() * p;
+        let r = self.rank();
+        let mut g = DMatrix::zeros(n, r);
+        let mut res = DVector::zeros(n);
+        let mut phi = vec![0.0; self.k];
+        let mut row = vec![0.0; r];
+        for (i, &z) in obs.phases.iter().enumerate() {
+            basis.eval_into(z, &mut phi);
+            for (j, &d) in obs.dofs.iter().enumerate() {
+                let m = self.projected_row(&phi, d, &mut row);
+                let idx = i * p + j;
+                for c in 0..r {
+                    g[(idx, c)] = row[c];
+                }
+                res[idx] = obs.values[(i, j)] - m;
+            }
+        }
+        (g, res)
+    }
+
+    /// Eq. (5): `log N(y | Hᵀ μ_w, Hᵀ Σ_w H + σ² I)` via the matrix determinant lemma and
+    /// Woodbury's identity on `Σ_w = F Fᵀ`.
+    pub fn log_likelihood(&self, basis: &GaussianBasis, obs: &Observation, noise_var: f64) -> Option<f64> {
+        self.condition_with_likelihood(basis, obs, noise_var).map(|(l, _)| l)
+    }
+
+    /// Eq. (7): the posterior over weights after `obs`, in closed form.
+    pub fn condition(&self, basis: &GaussianBasis, obs: &Observation, noise_var: f64) -> Option<LatentPosterior> {
+        self.condition_with_likelihood(basis, obs, noise_var).map(|(_, p)| p)
+    }
+
+    /// Eq. (5) and (7) together; they share all the expensive work.
+    ///
+    /// With `G = Hᵀ F`, `r = y - Hᵀ μ_w` and `Λ = I + Gᵀ G / σ²`:
+    /// `log|S| = n log σ² + log|Λ|`, `rᵀ S⁻¹ r = (rᵀ r - bᵀ Λ⁻¹ b / σ²) / σ²` with `b = Gᵀ r`, and the
+    /// posterior is `w = μ_w + F z`, `z ~ N(Λ⁻¹ b / σ², Λ⁻¹)`.
+    pub fn condition_with_likelihood(&self, basis: &GaussianBasis, obs: &Observation, noise_var: f64) -> Option<(f64, LatentPosterior)> {
+        if !(noise_var > 0.0) {
+            return None;
+        }
+        let (g, res) = self.project(basis, obs);
+        let n = res.len();
+        let r = self.rank();
+        let mut lambda = g.tr_mul(&g) / noise_var;
+        for i in 0..r {
+            lambda[(i, i)] += 1.0;
+        }
+        let b = g.tr_mul(&res);
+        let ch = lambda.cholesky()?;
+        let lb = ch.solve(&b);
+        let logdet_lambda: f64 = 2.0 * ch.l().diagonal().iter().map(|v| v.ln()).sum::<f64>();
+        let logdet = n as f64 * noise_var.ln() + logdet_lambda;
+        let quad = (res.dot(&res) - b.dot(&lb) / noise_var) / noise_var;
+        let ll = -0.5 * (n as f64 * LN_2PI + logdet + quad);
+        let post = LatentPosterior { mean: lb / noise_var, cov: ch.inverse(), log_likelihood: ll, observed: n };
+        Some((ll, post))
+    }
+
+    /// The prior as a latent posterior with no observation (`z ~ N(0, I)`).
+    pub fn prior_latent(&self) -> LatentPosterior {
+        let r = self.rank();
+        LatentPosterior { mean: DVector::zeros(r), cov: DMatrix::identity(r, r), log_likelihood: 0.0, observed: 0 }
+    }
+
+    /// Incremental eq. (7): fold one sample (values of `dofs` at phase `z`) into `post`, one
+    /// scalar Kalman update per value. Returns the log-likelihood of the new values given the
+    /// earlier ones, which `post.log_likelihood` accumulates (the prediction-error decomposition of
+    /// eq. 5). Equal to the batch result to rounding.
+    pub fn update(&self, basis: &GaussianBasis, post: &mut LatentPosterior, dofs: &[usize], z: f64, values: &[f64], noise_var: f64) -> f64 {
+        assert_eq!(dofs.len(), values.len());
+        let r = self.rank();
+        let mut phi = vec![0.0; self.k];
+        basis.eval_into(z, &mut phi);
+        let mut g = vec![0.0; r];
+        let mut pg = DVector::zeros(r);
+        let mut ll = 0.0;
+        for (&d, &y) in dofs.iter().zip(values) {
+            let m = self.projected_row(&phi, d, &mut g);
+            let gv = DVector::from_column_slice(&g);
+            // innovation and its variance
+            let e = y - m - gv.dot(&post.mean);
+            pg.gemv(1.0, &post.cov, &gv, 0.0);
+            let s = gv.dot(&pg) + noise_var;
+            ll += -0.5 * (LN_2PI + s.ln() + e * e / s);
+            post.mean.axpy(e / s, &pg, 1.0);
+            post.cov.ger(-1.0 / s, &pg, &pg, 1.0);
+            post.observed += 1;
+        }
+        post.log_likelihood += ll;
+        ll
+    }
+
+    /// Posterior weight mean `μ_w + F z̄`.
+    pub fn weight_mean(&self, post: &LatentPosterior) -> DVector<f64> {
+        &self.mean + &self.factor * &post.mean
+    }
+
+    /// Posterior weight covariance `F Λ⁻¹ Fᵀ`, materialised (`D_w × D_w`).
+    pub fn weight_covariance(&self, post: &LatentPosterior) -> DMatrix<f64> {
+        let fp = &self.factor * &post.cov;
+        let mut c = fp * self.factor.transpose();
+        symmetrize(&mut c);
+        c
+    }
+
+    /// Eq. (3) under the posterior: the mean of `dofs` at each phase (`T × dofs` matrix).
+    pub fn mean_trajectory(&self, basis: &GaussianBasis, post: &LatentPosterior, dofs: &[usize], phases: &[f64]) -> DMatrix<f64> {
+        let w = self.weight_mean(post);
+        let k = self.k;
+        let mut out = DMatrix::zeros(phases.len(), dofs.len());
+        let mut phi = vec![0.0; k];
+        for (i, &z) in phases.iter().enumerate() {
+            basis.eval_into(z, &mut phi);
+            for (j, &d) in dofs.iter().enumerate() {
+                out[(i, j)] = phi.iter().zip(w.rows(d * k, k).iter()).map(|(a, b)| a * b).sum();
+            }
+        }
+        out
+    }
+
+    /// Eq. (3) under the posterior: the covariance (`dofs × dofs`) of the given DoFs at each phase.
+    pub fn step_covariances(&self, basis: &GaussianBasis, post: &LatentPosterior, dofs: &[usize], phases: &[f64]) -> Vec<DMatrix<f64>> {
+        let r = self.rank();
+        let mut phi = vec![0.0; self.k];
+        let mut row = vec![0.0; r];
+        phases
+            .iter()
+            .map(|&z| {
+                basis.eval_into(z, &mut phi);
+                let mut a = DMatrix::zeros(dofs.len(), r);
+                for (j, &d) in dofs.iter().enumerate() {
+                    self.projected_row(&phi, d, &mut row);
+                    for c in 0..r {
+                        a[(j, c)] = row[c];
+                    }
+                }
+                let mut c = &a * &post.cov * a.transpose();
+                symmetrize(&mut c);
+                c
+            })
+            .collect()
+    }
+}
+
+/// The posterior of eq. (7) in the latent coordinates of a [`LowRankGaussian`]:
+/// `w = μ_w + F z` with `z ~ N(mean, cov)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LatentPosterior {
+    /// Posterior mean of `z`.
+    pub mean: DVector<f64>,
+    /// Posterior covariance of `z` (`Λ⁻¹`, `r × r`).
+    pub cov: DMatrix<f64>,
+    /// `log p(y)` of everything observed so far (eq. 5).
+    pub log_likelihood: f64,
+    /// Number of observed scalar values folded in.
+    pub observed: usize,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn random_spd(n: usize, rank: usize, seed: u64) -> DMatrix<f64> {
+        // deterministic pseudo-random factor
+        let mut s = seed;
+        let mut next = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((s >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        };
+        let f = DMatrix::from_fn(n, rank, |_, _| next());
+        &f * f.transpose()
+    }
+
+    #[test]
+    fn conditioning_a_scalar_gaussian_matches_the_closed_form() {
+        // One DoF, one basis function that is 1 everywhere (normalised single Gaussian):
+        // w ~ N(m, s²), y = w + ε, ε ~ N(0, σ²)  ⇒  posterior mean m + s²/(s²+σ²)(y - m),
+        // variance s²σ²/(s²+σ²), evidence N(y | m, s² + σ²).
+        let basis = GaussianBasis::linspace(1, 0.1, true);
+        let (m, s2, n2, y) = (0.7, 2.0, 0.5, 1.9);
+        let mean = DVector::from_vec(vec![m]);
+        let cov = DMatrix::from_vec(1, 1, vec![s2]);
+        let ht = observation_matrix(&basis, 1, &[0], &[0.3]);
+        let yv = DVector::from_vec(vec![y]);
+        let (mp, cp) = condition_dense(&mean, &cov, &ht, &yv, n2).unwrap();
+        assert!((mp[0] - (m + s2 / (s2 + n2) * (y - m))).abs() < 1e-14);
+        assert!((cp[(0, 0)] - s2 * n2 / (s2 + n2)).abs() < 1e-14);
+        let ll = log_likelihood_dense(&mean, &cov, &ht, &yv, n2).unwrap();
+        let v = s2 + n2;
+        let expect = -0.5 * ((2.0 * std::f64::consts::PI * v).ln() + (y - m).powi(2) / v);
+        assert!((ll - expect).abs() < 1e-14);
+
+        let lr = LowRankGaussian::from_covariance(mean, &cov, 1, 1e-12).unwrap();
+        let obs = Observation { phases: vec![0.3], dofs: vec![0], values: DMatrix::from_vec(1, 1, vec![y]) };
+        let (ll2, post) = lr.condition_with_likelihood(&basis, &obs, n2).unwrap();
+        assert!((ll2 - expect).abs() < 1e-12);
+        assert!((lr.weight_mean(&post)[0] - mp[0]).abs() < 1e-12);
+        assert!((lr.weight_covariance(&post)[(0, 0)] - cp[(0, 0)]).abs() < 1e-12);
+    }
+
+    #[test]
+    fn two_correlated_dofs_conditioning_matches_the_closed_form() {
+        // Two DoFs with one constant basis each: [a, b] ~ N(0, [[1, ρ], [ρ, 1]]); observing a = y
+        // exactly (tiny noise) gives E[b | a] = ρ y, Var[b | a] = 1 - ρ².
+        let basis = GaussianBasis::linspace(1, 0.1, true);
+        let rho = 0.8;
+        let cov = DMatrix::from_row_slice(2, 2, &[1.0, rho, rho, 1.0]);
+        let mean = DVector::zeros(2);
+        let ht = observation_matrix(&basis, 2, &[0], &[0.5]);
+        let y = DVector::from_vec(vec![1.5]);
+        let (mp, cp) = condition_dense(&mean, &cov, &ht, &y, 1e-12).unwrap();
+        assert!((mp[1] - rho * 1.5).abs() < 1e-9);
+        assert!((cp[(1, 1)] - (1.0 - rho * rho)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn low_rank_equals_dense_on_random_problems() {
+        let k = 6;
+        let dofs = 4;
+        let n = k * dofs;
+        for (seed, rank) in [(1u64, 3usize), (2, 10), (3, n)] {
+            let basis = GaussianBasis::linspace(k, GaussianBasis::default_width(k), seed % 2 == 0);
+            let cov = random_spd(n, rank, seed) + DMatrix::identity(n, n) * if rank == n { 1e-3 } else { 0.0 };
+            let mean = DVector::from_fn(n, |i, _| (i as f64 * 0.37).sin());
+            let obs_dofs = vec![0, 2];
+            let phases = vec![0.05, 0.2, 0.33, 0.9];
+            let values = DMatrix::from_fn(phases.len(), 2, |i, j| (i as f64 - j as f64) * 0.3);
+            let obs = Observation { phases: phases.clone(), dofs: obs_dofs.clone(), values };
+            let noise = 0.01;
+            let ht = observation_matrix(&basis, dofs, &obs_dofs, &phases);
+            let y = obs.stacked();
+            let (md, cd) = condition_dense(&mean, &cov, &ht, &y, noise).unwrap();
+            let lld = log_likelihood_dense(&mean, &cov, &ht, &y, noise).unwrap();
+            let lr = LowRankGaussian::from_covariance(mean.clone(), &cov, k, 1e-12).unwrap();
+            assert!(lr.rank() <= rank);
+            let (ll, post) = lr.condition_with_likelihood(&basis, &obs, noise).unwrap();
+            assert!((ll - lld).abs() < 1e-8 * lld.abs().max(1.0), "{ll} vs {lld}");
+            assert!((lr.weight_mean(&post) - &md).amax() < 1e-9);
+            assert!((lr.weight_covariance(&post) - &cd).amax() < 1e-9);
+
+            // incremental, one sample at a time, equals batch
+            let mut inc = lr.prior_latent();
+            for i in 0..phases.len() {
+                let v: Vec<f64> = obs.values.row(i).iter().copied().collect();
+                lr.update(&basis, &mut inc, &obs_dofs, phases[i], &v, noise);
+            }
+            assert!((inc.log_likelihood - ll).abs() < 1e-9 * ll.abs().max(1.0));
+            assert!((&inc.mean - &post.mean).amax() < 1e-9);
+            assert!((&inc.cov - &post.cov).amax() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn from_covariance_rejects_bad_matrices() {
+        let mean = DVector::zeros(2);
+        let asym = DMatrix::from_row_slice(2, 2, &[1.0, 0.5, 0.0, 1.0]);
+        assert!(LowRankGaussian::from_covariance(mean.clone(), &asym, 1, 1e-12).unwrap_err().contains("symmetric"));
+        let neg = DMatrix::from_row_slice(2, 2, &[1.0, 0.0, 0.0, -1.0]);
+        assert!(LowRankGaussian::from_covariance(mean.clone(), &neg, 1, 1e-12).unwrap_err().contains("semi-definite"));
+        let nan = DMatrix::from_row_slice(2, 2, &[1.0, 0.0, 0.0, f64::NAN]);
+        assert!(LowRankGaussian::from_covariance(mean.clone(), &nan, 1, 1e-12).unwrap_err().contains("finite"));
+        assert!(LowRankGaussian::from_covariance(mean, &DMatrix::identity(2, 2), 3, 1e-12).is_err());
+    }
+}
