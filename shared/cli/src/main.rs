@@ -1,1 +1,67 @@
-fn main() {}
+//! `aip`: the user's command line.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+
+mod ipromp_cmd;
+mod predict_cmd;
+
+/// aip: anticipative interaction primitives for human-robot collaboration.
+#[derive(Parser)]
+#[command(name = "aip", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Predict the next action from a history with the lookup table (eq. 1).
+    Predict(predict_cmd::PredictArgs),
+    /// Train Interaction ProMPs from demonstrations (eq. 2, 3) into a model file.
+    Train(ipromp_cmd::TrainArgs),
+    /// Recognise the interaction from an observed human movement (eq. 4-6).
+    Recognize(ipromp_cmd::RecognizeArgs),
+    /// Condition an interaction on an observed human movement and write the robot's trajectory (eq. 7).
+    Condition(ipromp_cmd::ConditionArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let r = match cli.cmd {
+        Cmd::Predict(a) => predict_cmd::run(a),
+        Cmd::Train(a) => ipromp_cmd::train(a),
+        Cmd::Recognize(a) => ipromp_cmd::recognize(a),
+        Cmd::Condition(a) => ipromp_cmd::condition(a),
+    };
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Writes `text` to `path` through a temporary file in the same folder, so that a reader never
+/// sees half a file and a failure leaves any earlier file intact.
+pub(crate) fn write_atomic(path: &Path, text: &str) -> Result<()> {
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let name = path.file_name().with_context(|| format!("{}: not a file path", path.display()))?;
+    let tmp: PathBuf = dir.join(format!(".{}.tmp{}", name.to_string_lossy(), std::process::id()));
+    std::fs::write(&tmp, text).with_context(|| format!("{}: cannot write", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("{}: cannot write", path.display()))?;
+    Ok(())
+}
+
+/// Splits a comma-separated list of names, rejecting empty entries.
+pub(crate) fn name_list(s: &str, what: &str) -> Result<Vec<String>> {
+    let v: Vec<String> = s.split(',').map(|x| x.trim().to_string()).collect();
+    if v.iter().any(String::is_empty) {
+        bail!("{what} {s:?} has an empty name");
+    }
+    Ok(v)
+}

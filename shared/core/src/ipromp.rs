@@ -38,7 +38,7 @@ pub struct TrainOptions {
 
 impl Default for TrainOptions {
     fn default() -> Self {
-        TrainOptions { basis: 20, width: None, normalized: false, ridge: 1e-6, obs_noise: None }
+        TrainOptions { basis: 20, width: None, normalized: false, ridge: 1e-8, obs_noise: None }
     }
 }
 
@@ -122,7 +122,7 @@ impl InteractionPrimitive {
         if demos.is_empty() {
             return Err(PrimitiveError::Numeric(format!("interaction {name:?} has no demonstrations")));
         }
-        let basis = GaussianBasis::linspace(opts.basis, opts.width.unwrap_or_else(|| GaussianBasis::default_width(opts.basis)), opts.normalized);
+        let basis = GaussianBasis::linspace(opts.basis, opts.width.unwrap_or_else(|| GaussianBasis::default_width(opts.basis, opts.normalized)), opts.normalized);
         basis.validate().map_err(PrimitiveError::Numeric)?;
         if !(opts.ridge >= 0.0 && opts.ridge.is_finite()) {
             return Err(PrimitiveError::Numeric(format!("ridge {} must be a finite number >= 0", opts.ridge)));

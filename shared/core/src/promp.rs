@@ -473,7 +473,7 @@ mod tests {
         let dofs = 4;
         let n = k * dofs;
         for (seed, rank) in [(1u64, 3usize), (2, 10), (3, n)] {
-            let basis = GaussianBasis::linspace(k, GaussianBasis::default_width(k), seed % 2 == 0);
+            let basis = GaussianBasis::linspace(k, GaussianBasis::default_width(k, seed % 2 == 0), seed % 2 == 0);
             let cov = random_spd(n, rank, seed) + DMatrix::identity(n, n) * if rank == n { 1e-3 } else { 0.0 };
             let mean = DVector::from_fn(n, |i, _| (i as f64 * 0.37).sin());
             let obs_dofs = vec![0, 2];

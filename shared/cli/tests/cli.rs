@@ -1,0 +1,147 @@
+//! The CLI commands on the files they document.
+
+#[path = "../../core/tests/common/mod.rs"]
+mod common;
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn aip(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_aip")).args(args).output().expect("run aip")
+}
+
+fn ok(args: &[&str]) -> String {
+    let o = aip(args);
+    assert!(o.status.success(), "aip {args:?} failed: {}", String::from_utf8_lossy(&o.stderr));
+    String::from_utf8(o.stdout).unwrap()
+}
+
+fn fails(args: &[&str]) -> String {
+    let o = aip(args);
+    assert!(!o.status.success(), "aip {args:?} should fail");
+    String::from_utf8(o.stderr).unwrap()
+}
+
+fn write_csv(path: &Path, traj: &aip_core::demos::Trajectory, cols: usize, rows: usize) {
+    let mut s = String::from("t");
+    for c in &traj.columns[..cols] {
+        s.push(',');
+        s.push_str(c);
+    }
+    s.push('\n');
+    for i in 0..rows {
+        s.push_str(&traj.t[i].to_string());
+        for c in 0..cols {
+            s.push(',');
+            s.push_str(&traj.values[(i, c)].to_string());
+        }
+        s.push('\n');
+    }
+    std::fs::write(path, s).unwrap();
+}
+
+const PAPER: &str = "FP SP SC SC FP SC SC BP MP SC SC BP SP\nFP SP SC SC FP SC SC BP MP SC SC BP SP\nFP SC SC SP SC SC FP BP MP SC SC BP SP\n";
+
+#[test]
+fn predict_prints_the_documented_json() {
+    let d = tempfile::tempdir().unwrap();
+    let t = d.path().join("table.txt");
+    std::fs::write(&t, PAPER).unwrap();
+    let out = ok(&["predict", "--table", t.to_str().unwrap(), "--history", "FP SP SC", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(v["next"], "SC");
+    assert_eq!(v["row"], 0);
+    assert_eq!(v["distance"], 0);
+    assert_eq!(v["confidence"], 1.0);
+    assert_eq!(v["sequence"].as_array().unwrap().len(), 13);
+    // mismatch case of the paper: recomputed on the corrected history
+    let v: serde_json::Value = serde_json::from_str(&ok(&["predict", "--table", t.to_str().unwrap(), "--history", "FP SC", "--json"])).unwrap();
+    assert_eq!((v["next"].as_str(), v["row"].as_u64()), (Some("SC"), Some(2)));
+    // both initialisations for K = 0
+    let v: serde_json::Value = serde_json::from_str(&ok(&["predict", "--table", t.to_str().unwrap(), "--init", "wait", "--json"])).unwrap();
+    assert!(v["next"].is_null() && v["row"].is_null());
+    let v: serde_json::Value = serde_json::from_str(&ok(&["predict", "--table", t.to_str().unwrap(), "--init", "most-frequent", "--json"])).unwrap();
+    assert_eq!(v["next"], "FP");
+    // text output
+    assert!(ok(&["predict", "--table", t.to_str().unwrap(), "--history", "FP"]).contains("next: SP"));
+    // errors name the file and line
+    let bad = d.path().join("bad.txt");
+    std::fs::write(&bad, "FP SP\nFP\n").unwrap();
+    let e = fails(&["predict", "--table", bad.to_str().unwrap(), "--history", "FP"]);
+    assert!(e.contains("bad.txt:2: row has 1 labels, expected 2"), "{e}");
+    std::fs::write(&bad, "FP FP\nFP SP\n").unwrap();
+    let e = fails(&["predict", "--table", bad.to_str().unwrap(), "--alphabet", "FP", "--history", "FP"]);
+    assert!(e.contains("bad.txt:2: label \"SP\" is not in the alphabet [FP]"), "{e}");
+    let e = fails(&["predict", "--table", t.to_str().unwrap(), "--history", "FP XX"]);
+    assert!(e.contains("--history: history step 2 is \"XX\""), "{e}");
+    let e = fails(&["predict", "--table", t.to_str().unwrap(), "--init", "sometimes"]);
+    assert!(e.contains("wait or most-frequent"), "{e}");
+}
+
+#[test]
+fn train_recognize_condition_round_trip() {
+    let d = tempfile::tempdir().unwrap();
+    let demos = d.path().join("demos");
+    for (kind, name) in ["plate", "screw"].iter().enumerate() {
+        std::fs::create_dir_all(demos.join(name)).unwrap();
+        for s in 0..15u64 {
+            let tr = common::demo(kind, s, 50.0, 0.002);
+            write_csv(&demos.join(name).join(format!("{s:02}.csv")), &tr, 10, tr.t.len());
+        }
+    }
+    let model = d.path().join("model.json");
+    let o = aip(&["train", "--demos", demos.to_str().unwrap(), "--human-dofs", "hx,hy,hz", "--out", model.to_str().unwrap(), "--basis", "12"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let log = String::from_utf8_lossy(&o.stderr);
+    assert!(log.contains("[1/2] plate: 15 demonstrations") && log.contains("[2/2] screw"), "{log}");
+    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    assert_eq!(m["format"], "aip-ipromp");
+    assert_eq!(m["interactions"][0]["robot_dofs"].as_array().unwrap().len(), 7);
+    assert_eq!(m["interactions"][0]["mean"].as_array().unwrap().len(), 120);
+
+    // a held-out screw reach, 40 % observed
+    let tr = common::demo(1, 99, 50.0, 0.002);
+    let n = tr.t.len() * 2 / 5;
+    let obs = d.path().join("obs.csv");
+    write_csv(&obs, &tr, 3, n);
+    let v: serde_json::Value = serde_json::from_str(&ok(&["recognize", "--model", model.to_str().unwrap(), "--observation", obs.to_str().unwrap(), "--json"])).unwrap();
+    let ps = v["posterior"]["screw"].as_f64().unwrap();
+    let pp = v["posterior"]["plate"].as_f64().unwrap();
+    assert!(ps > 0.9 && (ps + pp - 1.0).abs() < 1e-9, "{v}");
+    assert!(v["log_likelihood"]["screw"].as_f64().unwrap() > v["log_likelihood"]["plate"].as_f64().unwrap());
+    assert!(ok(&["recognize", "--model", model.to_str().unwrap(), "--observation", obs.to_str().unwrap()]).contains("recognized: screw"));
+
+    let out = d.path().join("robot.csv");
+    let dur = tr.duration().to_string();
+    ok(&["condition", "--model", model.to_str().unwrap(), "--interaction", "screw", "--observation", obs.to_str().unwrap(), "--duration", &dur, "--samples", "25", "--out", out.to_str().unwrap()]);
+    let robot = aip_core::demos::Trajectory::read_csv(&out).unwrap();
+    assert_eq!(robot.columns, common::names(&common::ROBOT));
+    assert_eq!(robot.t.len(), 25);
+    assert!((robot.t[24] - tr.duration()).abs() < 1e-9);
+    // the conditioned end pose is near the demonstration's own end pose
+    let truth = common::final_robot(&tr);
+    let err: f64 = (0..7).map(|j| (robot.values[(24, j)] - truth[j]).abs()).fold(0.0, f64::max);
+    assert!(err < 0.05, "end-pose error {err} rad");
+
+    ok(&["condition", "--model", model.to_str().unwrap(), "--interaction", "screw", "--observation", obs.to_str().unwrap(), "--std", "--out", out.to_str().unwrap()]);
+    let robot = aip_core::demos::Trajectory::read_csv(&out).unwrap();
+    assert_eq!(robot.columns.len(), 14);
+    assert_eq!(robot.columns[7], "q1_std");
+
+    // errors
+    let e = fails(&["condition", "--model", model.to_str().unwrap(), "--interaction", "bolt", "--observation", obs.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(e.contains("--interaction \"bolt\": the model has plate, screw"), "{e}");
+    let bad = d.path().join("bad_obs.csv");
+    std::fs::write(&bad, "t,hx,hy\n0,0,0\n").unwrap();
+    let e = fails(&["recognize", "--model", model.to_str().unwrap(), "--observation", bad.to_str().unwrap()]);
+    assert!(e.contains("bad_obs.csv:1: missing column \"hz\""), "{e}");
+    std::fs::write(&bad, "t,hx,hy,hz\n0,0,0,0\n0.1,0,NaN,0\n").unwrap();
+    let e = fails(&["recognize", "--model", model.to_str().unwrap(), "--observation", bad.to_str().unwrap()]);
+    assert!(e.contains("bad_obs.csv:3: column \"hy\": NaN is not a finite number"), "{e}");
+    std::fs::write(d.path().join("demos/screw/zz.csv"), "t,hx,hy,hz,q1,q2,q3,q4,q5,q6,q7\n0,0,0,0,0,0,0,0,0,0,0\n0,0,0,0,0,0,0,0,0,0,0\n").unwrap();
+    let e = fails(&["train", "--demos", demos.to_str().unwrap(), "--human-dofs", "hx,hy,hz", "--out", d.path().join("m2.json").to_str().unwrap()]);
+    assert!(e.contains("zz.csv:3: t = 0 does not increase"), "{e}");
+    assert!(!d.path().join("m2.json").exists());
+    let e = fails(&["recognize", "--model", obs.to_str().unwrap(), "--observation", obs.to_str().unwrap()]);
+    assert!(e.contains("obs.csv: (file): not valid JSON"), "{e}");
+}
