@@ -1,0 +1,223 @@
+//! The one module that spells aip's key expressions. Every key is `aip/{cell}/...`; nothing
+//! else in the code base writes a key string.
+
+use std::fmt;
+
+/// Root of every key.
+pub const ROOT: &str = "aip";
+
+/// A cell id that cannot be part of a key expression.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("cell id {0:?} is not valid: use letters, digits, '-' and '_' (no '/', '*', '$', '#', '?', spaces)")]
+pub struct BadCellId(pub String);
+
+/// A topic of the cell: each has one key and one payload type.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Topic {
+    /// `clock`: cell time, arm-sim → all. Payload [`crate::Clock`].
+    Clock,
+    /// `human/wrist`: wrist marker, arm-sim or a mocap bridge → primitives, recorder. Payload [`crate::WristSample`].
+    HumanWrist,
+    /// `robot/joint_state`: arm and hand joints, arm-sim → primitives, recorder. Payload [`crate::JointState`].
+    RobotJointState,
+    /// `robot/command`: joint trajectory with an id and a purpose, primitives → arm-sim. Payload [`crate::RobotCommand`].
+    RobotCommand,
+    /// `robot/status`: progress / done / aborted per command id, arm-sim → primitives. Payload [`crate::RobotStatus`].
+    RobotStatus,
+    /// `task/action`: the human's action as confirmed by recognition, primitives → sequencer. Payload [`crate::TaskAction`].
+    TaskAction,
+    /// `sequence/prediction`: predicted next action and sequence, sequencer → primitives. Payload [`crate::Prediction`].
+    SequencePrediction,
+    /// `sequence/predict`: queryable on the sequencer; request [`crate::PredictRequest`], reply [`crate::PredictReply`].
+    SequencePredict,
+    /// `primitives/recognition`: posterior over interaction types, primitives → anyone. Payload [`crate::Recognition`].
+    PrimitivesRecognition,
+    /// `task/handover`: per step timing, the waiting-time metric, primitives → anyone. Payload [`crate::Handover`].
+    TaskHandover,
+}
+
+impl Topic {
+    /// Every topic.
+    pub const ALL: [Topic; 10] = [
+        Topic::Clock,
+        Topic::HumanWrist,
+        Topic::RobotJointState,
+        Topic::RobotCommand,
+        Topic::RobotStatus,
+        Topic::TaskAction,
+        Topic::SequencePrediction,
+        Topic::SequencePredict,
+        Topic::PrimitivesRecognition,
+        Topic::TaskHandover,
+    ];
+
+    /// The key suffix after `aip/{cell}/`.
+    pub fn suffix(self) -> &'static str {
+        match self {
+            Topic::Clock => "clock",
+            Topic::HumanWrist => "human/wrist",
+            Topic::RobotJointState => "robot/joint_state",
+            Topic::RobotCommand => "robot/command",
+            Topic::RobotStatus => "robot/status",
+            Topic::TaskAction => "task/action",
+            Topic::SequencePrediction => "sequence/prediction",
+            Topic::SequencePredict => "sequence/predict",
+            Topic::PrimitivesRecognition => "primitives/recognition",
+            Topic::TaskHandover => "task/handover",
+        }
+    }
+
+    /// The schema name of the payload published on this topic (for `sequence/predict`, the reply).
+    pub fn schema(self) -> &'static str {
+        use crate::Message;
+        match self {
+            Topic::Clock => crate::Clock::SCHEMA,
+            Topic::HumanWrist => crate::WristSample::SCHEMA,
+            Topic::RobotJointState => crate::JointState::SCHEMA,
+            Topic::RobotCommand => crate::RobotCommand::SCHEMA,
+            Topic::RobotStatus => crate::RobotStatus::SCHEMA,
+            Topic::TaskAction => crate::TaskAction::SCHEMA,
+            Topic::SequencePrediction => crate::Prediction::SCHEMA,
+            Topic::SequencePredict => crate::PredictReply::SCHEMA,
+            Topic::PrimitivesRecognition => crate::Recognition::SCHEMA,
+            Topic::TaskHandover => crate::Handover::SCHEMA,
+        }
+    }
+}
+
+impl fmt::Display for Topic {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.suffix())
+    }
+}
+
+/// The keys of one cell.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Keys {
+    cell: String,
+}
+
+impl Keys {
+    /// Keys of cell `cell`; the id must be one plain key chunk.
+    pub fn new(cell: &str) -> Result<Self, BadCellId> {
+        let ok = !cell.is_empty() && cell.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+        if ok { Ok(Keys { cell: cell.to_string() }) } else { Err(BadCellId(cell.to_string())) }
+    }
+
+    /// The cell id.
+    pub fn cell(&self) -> &str {
+        &self.cell
+    }
+
+    /// `aip/{cell}/{topic}`.
+    pub fn key(&self, topic: Topic) -> String {
+        format!("{ROOT}/{}/{}", self.cell, topic.suffix())
+    }
+
+    /// `aip/{cell}/clock`: [`crate::Clock`].
+    pub fn clock(&self) -> String {
+        self.key(Topic::Clock)
+    }
+    /// `aip/{cell}/human/wrist`: [`crate::WristSample`].
+    pub fn human_wrist(&self) -> String {
+        self.key(Topic::HumanWrist)
+    }
+    /// `aip/{cell}/robot/joint_state`: [`crate::JointState`].
+    pub fn robot_joint_state(&self) -> String {
+        self.key(Topic::RobotJointState)
+    }
+    /// `aip/{cell}/robot/command`: [`crate::RobotCommand`].
+    pub fn robot_command(&self) -> String {
+        self.key(Topic::RobotCommand)
+    }
+    /// `aip/{cell}/robot/status`: [`crate::RobotStatus`].
+    pub fn robot_status(&self) -> String {
+        self.key(Topic::RobotStatus)
+    }
+    /// `aip/{cell}/task/action`: [`crate::TaskAction`].
+    pub fn task_action(&self) -> String {
+        self.key(Topic::TaskAction)
+    }
+    /// `aip/{cell}/sequence/prediction`: [`crate::Prediction`].
+    pub fn sequence_prediction(&self) -> String {
+        self.key(Topic::SequencePrediction)
+    }
+    /// `aip/{cell}/sequence/predict`: queryable, [`crate::PredictRequest`] in, [`crate::PredictReply`] out.
+    pub fn sequence_predict(&self) -> String {
+        self.key(Topic::SequencePredict)
+    }
+    /// `aip/{cell}/primitives/recognition`: [`crate::Recognition`].
+    pub fn primitives_recognition(&self) -> String {
+        self.key(Topic::PrimitivesRecognition)
+    }
+    /// `aip/{cell}/task/handover`: [`crate::Handover`].
+    pub fn task_handover(&self) -> String {
+        self.key(Topic::TaskHandover)
+    }
+    /// `aip/{cell}/alive/{service}`: liveliness token of a service (no payload).
+    pub fn alive(&self, service: &str) -> String {
+        format!("{ROOT}/{}/alive/{service}", self.cell)
+    }
+    /// `aip/{cell}/alive/*`: every liveliness token of the cell.
+    pub fn alive_all(&self) -> String {
+        format!("{ROOT}/{}/alive/*", self.cell)
+    }
+    /// `aip/{cell}/**`: everything of the cell.
+    pub fn all(&self) -> String {
+        format!("{ROOT}/{}/**", self.cell)
+    }
+
+    /// The topic a concrete key belongs to, if it is one of this cell's.
+    pub fn topic_of(&self, key: &str) -> Option<Topic> {
+        let rest = key.strip_prefix(ROOT)?.strip_prefix('/')?.strip_prefix(self.cell.as_str())?.strip_prefix('/')?;
+        Topic::ALL.into_iter().find(|t| t.suffix() == rest)
+    }
+}
+
+/// The topic of any `aip/<cell>/<suffix>` key, whatever the cell, with the cell id.
+pub fn parse_key(key: &str) -> Option<(&str, Topic)> {
+    let rest = key.strip_prefix(ROOT)?.strip_prefix('/')?;
+    let (cell, suffix) = rest.split_once('/')?;
+    Topic::ALL.into_iter().find(|t| t.suffix() == suffix).map(|t| (cell, t))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_are_spelled_under_the_cell() {
+        let k = Keys::new("cell-1").unwrap();
+        assert_eq!(k.clock(), "aip/cell-1/clock");
+        assert_eq!(k.human_wrist(), "aip/cell-1/human/wrist");
+        assert_eq!(k.robot_joint_state(), "aip/cell-1/robot/joint_state");
+        assert_eq!(k.robot_command(), "aip/cell-1/robot/command");
+        assert_eq!(k.robot_status(), "aip/cell-1/robot/status");
+        assert_eq!(k.task_action(), "aip/cell-1/task/action");
+        assert_eq!(k.sequence_prediction(), "aip/cell-1/sequence/prediction");
+        assert_eq!(k.sequence_predict(), "aip/cell-1/sequence/predict");
+        assert_eq!(k.primitives_recognition(), "aip/cell-1/primitives/recognition");
+        assert_eq!(k.task_handover(), "aip/cell-1/task/handover");
+        assert_eq!(k.alive("sequencer"), "aip/cell-1/alive/sequencer");
+        assert_eq!(k.all(), "aip/cell-1/**");
+    }
+
+    #[test]
+    fn keys_map_back_to_topics() {
+        let k = Keys::new("c").unwrap();
+        for t in Topic::ALL {
+            assert_eq!(k.topic_of(&k.key(t)), Some(t));
+            assert_eq!(parse_key(&k.key(t)), Some(("c", t)));
+        }
+        assert_eq!(k.topic_of("aip/other/clock"), None);
+        assert_eq!(k.topic_of("aip/c/nothing"), None);
+        assert_eq!(parse_key("aip/c"), None);
+    }
+
+    #[test]
+    fn bad_cell_ids_are_rejected() {
+        for bad in ["", "a/b", "*", "a b", "$x", "a#", "a?"] {
+            assert!(Keys::new(bad).is_err(), "{bad:?}");
+        }
+    }
+}

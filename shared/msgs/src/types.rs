@@ -1,0 +1,250 @@
+//! The payload types, one per key (see [`crate::keys`]). Times are cell seconds (the `clock`
+//! topic's time base, sim time in simulation). Every type is versioned by its
+//! [`Message::VERSION`](crate::Message::VERSION): a change to a type's fields bumps it.
+//!
+//! Postcard is not self-describing: fields are never skipped, every `Option` is written.
+
+use serde::{Deserialize, Serialize};
+
+use crate::Message;
+
+macro_rules! message {
+    ($t:ty, $schema:literal, $version:literal) => {
+        impl Message for $t {
+            const SCHEMA: &'static str = $schema;
+            const VERSION: u32 = $version;
+        }
+    };
+}
+
+/// `clock`: the cell's time.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Clock {
+    /// Cell time, seconds since the cell started.
+    pub t: f64,
+    /// How many cell seconds pass per wall second (1 = real time).
+    pub time_scale: f64,
+    /// Increases by one per tick.
+    pub seq: u64,
+}
+message!(Clock, "aip.Clock", 1);
+
+/// `human/wrist`: one wrist marker sample, as a mocap system gives it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct WristSample {
+    /// Cell time of the sample.
+    pub stamp: f64,
+    /// Increases by one per sample; a gap means lost samples.
+    pub seq: u64,
+    /// Marker position in the cell frame (m).
+    pub position: [f64; 3],
+}
+message!(WristSample, "aip.WristSample", 1);
+
+/// `robot/joint_state`: the robot's joints.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JointState {
+    /// Cell time.
+    pub stamp: f64,
+    /// Increases by one per message.
+    pub seq: u64,
+    /// Joint names, arm then hand, in the URDF's order.
+    pub names: Vec<String>,
+    /// Positions (rad or m).
+    pub q: Vec<f64>,
+    /// Velocities.
+    pub qdot: Vec<f64>,
+}
+message!(JointState, "aip.JointState", 1);
+
+/// What a robot command is for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Purpose {
+    /// From rest to the pre-grasp of a part (pre-triggered or reactive).
+    PreGrasp,
+    /// Grasp the part and hand it over (the conditioned handover trajectory).
+    Handover,
+    /// Back off from a wrong pre-grasp (the contingency trajectory).
+    Return,
+    /// Back to the rest posture.
+    Home,
+}
+
+/// One point of a joint trajectory.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrajectoryPoint {
+    /// Seconds from the trajectory's start.
+    pub t: f64,
+    /// Joint positions, in `JointTrajectory::joints` order.
+    pub q: Vec<f64>,
+    /// Joint velocities (may be empty: then derived from `q`).
+    pub qdot: Vec<f64>,
+}
+
+/// A joint-space trajectory.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JointTrajectory {
+    /// Joint names of the columns.
+    pub joints: Vec<String>,
+    /// Points with strictly increasing `t`.
+    pub points: Vec<TrajectoryPoint>,
+}
+
+/// `robot/command`: a trajectory to execute.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RobotCommand {
+    /// Command id; a newer revision of the same id replaces the rest of the running trajectory.
+    pub id: u64,
+    /// 0 for the first version, increasing as the handover is re-conditioned.
+    pub revision: u32,
+    /// What the motion is for.
+    pub purpose: Purpose,
+    /// Task step (0-based) the command serves.
+    pub step: u32,
+    /// Label of the part involved (e.g. `FP`, `SC`).
+    pub part: String,
+    /// Cell time at which the trajectory's `t = 0` is meant to be.
+    pub start: f64,
+    /// The motion.
+    pub trajectory: JointTrajectory,
+    /// Close the hand at the end (grasp) / open it at the end (release).
+    pub grasp: Option<bool>,
+}
+message!(RobotCommand, "aip.RobotCommand", 1);
+
+/// State of a command.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CommandState {
+    /// Accepted and started.
+    Accepted,
+    /// Running; fraction of the trajectory's duration done.
+    Progress { fraction: f64 },
+    /// Reached the end.
+    Done,
+    /// Stopped before the end (replaced, pre-empted, a fault).
+    Aborted { reason: String },
+    /// Not started: it violated a limit, held NaN, named unknown joints.
+    Rejected { reason: String },
+}
+
+/// `robot/status`: what happened to a command.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RobotStatus {
+    /// Cell time.
+    pub stamp: f64,
+    /// The command id.
+    pub id: u64,
+    /// Its revision.
+    pub revision: u32,
+    /// Its state.
+    pub state: CommandState,
+}
+message!(RobotStatus, "aip.RobotStatus", 1);
+
+/// `task/action`: the human's action as confirmed by recognition.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TaskAction {
+    /// Cell time of the confirmation.
+    pub stamp: f64,
+    /// 0-based step index in the assembly.
+    pub step: u32,
+    /// Confirmed part label.
+    pub label: String,
+    /// Recognised interaction type (e.g. `plate`, `screw`).
+    pub interaction: String,
+    /// The label that had been predicted for this step, if any.
+    pub predicted: Option<String>,
+}
+message!(TaskAction, "aip.TaskAction", 1);
+
+/// `sequence/prediction`: eq. (1) on the confirmed history.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Prediction {
+    /// Cell time.
+    pub stamp: f64,
+    /// Number of confirmed actions the prediction is based on (`K`).
+    pub history_len: u32,
+    /// Predicted next label `S*[K+1]`, none when waiting or complete.
+    pub next: Option<String>,
+    /// The whole predicted sequence `S*`.
+    pub sequence: Vec<String>,
+    /// Nearest row of the table.
+    pub row: Option<u64>,
+    /// Its distance over the `K` steps.
+    pub distance: Option<u64>,
+    /// Share of the rows at that distance agreeing on `next`.
+    pub confidence: Option<f64>,
+}
+message!(Prediction, "aip.Prediction", 1);
+
+/// `sequence/predict` request.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PredictRequest {
+    /// Confirmed labels so far.
+    pub history: Vec<String>,
+}
+message!(PredictRequest, "aip.PredictRequest", 1);
+
+/// `sequence/predict` reply.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PredictReply {
+    /// The prediction.
+    Ok(Prediction),
+    /// The history could not be matched (unknown label, too long).
+    Error { message: String },
+}
+message!(PredictReply, "aip.PredictReply", 1);
+
+/// One interaction's score in a recognition.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct InteractionScore {
+    /// Interaction name.
+    pub name: String,
+    /// `p(n | y*)`, eq. (4).
+    pub posterior: f64,
+    /// `log p(y* | n)`, eq. (5).
+    pub log_likelihood: f64,
+}
+
+/// `primitives/recognition`: eq. (4)–(6) as samples arrive.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Recognition {
+    /// Cell time.
+    pub stamp: f64,
+    /// Task step.
+    pub step: u32,
+    /// Observed fraction of the human's movement (phase of the last sample).
+    pub observed_fraction: f64,
+    /// Number of wrist samples used.
+    pub samples: u32,
+    /// One score per interaction.
+    pub scores: Vec<InteractionScore>,
+}
+message!(Recognition, "aip.Recognition", 1);
+
+/// `task/handover`: one handover, the waiting-time metric.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Handover {
+    /// Task step (0-based).
+    pub step: u32,
+    /// Part handed over.
+    pub label: String,
+    /// Its interaction type.
+    pub interaction: String,
+    /// Cell time the human's reach started (the request).
+    pub requested_at: f64,
+    /// Cell time the part was in the human's hand.
+    pub delivered_at: f64,
+    /// `delivered_at - requested_at`.
+    pub wait_s: f64,
+    /// Was a pre-grasp started before the request?
+    pub pretriggered: bool,
+    /// Was the pre-triggered part the right one (false when not pre-triggered).
+    pub correct: bool,
+    /// The part the human really wanted, where known (simulation).
+    pub true_label: Option<String>,
+}
+message!(Handover, "aip.Handover", 1);

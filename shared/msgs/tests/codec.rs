@@ -1,0 +1,128 @@
+use aip_msgs::*;
+use proptest::prelude::*;
+
+fn samples() -> (Prediction, RobotCommand, Handover, Recognition) {
+    let p = Prediction {
+        stamp: 12.5,
+        history_len: 3,
+        next: Some("SC".into()),
+        sequence: "FP SP SC SC".split(' ').map(String::from).collect(),
+        row: Some(0),
+        distance: Some(0),
+        confidence: Some(1.0),
+    };
+    let c = RobotCommand {
+        id: 7,
+        revision: 2,
+        purpose: Purpose::Handover,
+        step: 4,
+        part: "FP".into(),
+        start: 30.0,
+        trajectory: JointTrajectory { joints: vec!["j1".into(), "j2".into()], points: vec![TrajectoryPoint { t: 0.0, q: vec![0.1, 0.2], qdot: vec![] }, TrajectoryPoint { t: 1.0, q: vec![0.3, 0.4], qdot: vec![0.0, 0.0] }] },
+        grasp: Some(false),
+    };
+    let h = Handover { step: 4, label: "FP".into(), interaction: "plate".into(), requested_at: 10.0, delivered_at: 27.0, wait_s: 17.0, pretriggered: true, correct: true, true_label: None };
+    let r = Recognition { stamp: 1.0, step: 2, observed_fraction: 0.3, samples: 30, scores: vec![InteractionScore { name: "plate".into(), posterior: 0.9, log_likelihood: -3.0 }] };
+    (p, c, h, r)
+}
+
+#[test]
+fn every_type_round_trips_in_both_codecs() {
+    let (p, c, h, r) = samples();
+    for codec in [Codec::Postcard, Codec::Json] {
+        let (b, e) = encode(&p, codec);
+        assert_eq!(decode::<Prediction>(&e, &b).unwrap(), p);
+        let (b, e) = encode(&c, codec);
+        assert_eq!(decode::<RobotCommand>(&e, &b).unwrap(), c);
+        let (b, e) = encode(&h, codec);
+        assert_eq!(decode::<Handover>(&e, &b).unwrap(), h);
+        let (b, e) = encode(&r, codec);
+        assert_eq!(decode::<Recognition>(&e, &b).unwrap(), r);
+        let s = RobotStatus { stamp: 1.0, id: 3, revision: 0, state: CommandState::Rejected { reason: "q3 beyond its limit".into() } };
+        let (b, e) = encode(&s, codec);
+        assert_eq!(decode::<RobotStatus>(&e, &b).unwrap(), s);
+        let rep = PredictReply::Error { message: "bad".into() };
+        let (b, e) = encode(&rep, codec);
+        assert_eq!(decode::<PredictReply>(&e, &b).unwrap(), rep);
+    }
+}
+
+#[test]
+fn the_encoding_names_codec_schema_and_version() {
+    let (p, ..) = samples();
+    let (_, e) = encode(&p, Codec::Postcard);
+    assert_eq!(e, "application/octet-stream;aip.Prediction/1");
+    let (b, e) = encode(&p, Codec::Json);
+    assert_eq!(e, "application/json;aip.Prediction/1");
+    let v: serde_json::Value = serde_json::from_slice(&b).unwrap();
+    assert_eq!(v["next"], "SC");
+    assert_eq!(codec::schema_of::<Handover>(), "aip.Handover/1");
+    for t in Topic::ALL {
+        assert!(t.schema().starts_with("aip."));
+    }
+}
+
+#[test]
+fn wrong_type_unknown_version_and_garbage_are_typed_errors() {
+    let (p, ..) = samples();
+    let (b, e) = encode(&p, Codec::Postcard);
+    assert_eq!(decode::<Handover>(&e, &b).unwrap_err(), DecodeError::WrongSchema { expected: "aip.Handover", found: "aip.Prediction/1".into() });
+    assert_eq!(
+        decode::<Prediction>("application/octet-stream;aip.Prediction/2", &b).unwrap_err(),
+        DecodeError::UnknownVersion { schema: "aip.Prediction".into(), found: 2, supported: 1 }
+    );
+    assert!(matches!(decode::<Prediction>("text/plain;aip.Prediction/1", &b), Err(DecodeError::UnknownEncoding(_))));
+    assert!(matches!(decode::<Prediction>("application/octet-stream", &b), Err(DecodeError::UnknownEncoding(_))));
+    assert!(matches!(decode::<Prediction>(&e, &[0xff; 3]), Err(DecodeError::Malformed { .. })));
+    let mut longer = b.clone();
+    longer.push(0);
+    let err = decode::<Prediction>(&e, &longer).unwrap_err();
+    assert!(err.to_string().contains("1 trailing bytes"), "{err}");
+    assert!(matches!(decode::<Prediction>("application/json;aip.Prediction/1", b"{\"next\":1}"), Err(DecodeError::Malformed { .. })));
+}
+
+#[test]
+fn any_payload_decodes_to_json_by_its_encoding() {
+    let (_, c, ..) = samples();
+    let (b, e) = encode(&c, Codec::Postcard);
+    let v = decode_to_json(&e, &b).unwrap();
+    assert_eq!(v["purpose"], "handover");
+    assert_eq!(v["trajectory"]["points"][1]["q"][1], 0.4);
+    assert!(decode_to_json("application/octet-stream;aip.Nothing/1", &b).is_err());
+}
+
+fn encodings() -> Vec<String> {
+    let mut v = vec![];
+    macro_rules! all {
+        ($($t:ty),*) => { $( for c in [Codec::Postcard, Codec::Json] { v.push(WireEncoding::of::<$t>(c).to_string()); } )* };
+    }
+    aip_msgs::for_each_message!(all);
+    v
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 2000, ..ProptestConfig::default() })]
+
+    /// Random bytes under every type's encoding, and random encodings: an Ok or a typed error,
+    /// never a panic.
+    #[test]
+    fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..256), idx in 0usize..22, enc in ".{0,60}") {
+        let encs = encodings();
+        let e = &encs[idx % encs.len()];
+        let _ = decode_to_json(e, &bytes);
+        let _ = decode::<Prediction>(e, &bytes);
+        let _ = decode::<RobotCommand>(e, &bytes);
+        let _ = decode::<JointState>(e, &bytes);
+        let _ = decode_to_json(&enc, &bytes);
+    }
+
+    /// Every truncation of a valid payload is an error, not a panic.
+    #[test]
+    fn truncated_payloads_are_errors(cut in 0usize..200) {
+        let (_, c, ..) = samples();
+        let (b, e) = encode(&c, Codec::Postcard);
+        if cut < b.len() {
+            prop_assert!(decode::<RobotCommand>(&e, &b[..cut]).is_err());
+        }
+    }
+}
