@@ -1,7 +1,7 @@
 //! `aip train`, `aip recognize`, `aip condition`.
 
 use std::fmt::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use aip_core::demos::{Trajectory, read_demo_dir};
 use aip_core::ipromp::{self, HumanObservation, InteractionPrimitive, TrainOptions};
@@ -58,7 +58,8 @@ pub fn train(a: TrainArgs) -> Result<()> {
     let opts = TrainOptions { basis: a.basis, width: a.width, normalized: a.normalized, ridge: a.ridge, obs_noise: a.obs_noise };
     let mut prims = Vec::new();
     for (i, s) in sets.iter().enumerate() {
-        let p = InteractionPrimitive::train(&s.name, &human, &robot, &s.demos, &opts).with_context(|| format!("interaction {:?} ({})", s.name, s.dir.display()))?;
+        let p = InteractionPrimitive::train(&s.name, &human, &robot, &s.demos, &opts)
+            .with_context(|| format!("interaction {:?} ({})", s.name, s.dir.display()))?;
         eprintln!(
             "[{}/{}] {}: {} demonstrations, duration {:.3} ± {:.3} s, {} weights, covariance rank {}, obs noise {:.3e}",
             i + 1,
@@ -98,19 +99,19 @@ pub struct RecognizeArgs {
     json: bool,
 }
 
-fn load(model: &PathBuf, observation: &PathBuf, duration: Option<f64>) -> Result<(Model, HumanObservation)> {
-    if let Some(d) = duration {
-        if !(d > 0.0 && d.is_finite()) {
-            bail!("--duration {d}: must be a positive number of seconds");
-        }
+fn load(model: &Path, observation: &Path, duration: Option<f64>) -> Result<(Model, HumanObservation)> {
+    if let Some(d) = duration
+        && !(d > 0.0 && d.is_finite())
+    {
+        bail!("--duration {d}: must be a positive number of seconds");
     }
     let model = Model::load(model)?;
     let traj = Trajectory::read_csv(observation)?;
     let obs = HumanObservation::from_trajectory(&traj, model.human_dofs())?;
-    if let Some(t) = obs.t.first() {
-        if *t < 0.0 {
-            bail!("{}: t starts at {t}; t is seconds since the movement started, so it must be >= 0", observation.display());
-        }
+    if let Some(t) = obs.t.first()
+        && *t < 0.0
+    {
+        bail!("{}: t starts at {t}; t is seconds since the movement started, so it must be >= 0", observation.display());
     }
     Ok((model, obs))
 }
@@ -137,7 +138,11 @@ pub fn recognize(a: RecognizeArgs) -> Result<()> {
             let mut w = vec![0.0; model.interactions.len()];
             for item in s.split(',') {
                 let (name, v) = item.split_once('=').with_context(|| format!("--prior: {item:?} is not name=weight"))?;
-                let i = model.interactions.iter().position(|p| p.name == name.trim()).with_context(|| format!("--prior: no interaction {:?} in the model", name.trim()))?;
+                let i = model
+                    .interactions
+                    .iter()
+                    .position(|p| p.name == name.trim())
+                    .with_context(|| format!("--prior: no interaction {:?} in the model", name.trim()))?;
                 w[i] = v.trim().parse().with_context(|| format!("--prior: {v:?} is not a number"))?;
             }
             Some(w)

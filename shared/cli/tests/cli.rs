@@ -40,7 +40,8 @@ fn write_csv(path: &Path, traj: &aip_core::demos::Trajectory, cols: usize, rows:
     std::fs::write(path, s).unwrap();
 }
 
-const PAPER: &str = "FP SP SC SC FP SC SC BP MP SC SC BP SP\nFP SP SC SC FP SC SC BP MP SC SC BP SP\nFP SC SC SP SC SC FP BP MP SC SC BP SP\n";
+const PAPER: &str =
+    "FP SP SC SC FP SC SC BP MP SC SC BP SP\nFP SP SC SC FP SC SC BP MP SC SC BP SP\nFP SC SC SP SC SC FP BP MP SC SC BP SP\n";
 
 #[test]
 fn predict_prints_the_documented_json() {
@@ -55,12 +56,14 @@ fn predict_prints_the_documented_json() {
     assert_eq!(v["confidence"], 1.0);
     assert_eq!(v["sequence"].as_array().unwrap().len(), 13);
     // mismatch case of the paper: recomputed on the corrected history
-    let v: serde_json::Value = serde_json::from_str(&ok(&["predict", "--table", t.to_str().unwrap(), "--history", "FP SC", "--json"])).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&ok(&["predict", "--table", t.to_str().unwrap(), "--history", "FP SC", "--json"])).unwrap();
     assert_eq!((v["next"].as_str(), v["row"].as_u64()), (Some("SC"), Some(2)));
     // both initialisations for K = 0
     let v: serde_json::Value = serde_json::from_str(&ok(&["predict", "--table", t.to_str().unwrap(), "--init", "wait", "--json"])).unwrap();
     assert!(v["next"].is_null() && v["row"].is_null());
-    let v: serde_json::Value = serde_json::from_str(&ok(&["predict", "--table", t.to_str().unwrap(), "--init", "most-frequent", "--json"])).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&ok(&["predict", "--table", t.to_str().unwrap(), "--init", "most-frequent", "--json"])).unwrap();
     assert_eq!(v["next"], "FP");
     // text output
     assert!(ok(&["predict", "--table", t.to_str().unwrap(), "--history", "FP"]).contains("next: SP"));
@@ -90,7 +93,8 @@ fn train_recognize_condition_round_trip() {
         }
     }
     let model = d.path().join("model.json");
-    let o = aip(&["train", "--demos", demos.to_str().unwrap(), "--human-dofs", "hx,hy,hz", "--out", model.to_str().unwrap(), "--basis", "12"]);
+    let o =
+        aip(&["train", "--demos", demos.to_str().unwrap(), "--human-dofs", "hx,hy,hz", "--out", model.to_str().unwrap(), "--basis", "12"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let log = String::from_utf8_lossy(&o.stderr);
     assert!(log.contains("[1/2] plate: 15 demonstrations") && log.contains("[2/2] screw"), "{log}");
@@ -104,7 +108,9 @@ fn train_recognize_condition_round_trip() {
     let n = tr.t.len() * 2 / 5;
     let obs = d.path().join("obs.csv");
     write_csv(&obs, &tr, 3, n);
-    let v: serde_json::Value = serde_json::from_str(&ok(&["recognize", "--model", model.to_str().unwrap(), "--observation", obs.to_str().unwrap(), "--json"])).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_str(&ok(&["recognize", "--model", model.to_str().unwrap(), "--observation", obs.to_str().unwrap(), "--json"]))
+            .unwrap();
     let ps = v["posterior"]["screw"].as_f64().unwrap();
     let pp = v["posterior"]["plate"].as_f64().unwrap();
     assert!(ps > 0.9 && (ps + pp - 1.0).abs() < 1e-9, "{v}");
@@ -113,7 +119,21 @@ fn train_recognize_condition_round_trip() {
 
     let out = d.path().join("robot.csv");
     let dur = tr.duration().to_string();
-    ok(&["condition", "--model", model.to_str().unwrap(), "--interaction", "screw", "--observation", obs.to_str().unwrap(), "--duration", &dur, "--samples", "25", "--out", out.to_str().unwrap()]);
+    ok(&[
+        "condition",
+        "--model",
+        model.to_str().unwrap(),
+        "--interaction",
+        "screw",
+        "--observation",
+        obs.to_str().unwrap(),
+        "--duration",
+        &dur,
+        "--samples",
+        "25",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     let robot = aip_core::demos::Trajectory::read_csv(&out).unwrap();
     assert_eq!(robot.columns, common::names(&common::ROBOT));
     assert_eq!(robot.t.len(), 25);
@@ -123,13 +143,34 @@ fn train_recognize_condition_round_trip() {
     let err: f64 = (0..7).map(|j| (robot.values[(24, j)] - truth[j]).abs()).fold(0.0, f64::max);
     assert!(err < 0.05, "end-pose error {err} rad");
 
-    ok(&["condition", "--model", model.to_str().unwrap(), "--interaction", "screw", "--observation", obs.to_str().unwrap(), "--std", "--out", out.to_str().unwrap()]);
+    ok(&[
+        "condition",
+        "--model",
+        model.to_str().unwrap(),
+        "--interaction",
+        "screw",
+        "--observation",
+        obs.to_str().unwrap(),
+        "--std",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     let robot = aip_core::demos::Trajectory::read_csv(&out).unwrap();
     assert_eq!(robot.columns.len(), 14);
     assert_eq!(robot.columns[7], "q1_std");
 
     // errors
-    let e = fails(&["condition", "--model", model.to_str().unwrap(), "--interaction", "bolt", "--observation", obs.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let e = fails(&[
+        "condition",
+        "--model",
+        model.to_str().unwrap(),
+        "--interaction",
+        "bolt",
+        "--observation",
+        obs.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(e.contains("--interaction \"bolt\": the model has plate, screw"), "{e}");
     let bad = d.path().join("bad_obs.csv");
     std::fs::write(&bad, "t,hx,hy\n0,0,0\n").unwrap();
@@ -138,8 +179,17 @@ fn train_recognize_condition_round_trip() {
     std::fs::write(&bad, "t,hx,hy,hz\n0,0,0,0\n0.1,0,NaN,0\n").unwrap();
     let e = fails(&["recognize", "--model", model.to_str().unwrap(), "--observation", bad.to_str().unwrap()]);
     assert!(e.contains("bad_obs.csv:3: column \"hy\": NaN is not a finite number"), "{e}");
-    std::fs::write(d.path().join("demos/screw/zz.csv"), "t,hx,hy,hz,q1,q2,q3,q4,q5,q6,q7\n0,0,0,0,0,0,0,0,0,0,0\n0,0,0,0,0,0,0,0,0,0,0\n").unwrap();
-    let e = fails(&["train", "--demos", demos.to_str().unwrap(), "--human-dofs", "hx,hy,hz", "--out", d.path().join("m2.json").to_str().unwrap()]);
+    std::fs::write(d.path().join("demos/screw/zz.csv"), "t,hx,hy,hz,q1,q2,q3,q4,q5,q6,q7\n0,0,0,0,0,0,0,0,0,0,0\n0,0,0,0,0,0,0,0,0,0,0\n")
+        .unwrap();
+    let e = fails(&[
+        "train",
+        "--demos",
+        demos.to_str().unwrap(),
+        "--human-dofs",
+        "hx,hy,hz",
+        "--out",
+        d.path().join("m2.json").to_str().unwrap(),
+    ]);
     assert!(e.contains("zz.csv:3: t = 0 does not increase"), "{e}");
     assert!(!d.path().join("m2.json").exists());
     let e = fails(&["recognize", "--model", obs.to_str().unwrap(), "--observation", obs.to_str().unwrap()]);

@@ -1,1 +1,72 @@
-fn main() {}
+//! Recognition and conditioning at the size: 3 human + 7 robot DoFs, K = 20, 20
+//! demonstrations, 30 observed samples (targets: recognition over 2 interactions plus
+//! conditioning under 200 us; one incremental update under 20 us).
+
+#[path = "../tests/common/mod.rs"]
+mod common;
+
+use aip_core::ipromp::{self, HumanObservation, InteractionPrimitive, TrainOptions};
+use aip_core::promp;
+use common::*;
+use criterion::{Criterion, criterion_group, criterion_main};
+use std::hint::black_box;
+
+fn bench(c: &mut Criterion) {
+    let opts = TrainOptions { basis: 20, ..Default::default() };
+    let prims: Vec<InteractionPrimitive> = (0..2)
+        .map(|k| {
+            let demos: Vec<_> = (0..20u64).map(|s| demo(k, s, 100.0, 0.002)).collect();
+            InteractionPrimitive::train(["plate", "screw"][k], &names(&HUMAN), &names(&ROBOT), &demos, &opts).unwrap()
+        })
+        .collect();
+    eprintln!("weights {}, factor rank {} / {}", prims[0].mean.len(), prims[0].prior.rank(), prims[1].prior.rank());
+    // 30 samples of a held-out plate reach (30 % of a ~1.6 s reach at ~60 Hz)
+    let d = demo(0, 999, 60.0, 0.002);
+    let full = HumanObservation::from_trajectory(&d, &names(&HUMAN)).unwrap();
+    let obs = HumanObservation { t: full.t[..30].to_vec(), values: full.values.rows(0, 30).into_owned() };
+
+    c.bench_function("recognize_2_and_condition_mean_30obs", |b| {
+        b.iter(|| {
+            let r = ipromp::recognize(black_box(&prims), black_box(&obs), None, None).unwrap();
+            let p = &prims[r.best];
+            let w = p.prior.weight_mean(&r.conditioned[r.best]);
+            black_box((r.posterior, w))
+        })
+    });
+    c.bench_function("recognize_2_condition_and_robot_trajectory_100_steps_with_cov", |b| {
+        b.iter(|| {
+            let r = ipromp::recognize(black_box(&prims), black_box(&obs), None, None).unwrap();
+            let p = &prims[r.best];
+            black_box(p.robot_trajectory(&r.conditioned[r.best], p.duration.mean, 100))
+        })
+    });
+    // one incremental update: a new wrist sample folded into a posterior that has 29 already
+    let p = &prims[0];
+    let (o, _) = p.observation(&obs, None);
+    let mut base = p.prior.prior_latent();
+    for i in 0..29 {
+        let v: Vec<f64> = o.values.row(i).iter().copied().collect();
+        p.prior.update(&p.basis, &mut base, &o.dofs, o.phases[i], &v, p.obs_noise);
+    }
+    let v29: Vec<f64> = o.values.row(29).iter().copied().collect();
+    c.bench_function("incremental_update_one_sample", |b| {
+        b.iter_batched_ref(
+            || base.clone(),
+            |post| black_box(p.prior.update(&p.basis, post, &o.dofs, o.phases[29], &v29, p.obs_noise)),
+            criterion::BatchSize::SmallInput,
+        )
+    });
+    // the dense, literal eq. (5) + (7) for comparison (H as a full 90 x 200 matrix)
+    let ht = promp::observation_matrix(&p.basis, 10, &o.dofs, &o.phases);
+    let y = o.stacked();
+    c.bench_function("dense_reference_2_likelihoods_and_condition", |b| {
+        b.iter(|| {
+            let l0 = promp::log_likelihood_dense(&prims[0].mean, &prims[0].cov, &ht, &y, prims[0].obs_noise).unwrap();
+            let l1 = promp::log_likelihood_dense(&prims[1].mean, &prims[1].cov, &ht, &y, prims[1].obs_noise).unwrap();
+            black_box((l0, l1, promp::condition_dense(&p.mean, &p.cov, &ht, &y, p.obs_noise).unwrap()))
+        })
+    });
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

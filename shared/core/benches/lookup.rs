@@ -1,1 +1,45 @@
-fn main() {}
+//! Eq. (1) on a 1,000,000 x 17 table (the target: under 5 ms; numpy's vectorised
+//! Hamming distance over the first 10 steps takes about 34 ms on this machine).
+
+use aip_core::lookup::{Init, LookupTable};
+use criterion::{Criterion, criterion_group, criterion_main};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::hint::black_box;
+
+const LABELS: [&str; 5] = ["FP", "SP", "BP", "MP", "SC"];
+
+fn table(rows: usize, len: usize) -> LookupTable {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut text = String::with_capacity(rows * len * 3);
+    for _ in 0..rows {
+        for j in 0..len {
+            if j > 0 {
+                text.push(' ');
+            }
+            text.push_str(LABELS[rng.random_range(0..LABELS.len())]);
+        }
+        text.push('\n');
+    }
+    LookupTable::parse(&text, "bench", None).unwrap()
+}
+
+fn bench(c: &mut Criterion) {
+    let t = table(1_000_000, 17);
+    eprintln!("table: {} rows, {} distinct", t.rows(), t.distinct());
+    let hist10: Vec<&str> = "FP SP SC SC FP SC SC BP MP SC".split(' ').collect();
+    let hist16: Vec<&str> = "FP SP SC SC FP SC SC BP MP SC SC BP SP SC SC MP".split(' ').collect();
+    let mut g = c.benchmark_group("lookup_1M_x_17");
+    g.sample_size(30);
+    g.bench_function("predict_K10", |b| b.iter(|| black_box(t.predict(black_box(&hist10), Init::MostFrequent).unwrap())));
+    g.bench_function("predict_K16", |b| b.iter(|| black_box(t.predict(black_box(&hist16), Init::MostFrequent).unwrap())));
+    g.bench_function("predict_K0_most_frequent", |b| b.iter(|| black_box(t.predict::<&str>(black_box(&[]), Init::MostFrequent).unwrap())));
+    g.finish();
+    let small = table(26, 17);
+    c.bench_function("lookup_26_x_17_predict_K10", |b| {
+        b.iter(|| black_box(small.predict(black_box(&hist10), Init::MostFrequent).unwrap()))
+    });
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

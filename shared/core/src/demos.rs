@@ -80,10 +80,10 @@ impl Trajectory {
                     return Err(err(source, Some(line), format!("column {:?}: {f} is not a finite number", cols[j])));
                 }
                 if j == 0 {
-                    if let Some(&prev) = t.last() {
-                        if v <= prev {
-                            return Err(err(source, Some(line), format!("t = {v} does not increase (previous t = {prev})")));
-                        }
+                    if let Some(&prev) = t.last()
+                        && v <= prev
+                    {
+                        return Err(err(source, Some(line), format!("t = {v} does not increase (previous t = {prev})")));
                     }
                     t.push(v);
                 } else {

@@ -118,11 +118,21 @@ pub enum PrimitiveError {
 impl InteractionPrimitive {
     /// Trains one primitive from demonstrations (eq. 2 and 3). Each demonstration is time
     /// normalised to phase `[0, 1]`; their durations are kept as mean and std.
-    pub fn train(name: &str, human_dofs: &[String], robot_dofs: &[String], demos: &[Trajectory], opts: &TrainOptions) -> Result<Self, PrimitiveError> {
+    pub fn train(
+        name: &str,
+        human_dofs: &[String],
+        robot_dofs: &[String],
+        demos: &[Trajectory],
+        opts: &TrainOptions,
+    ) -> Result<Self, PrimitiveError> {
         if demos.is_empty() {
             return Err(PrimitiveError::Numeric(format!("interaction {name:?} has no demonstrations")));
         }
-        let basis = GaussianBasis::linspace(opts.basis, opts.width.unwrap_or_else(|| GaussianBasis::default_width(opts.basis, opts.normalized)), opts.normalized);
+        let basis = GaussianBasis::linspace(
+            opts.basis,
+            opts.width.unwrap_or_else(|| GaussianBasis::default_width(opts.basis, opts.normalized)),
+            opts.normalized,
+        );
         basis.validate().map_err(PrimitiveError::Numeric)?;
         if !(opts.ridge >= 0.0 && opts.ridge.is_finite()) {
             return Err(PrimitiveError::Numeric(format!("ridge {} must be a finite number >= 0", opts.ridge)));
@@ -134,7 +144,9 @@ impl InteractionPrimitive {
         let mut n_res = 0usize;
         for d in demos {
             if d.t.len() < 2 {
-                return Err(DataError { file: d.source.clone(), line: None, message: "a demonstration needs at least two samples".into() }.into());
+                return Err(
+                    DataError { file: d.source.clone(), line: None, message: "a demonstration needs at least two samples".into() }.into()
+                );
             }
             let y = d.select(&dofs)?;
             let z = d.phases();
@@ -154,7 +166,18 @@ impl InteractionPrimitive {
         let (mean, cov) = promp::weight_statistics(&weights);
         let (dm, ds) = stats::mean_std(&durations);
         let obs_noise = opts.obs_noise.unwrap_or_else(|| (sq_res / n_res.max(1) as f64).max(1e-6));
-        Self::new(name.to_string(), human_dofs.to_vec(), robot_dofs.to_vec(), basis, opts.ridge, mean, cov, obs_noise, Duration { mean: dm, std: ds }, demos.len())
+        Self::new(
+            name.to_string(),
+            human_dofs.to_vec(),
+            robot_dofs.to_vec(),
+            basis,
+            opts.ridge,
+            mean,
+            cov,
+            obs_noise,
+            Duration { mean: dm, std: ds },
+            demos.len(),
+        )
     }
 
     /// Builds a primitive from its parameters (as read from a model file), checking them.
@@ -183,10 +206,25 @@ impl InteractionPrimitive {
             return Err(PrimitiveError::Numeric(format!("obs_noise {obs_noise} must be positive")));
         }
         if !(duration.mean > 0.0 && duration.mean.is_finite() && duration.std >= 0.0) {
-            return Err(PrimitiveError::Numeric(format!("duration mean {} / std {} must be positive / non-negative", duration.mean, duration.std)));
+            return Err(PrimitiveError::Numeric(format!(
+                "duration mean {} / std {} must be positive / non-negative",
+                duration.mean, duration.std
+            )));
         }
         let prior = LowRankGaussian::from_covariance(mean.clone(), &cov, basis.len(), 1e-12).map_err(PrimitiveError::Numeric)?;
-        Ok(InteractionPrimitive { name, human_dofs, robot_dofs, basis, ridge: ridge.max(0.0), mean, cov, obs_noise, duration, demonstrations, prior })
+        Ok(InteractionPrimitive {
+            name,
+            human_dofs,
+            robot_dofs,
+            basis,
+            ridge: ridge.max(0.0),
+            mean,
+            cov,
+            obs_noise,
+            duration,
+            demonstrations,
+            prior,
+        })
     }
 
     /// Indices of the human DoFs in the stacked weights.
@@ -262,7 +300,12 @@ pub struct Recognition {
 /// Eq. (4)–(6): recognise the interaction from the human observation. `prior` is `p(n)`
 /// (uniform when `None`); `duration` is the movement's duration (each primitive's demonstrated
 /// mean when `None`).
-pub fn recognize(primitives: &[InteractionPrimitive], obs: &HumanObservation, duration: Option<f64>, prior: Option<&[f64]>) -> Result<Recognition, PrimitiveError> {
+pub fn recognize(
+    primitives: &[InteractionPrimitive],
+    obs: &HumanObservation,
+    duration: Option<f64>,
+    prior: Option<&[f64]>,
+) -> Result<Recognition, PrimitiveError> {
     if primitives.is_empty() {
         return Err(PrimitiveError::Numeric("no primitives to recognise from".into()));
     }
@@ -271,7 +314,12 @@ pub fn recognize(primitives: &[InteractionPrimitive], obs: &HumanObservation, du
             let s: f64 = p.iter().sum();
             p.iter().map(|v| (v / s).ln()).collect()
         }
-        Some(p) => return Err(PrimitiveError::Numeric(format!("prior {p:?} must have one non-negative entry per primitive ({}) and a positive sum", primitives.len()))),
+        Some(p) => {
+            return Err(PrimitiveError::Numeric(format!(
+                "prior {p:?} must have one non-negative entry per primitive ({}) and a positive sum",
+                primitives.len()
+            )));
+        }
         None => vec![-(primitives.len() as f64).ln(); primitives.len()],
     };
     let mut ll = Vec::with_capacity(primitives.len());

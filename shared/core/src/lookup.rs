@@ -114,7 +114,8 @@ pub struct LookupTable {
     /// Per distinct sequence: first data row and number of occurrences.
     unique_first: Vec<u32>,
     unique_count: Vec<u32>,
-    /// Packed codes, `words` u64 per distinct sequence.
+    /// Packed codes, `words` u64 per distinct sequence, plane-major (`packed[i * distinct + u]`
+    /// is word `i` of sequence `u`).
     packed: Vec<u64>,
     words: usize,
     bits: u32,
@@ -138,10 +139,16 @@ impl LookupTable {
             if labels.is_empty() {
                 continue;
             }
-            if let Some((first_line, first)) = rows.first() {
-                if labels.len() != first.len() {
-                    return Err(TableError::Ragged { source_name: sname, line: i + 1, found: labels.len(), expected: first.len(), first_line: *first_line });
-                }
+            if let Some((first_line, first)) = rows.first()
+                && labels.len() != first.len()
+            {
+                return Err(TableError::Ragged {
+                    source_name: sname,
+                    line: i + 1,
+                    found: labels.len(),
+                    expected: first.len(),
+                    first_line: *first_line,
+                });
             }
             rows.push((i + 1, labels));
         }
@@ -154,7 +161,10 @@ impl LookupTable {
                 let mut seen = std::collections::HashSet::new();
                 for l in a {
                     if l.is_empty() || l.contains(char::is_whitespace) || l.contains('#') {
-                        return Err(TableError::BadAlphabet { source_name: sname, message: format!("label {l:?} is empty or holds white space or '#'") });
+                        return Err(TableError::BadAlphabet {
+                            source_name: sname,
+                            message: format!("label {l:?} is empty or holds white space or '#'"),
+                        });
                     }
                     if !seen.insert(l.as_str()) {
                         return Err(TableError::BadAlphabet { source_name: sname, message: format!("label {l:?} appears twice") });
@@ -218,9 +228,14 @@ impl LookupTable {
         let per_word = (64 / bits) as usize;
         let words = len.div_ceil(per_word).max(1);
         let n_unique = unique_first.len();
+        // plane-major: word i of every distinct sequence, then word i + 1, ...
         let mut packed = vec![0u64; n_unique * words];
+        let mut buf = vec![0u64; words];
         for u in 0..n_unique {
-            pack_into(&unique_codes[u * len..(u + 1) * len], bits, &mut packed[u * words..(u + 1) * words]);
+            pack_into(&unique_codes[u * len..(u + 1) * len], bits, &mut buf);
+            for (i, w) in buf.iter().enumerate() {
+                packed[i * n_unique + u] = *w;
+            }
         }
         LookupTable { source, alphabet, index, len, rows, unique_codes, unique_first, unique_count, packed, words, bits }
     }
@@ -259,7 +274,11 @@ impl LookupTable {
             .iter()
             .enumerate()
             .map(|(i, l)| {
-                self.index.get(l.as_ref()).copied().ok_or_else(|| PredictError::UnknownLabel { step: i + 1, label: l.as_ref().to_string(), alphabet: self.alphabet.clone() })
+                self.index.get(l.as_ref()).copied().ok_or_else(|| PredictError::UnknownLabel {
+                    step: i + 1,
+                    label: l.as_ref().to_string(),
+                    alphabet: self.alphabet.clone(),
+                })
             })
             .collect()
     }
@@ -303,52 +322,88 @@ impl LookupTable {
         let mut hist = vec![0u64; self.words];
         pack_into(codes, self.bits, &mut hist);
         let (low, high) = field_masks(self.bits, k, self.words);
+        let per_word = (64 / self.bits) as usize;
+        // Only the words that hold the first K labels are compared, and the next label is read
+        // from the packed word that holds position K: for K < 16 (4-bit labels) one 8-byte word
+        // per distinct sequence is all the scan touches.
+        let dist_words = k.div_ceil(per_word);
+        let has_next = k < self.len;
+        let (next_word, next_shift) = (k / per_word, (k % per_word) as u32 * self.bits);
+        let field = if self.bits == 64 { u64::MAX } else { (1u64 << self.bits) - 1 };
+        let n = self.distinct();
+        let plane = |i: usize| &self.packed[i * n..(i + 1) * n];
 
         let mut best_d = u32::MAX;
         let mut best_u = usize::MAX;
         let mut best_count = 0u32;
         let mut total = 0u64;
-        let mut next_counts = vec![0u64; if k < self.len { self.alphabet.len() } else { 0 }];
-        let w = self.words;
-        for (u, row) in self.packed.chunks_exact(w).enumerate() {
-            let mut d = 0u32;
-            for i in 0..w {
-                let x = row[i] ^ hist[i];
-                d += ((((x & low[i]).wrapping_add(low[i])) | x) & high[i]).count_ones();
+        let mut next_counts = vec![0u64; if has_next { self.alphabet.len() } else { 0 }];
+        let mut dist = vec![0u32; SCAN_BLOCK];
+        for start in (0..n).step_by(SCAN_BLOCK) {
+            let end = (start + SCAN_BLOCK).min(n);
+            let dist = &mut dist[..end - start];
+            dist.iter_mut().for_each(|d| *d = 0);
+            for i in 0..dist_words {
+                let (lo, hi, h) = (low[i], high[i], hist[i]);
+                for (d, &w) in dist.iter_mut().zip(&plane(i)[start..end]) {
+                    let x = w ^ h;
+                    *d += ((((x & lo).wrapping_add(lo)) | x) & hi).count_ones();
+                }
             }
-            if d > best_d || !allow(u) {
-                continue;
-            }
-            if d < best_d {
-                best_d = d;
-                best_u = usize::MAX;
-                best_count = 0;
-                total = 0;
-                next_counts.iter_mut().for_each(|c| *c = 0);
-            }
-            let count = self.unique_count[u];
-            total += count as u64;
-            if k < self.len {
-                next_counts[self.unique_codes[u * self.len + k] as usize] += count as u64;
-            }
-            if count > best_count {
-                best_count = count;
-                best_u = u;
+            for (off, &d) in dist.iter().enumerate() {
+                let u = start + off;
+                if d > best_d || !allow(u) {
+                    continue;
+                }
+                if d < best_d {
+                    best_d = d;
+                    best_u = usize::MAX;
+                    best_count = 0;
+                    total = 0;
+                    next_counts.iter_mut().for_each(|c| *c = 0);
+                }
+                let count = self.unique_count[u];
+                total += count as u64;
+                if has_next {
+                    next_counts[((plane(next_word)[u] >> next_shift) & field) as usize] += count as u64;
+                }
+                if count > best_count {
+                    best_count = count;
+                    best_u = u;
+                }
             }
         }
         if best_u == usize::MAX {
-            return Prediction { next: None, sequence: vec![], row: None, distance: None, confidence: None, reason: Some("no row of the table is allowed".into()) };
+            return Prediction {
+                next: None,
+                sequence: vec![],
+                row: None,
+                distance: None,
+                confidence: None,
+                reason: Some("no row of the table is allowed".into()),
+            };
         }
-        let seq: Vec<String> = self.unique_codes[best_u * self.len..(best_u + 1) * self.len].iter().map(|&c| self.alphabet[c as usize].clone()).collect();
+        let seq: Vec<String> =
+            self.unique_codes[best_u * self.len..(best_u + 1) * self.len].iter().map(|&c| self.alphabet[c as usize].clone()).collect();
         let (next, confidence, reason) = if k < self.len {
             let nc = self.unique_codes[best_u * self.len + k] as usize;
             (Some(seq[k].clone()), Some(next_counts[nc] as f64 / total as f64), None)
         } else {
             (None, None, Some(format!("history is complete: all {} steps are done", self.len)))
         };
-        Prediction { next, sequence: seq, row: Some(self.unique_first[best_u] as usize), distance: Some(best_d as usize), confidence, reason }
+        Prediction {
+            next,
+            sequence: seq,
+            row: Some(self.unique_first[best_u] as usize),
+            distance: Some(best_d as usize),
+            confidence,
+            reason,
+        }
     }
 }
+
+/// Distinct sequences scanned per block: their distances stay in L1 between the word planes.
+const SCAN_BLOCK: usize = 4096;
 
 /// Masks for counting non-zero `bits`-wide fields among the first `k` positions: `low` holds the
 /// lower `bits - 1` bits of each field, `high` the top bit.
@@ -492,6 +547,20 @@ FP SC SC SP SC SC FP BP MP SC SC BP SP  # user 3 asks for one plate, then its sc
         let t = LookupTable::parse(PAPER, "paper.txt", None).unwrap();
         let e = t.predict(&h("FP ZZ"), Init::Wait).unwrap_err();
         assert!(e.to_string().contains("step 2 is \"ZZ\""));
+    }
+
+    #[test]
+    fn wide_alphabets_use_wider_fields() {
+        // 300 labels need 16-bit fields; rows longer than one word.
+        let names: Vec<String> = (0..300).map(|i| format!("P{i}")).collect();
+        let rows: Vec<String> =
+            (0..5).map(|r| (0..9).map(|j| names[(r * 61 + j * 37) % 300].clone()).collect::<Vec<_>>().join(" ")).collect();
+        let t = LookupTable::parse(&rows.join("\n"), "wide", Some(&names)).unwrap();
+        assert_eq!(t.bits, 16);
+        let hist: Vec<&str> = rows[3].split(' ').take(6).collect();
+        let p = t.predict(&hist, Init::Wait).unwrap();
+        assert_eq!((p.row, p.distance), (Some(3), Some(0)));
+        assert_eq!(p.next.as_deref(), rows[3].split(' ').nth(6));
     }
 
     /// Brute force eq. (1), straight from the paper, for the property test.

@@ -78,7 +78,10 @@ impl Model {
         }
         for (i, p) in interactions.iter().enumerate() {
             if p.human_dofs != interactions[0].human_dofs {
-                return Err(format!("interaction {:?} observes human DoFs {:?}, interaction {:?} observes {:?}: all must be the same", p.name, p.human_dofs, interactions[0].name, interactions[0].human_dofs));
+                return Err(format!(
+                    "interaction {:?} observes human DoFs {:?}, interaction {:?} observes {:?}: all must be the same",
+                    p.name, p.human_dofs, interactions[0].name, interactions[0].human_dofs
+                ));
             }
             if interactions[..i].iter().any(|q| q.name == p.name) {
                 return Err(format!("interaction name {:?} appears twice", p.name));
@@ -109,7 +112,12 @@ impl Model {
                     name: p.name.clone(),
                     human_dofs: p.human_dofs.clone(),
                     robot_dofs: p.robot_dofs.clone(),
-                    basis: FileBasis { kind: "gaussian".into(), centers: p.basis.centers.clone(), width: p.basis.width, normalized: p.basis.normalized },
+                    basis: FileBasis {
+                        kind: "gaussian".into(),
+                        centers: p.basis.centers.clone(),
+                        width: p.basis.width,
+                        normalized: p.basis.normalized,
+                    },
                     ridge: p.ridge,
                     mean: p.mean.iter().copied().collect(),
                     cov: (0..p.cov.nrows()).map(|r| p.cov.row(r).iter().copied().collect()).collect(),
@@ -130,7 +138,11 @@ impl Model {
     /// Reads a model file.
     pub fn load(path: &Path) -> Result<Self, ModelError> {
         let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| ModelError { file: name.clone(), key: "(file)".into(), message: format!("cannot read: {e}") })?;
+        let text = std::fs::read_to_string(path).map_err(|e| ModelError {
+            file: name.clone(),
+            key: "(file)".into(),
+            message: format!("cannot read: {e}"),
+        })?;
         Self::from_json(&text, &name)
     }
 
@@ -148,7 +160,8 @@ impl Model {
             Some(v) => return Err(e("version", format!("{v} is not supported; this reader knows version {VERSION}"))),
             None => return Err(e("version", "missing".into())),
         }
-        let fm: FileModel = serde_json::from_str(text).map_err(|err| e("(file)", format!("does not match format {FORMAT} v{VERSION}: {err}")))?;
+        let fm: FileModel =
+            serde_json::from_str(text).map_err(|err| e("(file)", format!("does not match format {FORMAT} v{VERSION}: {err}")))?;
         let mut out = Vec::new();
         for (i, fi) in fm.interactions.into_iter().enumerate() {
             let key = |k: &str| format!("interactions[{i}].{k}");
@@ -164,8 +177,19 @@ impl Model {
             }
             let cov = DMatrix::from_fn(n, n, |r, c| fi.cov[r][c]);
             let basis = GaussianBasis { centers: fi.basis.centers, width: fi.basis.width, normalized: fi.basis.normalized };
-            let p = InteractionPrimitive::new(fi.name, fi.human_dofs, fi.robot_dofs, basis, fi.ridge, DVector::from_vec(fi.mean), cov, fi.obs_noise, fi.duration, fi.demonstrations)
-                .map_err(|err| e(&format!("interactions[{i}]"), err.to_string()))?;
+            let p = InteractionPrimitive::new(
+                fi.name,
+                fi.human_dofs,
+                fi.robot_dofs,
+                basis,
+                fi.ridge,
+                DVector::from_vec(fi.mean),
+                cov,
+                fi.obs_noise,
+                fi.duration,
+                fi.demonstrations,
+            )
+            .map_err(|err| e(&format!("interactions[{i}]"), err.to_string()))?;
             out.push(p);
         }
         Model::new(out).map_err(|m| e("interactions", m))

@@ -91,7 +91,13 @@ pub fn weight_statistics(weights: &[DVector<f64>]) -> (DVector<f64>, DMatrix<f64
 
 /// Eq. (3) at one phase: the mean (per DoF) and covariance (DoF × DoF) of the trajectories of the
 /// given DoFs at phase `z`, under weights `N(mean, cov)`.
-pub fn trajectory_moments(basis: &GaussianBasis, mean: &DVector<f64>, cov: &DMatrix<f64>, dofs: &[usize], z: f64) -> (DVector<f64>, DMatrix<f64>) {
+pub fn trajectory_moments(
+    basis: &GaussianBasis,
+    mean: &DVector<f64>,
+    cov: &DMatrix<f64>,
+    dofs: &[usize],
+    z: f64,
+) -> (DVector<f64>, DMatrix<f64>) {
     let ht = observation_matrix(basis, mean.len() / basis.len(), dofs, &[z]);
     (&ht * mean, &ht * cov * ht.transpose())
 }
@@ -127,7 +133,13 @@ pub fn log_likelihood_dense(mean: &DVector<f64>, cov: &DMatrix<f64>, ht: &DMatri
 
 /// Eq. (7), dense and literal: `K = Σ_w H (Σ_y + Hᵀ Σ_w H)⁻¹`, `μ⁺ = μ_w + K (y - Hᵀ μ_w)`,
 /// `Σ⁺ = Σ_w - K Hᵀ Σ_w`, with `Σ_y = σ² I`.
-pub fn condition_dense(mean: &DVector<f64>, cov: &DMatrix<f64>, ht: &DMatrix<f64>, y: &DVector<f64>, noise_var: f64) -> Option<(DVector<f64>, DMatrix<f64>)> {
+pub fn condition_dense(
+    mean: &DVector<f64>,
+    cov: &DMatrix<f64>,
+    ht: &DMatrix<f64>,
+    y: &DVector<f64>,
+    noise_var: f64,
+) -> Option<(DVector<f64>, DMatrix<f64>)> {
     let n = y.len();
     let hs = ht * cov; // Hᵀ Σ_w
     let s = &hs * ht.transpose() + DMatrix::identity(n, n) * noise_var;
@@ -174,6 +186,8 @@ pub struct LowRankGaussian {
     pub factor: DMatrix<f64>,
     /// Number of basis functions per DoF.
     pub k: usize,
+    /// `F` row-major, for the inner loops (row `i` is `factor_rows[i * r..(i + 1) * r]`).
+    factor_rows: Vec<f64>,
 }
 
 impl LowRankGaussian {
@@ -185,7 +199,7 @@ impl LowRankGaussian {
         if cov.shape() != (n, n) {
             return Err(format!("covariance is {}x{}, the mean has {} entries", cov.nrows(), cov.ncols(), n));
         }
-        if k == 0 || n % k != 0 {
+        if k == 0 || !n.is_multiple_of(k) {
             return Err(format!("{n} weights are not a whole number of DoFs of {k} basis functions"));
         }
         if cov.iter().any(|v| !v.is_finite()) || mean.iter().any(|v| !v.is_finite()) {
@@ -210,7 +224,14 @@ impl LowRankGaussian {
             let s = eig.eigenvalues[i].sqrt();
             f.set_column(j, &(eig.eigenvectors.column(i) * s));
         }
-        Ok(LowRankGaussian { mean, factor: f, k })
+        let r = f.ncols();
+        let mut factor_rows = vec![0.0; n * r];
+        for i in 0..n {
+            for c in 0..r {
+                factor_rows[i * r + c] = f[(i, c)];
+            }
+        }
+        Ok(LowRankGaussian { mean, factor: f, k, factor_rows })
     }
 
     /// Rank `r` of the factor.
@@ -240,9 +261,8 @@ impl LowRankGaussian {
             if p == 0.0 {
                 continue;
             }
-            // F is column-major: walk the row with stride nrows.
-            for (c, o) in out.iter_mut().enumerate().take(r) {
-                *o += p * self.factor[(row, c)];
+            for (o, f) in out.iter_mut().zip(&self.factor_rows[row * r..(row + 1) * r]) {
+                *o += p * f;
             }
         }
         m
@@ -289,7 +309,7 @@ impl LowRankGaussian {
     /// `log|S| = n log σ² + log|Λ|`, `rᵀ S⁻¹ r = (rᵀ r - bᵀ Λ⁻¹ b / σ²) / σ²` with `b = Gᵀ r`, and the
     /// posterior is `w = μ_w + F z`, `z ~ N(Λ⁻¹ b / σ², Λ⁻¹)`.
     pub fn condition_with_likelihood(&self, basis: &GaussianBasis, obs: &Observation, noise_var: f64) -> Option<(f64, LatentPosterior)> {
-        if !(noise_var > 0.0) {
+        if noise_var.is_nan() || noise_var <= 0.0 {
             return None;
         }
         let (g, res) = self.project(basis, obs);
@@ -388,8 +408,15 @@ impl LowRankGaussian {
                         a[(j, c)] = row[c];
                     }
                 }
-                let mut c = &a * &post.cov * a.transpose();
-                symmetrize(&mut c);
+                let ap = &a * &post.cov;
+                let mut c = DMatrix::zeros(dofs.len(), dofs.len());
+                for i in 0..dofs.len() {
+                    for j in 0..=i {
+                        let v = ap.row(i).dot(&a.row(j));
+                        c[(i, j)] = v;
+                        c[(j, i)] = v;
+                    }
+                }
                 c
             })
             .collect()

@@ -31,7 +31,8 @@ fn a_promp_reproduces_a_noiseless_demonstration() {
     // One demonstration: the mean trajectory is the ridge fit of that demonstration; for a smooth
     // minimum-jerk reach with 20 basis functions it is within a millimetre / milliradian.
     let d = demo(0, 7, 100.0, 0.0);
-    let p = InteractionPrimitive::train("plate", &names(&HUMAN), &names(&ROBOT), std::slice::from_ref(&d), &TrainOptions::default()).unwrap();
+    let p =
+        InteractionPrimitive::train("plate", &names(&HUMAN), &names(&ROBOT), std::slice::from_ref(&d), &TrainOptions::default()).unwrap();
     assert_eq!(p.prior.rank(), 0, "one demonstration has no spread");
     let post = p.prior.prior_latent();
     let z = d.phases();
@@ -217,4 +218,3 @@ fn model_file_round_trips_and_rejects_bad_files() {
     assert!(e.to_string().contains("all must be the same") || e.to_string().contains("mean has"), "{e}");
     assert!(Model::from_json("{not json", "m.json").unwrap_err().to_string().contains("not valid JSON"));
 }
-

@@ -21,6 +21,10 @@ fn close(a: &[f64], b: &[f64], tol: f64, what: &str) {
     }
 }
 
+fn t_grid(g: &Value) -> Vec<f64> {
+    vec_of(&g["T"])
+}
+
 fn basis(g: &Value) -> GaussianBasis {
     let k = g["K"].as_u64().unwrap() as usize;
     GaussianBasis::linspace(k, g["h"].as_f64().unwrap(), true)
@@ -72,6 +76,16 @@ fn conditioning_matches_movement_primitives() {
     close(lr.weight_mean(&post).as_slice(), &vec_of(&g["cond_mean_w"]), 1e-12, "cond_mean_w (low rank)");
     let diag: Vec<f64> = lr.weight_covariance(&post).diagonal().iter().copied().collect();
     close(&diag, &vec_of(&g["cond_cov_diag"]), 1e-12, "cond_cov_diag (low rank)");
-    let traj = lr.mean_trajectory(&b, &post, &[0, 1], &[0.5]);
-    close(&[traj[(0, 0)], traj[(0, 1)]], &vec_of(&g["cond_mean_traj_t0.5"]), 1e-12, "cond_mean_traj_t0.5");
+    // `cond_mean_traj_t0.5` is, despite its name, the posterior mean at T[3] = 0.6 of the
+    // reference's phase grid (equal to T[2] = 0.4 by symmetry): phi(0.6)^T w+ reproduces it to
+    // 1e-12, phi(0.5)^T w+ gives 0.2957. We check the grid point it was computed at.
+    let traj = lr.mean_trajectory(&b, &post, &[0, 1], &[t_grid(&g)[3], t_grid(&g)[2], 0.5]);
+    let reference = vec_of(&g["cond_mean_traj_t0.5"]);
+    close(&[traj[(0, 0)], traj[(0, 1)]], &reference, 1e-12, "cond_mean_traj at T[3]");
+    close(&[traj[(1, 0)], traj[(1, 1)]], &reference, 1e-12, "cond_mean_traj at T[2]");
+    // and at z = 0.5 itself, the closed form phi(0.5)^T w+ from the reference's own weights
+    let phi = b.eval(0.5);
+    let w = vec_of(&g["cond_mean_w"]);
+    let expect0: f64 = (0..k).map(|i| phi[i] * w[i]).sum();
+    assert!((traj[(2, 0)] - expect0).abs() < 1e-12);
 }

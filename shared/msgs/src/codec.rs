@@ -145,7 +145,12 @@ pub fn decode<M: Message>(encoding: &str, bytes: &[u8]) -> Result<M, DecodeError
     if enc.version != M::VERSION {
         return Err(DecodeError::UnknownVersion { schema: enc.schema, found: enc.version, supported: M::VERSION });
     }
-    decode_bytes(bytes, enc.codec).map_err(|message| DecodeError::Malformed { schema: M::SCHEMA.to_string(), version: M::VERSION, codec: enc.codec, message })
+    decode_bytes(bytes, enc.codec).map_err(|message| DecodeError::Malformed {
+        schema: M::SCHEMA.to_string(),
+        version: M::VERSION,
+        codec: enc.codec,
+        message,
+    })
 }
 
 fn decode_bytes<T: DeserializeOwned>(bytes: &[u8], codec: Codec) -> Result<T, String> {

@@ -18,11 +18,33 @@ fn samples() -> (Prediction, RobotCommand, Handover, Recognition) {
         step: 4,
         part: "FP".into(),
         start: 30.0,
-        trajectory: JointTrajectory { joints: vec!["j1".into(), "j2".into()], points: vec![TrajectoryPoint { t: 0.0, q: vec![0.1, 0.2], qdot: vec![] }, TrajectoryPoint { t: 1.0, q: vec![0.3, 0.4], qdot: vec![0.0, 0.0] }] },
+        trajectory: JointTrajectory {
+            joints: vec!["j1".into(), "j2".into()],
+            points: vec![
+                TrajectoryPoint { t: 0.0, q: vec![0.1, 0.2], qdot: vec![] },
+                TrajectoryPoint { t: 1.0, q: vec![0.3, 0.4], qdot: vec![0.0, 0.0] },
+            ],
+        },
         grasp: Some(false),
     };
-    let h = Handover { step: 4, label: "FP".into(), interaction: "plate".into(), requested_at: 10.0, delivered_at: 27.0, wait_s: 17.0, pretriggered: true, correct: true, true_label: None };
-    let r = Recognition { stamp: 1.0, step: 2, observed_fraction: 0.3, samples: 30, scores: vec![InteractionScore { name: "plate".into(), posterior: 0.9, log_likelihood: -3.0 }] };
+    let h = Handover {
+        step: 4,
+        label: "FP".into(),
+        interaction: "plate".into(),
+        requested_at: 10.0,
+        delivered_at: 27.0,
+        wait_s: 17.0,
+        pretriggered: true,
+        correct: true,
+        true_label: None,
+    };
+    let r = Recognition {
+        stamp: 1.0,
+        step: 2,
+        observed_fraction: 0.3,
+        samples: 30,
+        scores: vec![InteractionScore { name: "plate".into(), posterior: 0.9, log_likelihood: -3.0 }],
+    };
     (p, c, h, r)
 }
 
@@ -66,7 +88,10 @@ fn the_encoding_names_codec_schema_and_version() {
 fn wrong_type_unknown_version_and_garbage_are_typed_errors() {
     let (p, ..) = samples();
     let (b, e) = encode(&p, Codec::Postcard);
-    assert_eq!(decode::<Handover>(&e, &b).unwrap_err(), DecodeError::WrongSchema { expected: "aip.Handover", found: "aip.Prediction/1".into() });
+    assert_eq!(
+        decode::<Handover>(&e, &b).unwrap_err(),
+        DecodeError::WrongSchema { expected: "aip.Handover", found: "aip.Prediction/1".into() }
+    );
     assert_eq!(
         decode::<Prediction>("application/octet-stream;aip.Prediction/2", &b).unwrap_err(),
         DecodeError::UnknownVersion { schema: "aip.Prediction".into(), found: 2, supported: 1 }

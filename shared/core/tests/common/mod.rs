@@ -58,7 +58,10 @@ pub fn demo(kind: usize, seed: u64, hz: f64, noise: f64) -> Trajectory {
         // robot joints: a rest posture moving to a goal-dependent configuration
         for j in 0..7 {
             let jf = j as f64;
-            let target = 0.2 * (jf - 3.0) + 1.5 * (goal[0] - 0.5) * (jf * 0.7).cos() + 2.0 * (goal[1]) * (jf * 0.4).sin() + 1.2 * goal[2] * ((kind as f64) - 0.5);
+            let target = 0.2 * (jf - 3.0)
+                + 1.5 * (goal[0] - 0.5) * (jf * 0.7).cos()
+                + 2.0 * (goal[1]) * (jf * 0.4).sin()
+                + 1.2 * goal[2] * ((kind as f64) - 0.5);
             data.push(0.1 * jf + (target - 0.1 * jf) * s);
         }
         t.push(ti);
