@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 
 mod ipromp_cmd;
 mod predict_cmd;
+mod robot_cmd;
 
 /// aip: anticipative interaction primitives for human-robot collaboration.
 #[derive(Parser)]
@@ -27,6 +28,9 @@ enum Cmd {
     Recognize(ipromp_cmd::RecognizeArgs),
     /// Condition an interaction on an observed human movement and write the robot's trajectory (eq. 7).
     Condition(ipromp_cmd::ConditionArgs),
+    /// Robot kinematics from a URDF.
+    #[command(subcommand)]
+    Robot(robot_cmd::RobotCmd),
 }
 
 fn main() -> ExitCode {
@@ -36,6 +40,7 @@ fn main() -> ExitCode {
         Cmd::Train(a) => ipromp_cmd::train(a),
         Cmd::Recognize(a) => ipromp_cmd::recognize(a),
         Cmd::Condition(a) => ipromp_cmd::condition(a),
+        Cmd::Robot(c) => robot_cmd::run(c),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

@@ -13,6 +13,7 @@
 pub mod basis;
 pub mod demos;
 pub mod ipromp;
+pub mod kinematics;
 pub mod lookup;
 pub mod model;
 pub mod promp;
