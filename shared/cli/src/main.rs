@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 
+mod data_cmd;
 mod ipromp_cmd;
 mod predict_cmd;
 mod robot_cmd;
@@ -28,6 +29,9 @@ enum Cmd {
     Recognize(ipromp_cmd::RecognizeArgs),
     /// Condition an interaction on an observed human movement and write the robot's trajectory (eq. 7).
     Condition(ipromp_cmd::ConditionArgs),
+    /// Generate the seeded data: users' sequences, handover demonstrations.
+    #[command(subcommand)]
+    Data(data_cmd::DataCmd),
     /// Robot kinematics from a URDF.
     #[command(subcommand)]
     Robot(robot_cmd::RobotCmd),
@@ -41,6 +45,7 @@ fn main() -> ExitCode {
         Cmd::Recognize(a) => ipromp_cmd::recognize(a),
         Cmd::Condition(a) => ipromp_cmd::condition(a),
         Cmd::Robot(c) => robot_cmd::run(c),
+        Cmd::Data(c) => data_cmd::run(c),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

@@ -12,12 +12,14 @@
 
 pub mod basis;
 pub mod demos;
+pub mod human;
 pub mod ipromp;
 pub mod kinematics;
 pub mod lookup;
 pub mod model;
 pub mod promp;
 pub mod stats;
+pub mod task;
 
 pub use basis::GaussianBasis;
 pub use ipromp::{InteractionPrimitive, Recognition};

@@ -1,0 +1,190 @@
+//! The arm as the cell sees it: joint limits from the URDF, command validation, and trajectory
+//! tracking. [`KinematicArm`] is the kinematic fidelity mode: the joints follow the commanded
+//! trajectory exactly (no contact dynamics), for fast evaluation runs and for demonstrations.
+
+use aip_core::kinematics::{Limits, RobotModel};
+use aip_msgs::{JointTrajectory, RobotCommand};
+
+/// A movable joint of the cell's robot.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ArmJoint {
+    /// URDF name.
+    pub name: String,
+    /// URDF limits.
+    pub limits: Limits,
+}
+
+/// Tolerance on limits: numerical noise in a planner's output is not a violation.
+const LIMIT_TOL: f64 = 1e-6;
+
+/// Checks a trajectory against the joints: known names, finite values, strictly increasing
+/// times, positions within limits, velocities (given or between points) within limits.
+/// The error says which point and joint, and why.
+pub fn validate(joints: &[ArmJoint], traj: &JointTrajectory) -> Result<Vec<usize>, String> {
+    if traj.points.is_empty() {
+        return Err("trajectory has no points".into());
+    }
+    let mut idx = Vec::with_capacity(traj.joints.len());
+    for (c, n) in traj.joints.iter().enumerate() {
+        let i = joints.iter().position(|j| &j.name == n).ok_or_else(|| format!("unknown joint {n:?}"))?;
+        if idx.contains(&i) {
+            return Err(format!("joint {n:?} appears twice"));
+        }
+        idx.push(i);
+        let _ = c;
+    }
+    let mut prev: Option<(f64, &[f64])> = None;
+    for (k, p) in traj.points.iter().enumerate() {
+        if !p.t.is_finite() || p.t < 0.0 {
+            return Err(format!("point {k}: time {} is not a finite number >= 0", p.t));
+        }
+        if p.q.len() != idx.len() {
+            return Err(format!("point {k}: {} positions for {} joints", p.q.len(), idx.len()));
+        }
+        if !p.qdot.is_empty() && p.qdot.len() != idx.len() {
+            return Err(format!("point {k}: {} velocities for {} joints", p.qdot.len(), idx.len()));
+        }
+        for (c, &q) in p.q.iter().enumerate() {
+            let j = &joints[idx[c]];
+            if !q.is_finite() {
+                return Err(format!("point {k}: {} position is {q}", j.name));
+            }
+            if q < j.limits.lower - LIMIT_TOL || q > j.limits.upper + LIMIT_TOL {
+                return Err(format!("point {k}: {} = {q:.4} is outside its limits [{:.4}, {:.4}]", j.name, j.limits.lower, j.limits.upper));
+            }
+            if let Some(&v) = p.qdot.get(c) {
+                if !v.is_finite() || v.abs() > j.limits.velocity * (1.0 + LIMIT_TOL) {
+                    return Err(format!("point {k}: {} velocity {v:.4} exceeds its limit {:.4}", j.name, j.limits.velocity));
+                }
+            }
+        }
+        if let Some((t0, q0)) = prev {
+            let dt = p.t - t0;
+            if dt <= 0.0 {
+                return Err(format!("point {k}: time {} does not increase (previous {t0})", p.t));
+            }
+            for (c, (&a, &b)) in q0.iter().zip(&p.q).enumerate() {
+                let j = &joints[idx[c]];
+                let v = (b - a) / dt;
+                if v.abs() > j.limits.velocity * (1.0 + 1e-3) {
+                    return Err(format!(
+                        "points {}..{k}: {} moves at {:.4} rad/s, over its limit {:.4}",
+                        k - 1,
+                        j.name,
+                        v.abs(),
+                        j.limits.velocity
+                    ));
+                }
+            }
+        }
+        prev = Some((p.t, &p.q));
+    }
+    Ok(idx)
+}
+
+/// Linear interpolation of a validated trajectory at `t` seconds from its start (held at the
+/// ends). Writes the positions into `out[idx[c]]`.
+pub fn sample(traj: &JointTrajectory, idx: &[usize], t: f64, out: &mut [f64]) {
+    let pts = &traj.points;
+    let k = pts.partition_point(|p| p.t <= t);
+    let (a, b) = if k == 0 {
+        (&pts[0], &pts[0])
+    } else if k >= pts.len() {
+        (&pts[pts.len() - 1], &pts[pts.len() - 1])
+    } else {
+        (&pts[k - 1], &pts[k])
+    };
+    let w = if b.t > a.t { ((t - a.t) / (b.t - a.t)).clamp(0.0, 1.0) } else { 0.0 };
+    for (c, &i) in idx.iter().enumerate() {
+        out[i] = a.q[c] + (b.q[c] - a.q[c]) * w;
+    }
+}
+
+/// What happened to a command this step.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Progress {
+    /// No command running.
+    Idle,
+    /// Running, fraction done.
+    Running(f64),
+    /// Finished this step.
+    Done,
+}
+
+struct Active {
+    cmd: RobotCommand,
+    idx: Vec<usize>,
+    duration: f64,
+}
+
+/// The kinematic fidelity arm: follows accepted commands exactly.
+pub struct KinematicArm {
+    /// The joints (every movable joint of the URDF, URDF order).
+    pub joints: Vec<ArmJoint>,
+    /// Current positions.
+    pub q: Vec<f64>,
+    /// Current velocities (finite differences of the last step).
+    pub qdot: Vec<f64>,
+    active: Option<Active>,
+}
+
+impl KinematicArm {
+    /// The movable joints of a URDF, at `q0` (zeros if `None`, clamped to limits).
+    pub fn new(model: &RobotModel, q0: Option<&[f64]>) -> Self {
+        let joints: Vec<ArmJoint> = model
+            .movable_joints()
+            .into_iter()
+            .map(|j| ArmJoint { name: model.joints[j].name.clone(), limits: model.joints[j].limits })
+            .collect();
+        let q = (0..joints.len())
+            .map(|i| q0.and_then(|v| v.get(i).copied()).unwrap_or(0.0).clamp(joints[i].limits.lower, joints[i].limits.upper))
+            .collect();
+        let n = joints.len();
+        KinematicArm { joints, q, qdot: vec![0.0; n], active: None }
+    }
+
+    /// Accepts a command if it is valid and starts where the arm is (within 0.05 rad at its
+    /// first point); otherwise rejects it, and the arm holds its pose (and any running command).
+    pub fn command(&mut self, cmd: RobotCommand) -> Result<(), String> {
+        let idx = validate(&self.joints, &cmd.trajectory)?;
+        for (c, &i) in idx.iter().enumerate() {
+            let d = (cmd.trajectory.points[0].q[c] - self.q[i]).abs();
+            if d > 0.05 {
+                return Err(format!("starts {d:.3} rad away from the current position of {}", self.joints[i].name));
+            }
+        }
+        let duration = cmd.trajectory.points.last().unwrap().t;
+        self.active = Some(Active { cmd, idx, duration });
+        Ok(())
+    }
+
+    /// The running command's id and revision.
+    pub fn active(&self) -> Option<(u64, u32)> {
+        self.active.as_ref().map(|a| (a.cmd.id, a.cmd.revision))
+    }
+
+    /// Stops the running command where it is.
+    pub fn abort(&mut self) -> Option<RobotCommand> {
+        self.active.take().map(|a| a.cmd)
+    }
+
+    /// Advances to cell time `now` (`dt` since the last step).
+    pub fn step(&mut self, now: f64, dt: f64) -> Progress {
+        let Some(a) = &self.active else {
+            self.qdot.iter_mut().for_each(|v| *v = 0.0);
+            return Progress::Idle;
+        };
+        let before = self.q.clone();
+        let t = now - a.cmd.start;
+        sample(&a.cmd.trajectory, &a.idx, t, &mut self.q);
+        for i in 0..self.q.len() {
+            self.qdot[i] = if dt > 0.0 { (self.q[i] - before[i]) / dt } else { 0.0 };
+        }
+        if t >= a.duration {
+            self.active = None;
+            Progress::Done
+        } else {
+            Progress::Running((t / a.duration).clamp(0.0, 1.0))
+        }
+    }
+}
