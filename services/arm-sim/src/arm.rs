@@ -111,10 +111,55 @@ pub enum Progress {
     Done,
 }
 
-struct Active {
-    cmd: RobotCommand,
-    idx: Vec<usize>,
-    duration: f64,
+/// The command being executed and the trajectory it asks for: shared by the kinematic and the
+/// physics arm, which differ only in how the joints get there.
+#[derive(Default)]
+pub struct Tracker {
+    active: Option<(RobotCommand, Vec<usize>, f64)>,
+}
+
+impl Tracker {
+    /// Validates `cmd` against `joints` and the current positions `q` (its first point must be
+    /// within 0.05 rad of where the arm is), and makes it the running command.
+    pub fn accept(&mut self, joints: &[ArmJoint], q: &[f64], cmd: RobotCommand) -> Result<(), String> {
+        let idx = validate(joints, &cmd.trajectory)?;
+        for (c, &i) in idx.iter().enumerate() {
+            let d = (cmd.trajectory.points[0].q[c] - q[i]).abs();
+            if d > 0.05 {
+                return Err(format!("starts {d:.3} rad away from the current position of {}", joints[i].name));
+            }
+        }
+        let duration = cmd.trajectory.points.last().unwrap().t;
+        self.active = Some((cmd, idx, duration));
+        Ok(())
+    }
+
+    /// The running command's id and revision.
+    pub fn active(&self) -> Option<(u64, u32)> {
+        self.active.as_ref().map(|(c, ..)| (c.id, c.revision))
+    }
+
+    /// Drops the running command.
+    pub fn abort(&mut self) -> Option<RobotCommand> {
+        self.active.take().map(|(c, ..)| c)
+    }
+
+    /// Writes the desired positions at cell time `now` into `target` (joints the command does
+    /// not name keep their value) and says how far the command is; a finished command is
+    /// dropped after reporting `Done` once.
+    pub fn desired(&mut self, now: f64, target: &mut [f64]) -> Progress {
+        let Some((cmd, idx, duration)) = &self.active else {
+            return Progress::Idle;
+        };
+        let t = now - cmd.start;
+        sample(&cmd.trajectory, idx, t, target);
+        if t >= *duration {
+            self.active = None;
+            Progress::Done
+        } else {
+            Progress::Running((t / *duration).clamp(0.0, 1.0))
+        }
+    }
 }
 
 /// The kinematic fidelity arm: follows accepted commands exactly.
@@ -125,7 +170,7 @@ pub struct KinematicArm {
     pub q: Vec<f64>,
     /// Current velocities (finite differences of the last step).
     pub qdot: Vec<f64>,
-    active: Option<Active>,
+    tracker: Tracker,
 }
 
 impl KinematicArm {
@@ -140,51 +185,32 @@ impl KinematicArm {
             .map(|i| q0.and_then(|v| v.get(i).copied()).unwrap_or(0.0).clamp(joints[i].limits.lower, joints[i].limits.upper))
             .collect();
         let n = joints.len();
-        KinematicArm { joints, q, qdot: vec![0.0; n], active: None }
+        KinematicArm { joints, q, qdot: vec![0.0; n], tracker: Tracker::default() }
     }
 
     /// Accepts a command if it is valid and starts where the arm is (within 0.05 rad at its
     /// first point); otherwise rejects it, and the arm holds its pose (and any running command).
     pub fn command(&mut self, cmd: RobotCommand) -> Result<(), String> {
-        let idx = validate(&self.joints, &cmd.trajectory)?;
-        for (c, &i) in idx.iter().enumerate() {
-            let d = (cmd.trajectory.points[0].q[c] - self.q[i]).abs();
-            if d > 0.05 {
-                return Err(format!("starts {d:.3} rad away from the current position of {}", self.joints[i].name));
-            }
-        }
-        let duration = cmd.trajectory.points.last().unwrap().t;
-        self.active = Some(Active { cmd, idx, duration });
-        Ok(())
+        self.tracker.accept(&self.joints, &self.q, cmd)
     }
 
     /// The running command's id and revision.
     pub fn active(&self) -> Option<(u64, u32)> {
-        self.active.as_ref().map(|a| (a.cmd.id, a.cmd.revision))
+        self.tracker.active()
     }
 
     /// Stops the running command where it is.
     pub fn abort(&mut self) -> Option<RobotCommand> {
-        self.active.take().map(|a| a.cmd)
+        self.tracker.abort()
     }
 
     /// Advances to cell time `now` (`dt` since the last step).
     pub fn step(&mut self, now: f64, dt: f64) -> Progress {
-        let Some(a) = &self.active else {
-            self.qdot.iter_mut().for_each(|v| *v = 0.0);
-            return Progress::Idle;
-        };
         let before = self.q.clone();
-        let t = now - a.cmd.start;
-        sample(&a.cmd.trajectory, &a.idx, t, &mut self.q);
+        let p = self.tracker.desired(now, &mut self.q);
         for i in 0..self.q.len() {
             self.qdot[i] = if dt > 0.0 { (self.q[i] - before[i]) / dt } else { 0.0 };
         }
-        if t >= a.duration {
-            self.active = None;
-            Progress::Done
-        } else {
-            Progress::Running((t / a.duration).clamp(0.0, 1.0))
-        }
+        p
     }
 }

@@ -6,3 +6,4 @@
 pub mod arm;
 pub mod cell;
 pub mod demos;
+pub mod physics;

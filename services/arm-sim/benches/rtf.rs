@@ -1,0 +1,116 @@
+//! Real-time factor of the physics arm at 1 kHz on one core, next to pybullet stepping its
+//! bundled KUKA iiwa at 1 kHz with position control (measured in the same run, when pybullet is
+//! installed), and our sim on that same iiwa URDF.
+//!
+//! `cargo bench -p aip-arm-sim --bench rtf` prints one line per simulator: the median time per
+//! step over 20 blocks of 1,000 steps, and the real-time factor (1 ms / step time).
+
+use std::process::Command;
+use std::time::Instant;
+
+use aip_arm_sim::cell::{CellLayout, DEFAULT_URDF, HOME, min_jerk_trajectory};
+use aip_arm_sim::physics::{Gains, PhysicsArm};
+use aip_core::kinematics::RobotModel;
+use aip_msgs::{Purpose, RobotCommand};
+
+const BLOCKS: usize = 20;
+const STEPS: usize = 1000;
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    v[v.len() / 2]
+}
+
+/// Median seconds per step of `arm` following a slow sinusoid-free min-jerk move back and forth.
+fn time_arm(model: &RobotModel, urdf: &str, tip: &str, q0: &[f64], q1: &[f64]) -> f64 {
+    let mut arm = PhysicsArm::new(model, urdf, tip, q0, Gains::default(), 1e-3).expect("build the physics arm");
+    let chain = model.chain(tip).unwrap();
+    let names = chain.joint_names();
+    let n = names.len();
+    let mut blocks = Vec::new();
+    let mut now = 0.0;
+    let mut forward = true;
+    for b in 0..=BLOCKS {
+        if arm.active().is_none() {
+            let cur: Vec<f64> = arm.q[..n].to_vec();
+            let goal = if forward { &q1[..n] } else { &q0[..n] };
+            forward = !forward;
+            let traj = min_jerk_trajectory(&names, &cur, goal, 3.0, 100.0);
+            let _ = arm.command(RobotCommand {
+                id: b as u64,
+                revision: 0,
+                purpose: Purpose::PreGrasp,
+                step: 0,
+                part: String::new(),
+                start: now,
+                trajectory: traj,
+                grasp: None,
+            });
+        }
+        let t0 = Instant::now();
+        for _ in 0..STEPS {
+            now += 1e-3;
+            arm.step(now);
+        }
+        if b > 0 {
+            blocks.push(t0.elapsed().as_secs_f64() / STEPS as f64);
+        }
+    }
+    median(blocks)
+}
+
+fn report(name: &str, s: f64) {
+    println!("{name:<58} {:>9.1} us/step {:>7.1}x real time", s * 1e6, 1e-3 / s);
+}
+
+const PYBULLET: &str = r#"
+import time, statistics, pybullet as p, pybullet_data
+p.connect(p.DIRECT)
+p.setAdditionalSearchPath(pybullet_data.getDataPath())
+p.setGravity(0, 0, -9.81)
+p.setTimeStep(1e-3)
+body = p.loadURDF("kuka_iiwa/model.urdf", useFixedBase=True)
+n = p.getNumJoints(body)
+blocks = []
+for b in range(21):
+    t0 = time.perf_counter()
+    for k in range(1000):
+        t = (b * 1000 + k) * 1e-3
+        p.setJointMotorControlArray(body, list(range(n)), p.POSITION_CONTROL, targetPositions=[0.5 * ((t / 3.0) % 1.0)] * n)
+        p.stepSimulation()
+    if b > 0:
+        blocks.append((time.perf_counter() - t0) / 1000)
+print(statistics.median(blocks))
+print(pybullet_data.getDataPath())
+"#;
+
+fn main() {
+    // cargo bench passes --bench; nothing to parse
+    let layout = CellLayout::default_cell();
+    let mut q0 = vec![0.0; 18];
+    q0[..7].copy_from_slice(&HOME);
+    let mut q1 = q0.clone();
+    q1[..7].copy_from_slice(&layout.pregrasp("plate").unwrap());
+    println!("physics at 1 kHz, one thread, median of {BLOCKS} blocks of {STEPS} steps");
+    report("aip arm-sim: lwr4_hand (7-DoF multibody + 11 finger joints)", time_arm(&layout.model, DEFAULT_URDF, "link7", &q0, &q1));
+
+    let py = Command::new("python3").arg("-c").arg(PYBULLET).output();
+    match py {
+        Ok(o) if o.status.success() => {
+            let out = String::from_utf8_lossy(&o.stdout);
+            let mut lines = out.lines();
+            let s: f64 = lines.next().and_then(|l| l.trim().parse().ok()).unwrap_or(f64::NAN);
+            report("pybullet 3.2.7: kuka_iiwa/model.urdf, position control", s);
+            if let Some(dir) = lines.next() {
+                let path = std::path::Path::new(dir.trim()).join("kuka_iiwa/model.urdf");
+                let text = std::fs::read_to_string(&path).unwrap();
+                let model = RobotModel::from_urdf_file(&path).unwrap();
+                let n = model.movable_joints().len();
+                let q0 = vec![0.0; n];
+                let q1 = vec![0.5; n];
+                report("aip arm-sim: the same kuka_iiwa/model.urdf", time_arm(&model, &text, "lbr_iiwa_link_7", &q0, &q1));
+            }
+        }
+        _ => println!("pybullet is not installed (pip install pybullet==3.2.7): skipped the comparison"),
+    }
+}

@@ -1,0 +1,304 @@
+//! The physics fidelity arm: the robot from its URDF as a rapier3d multibody on a fixed base,
+//! stepped at 1 kHz, tracking commanded joint trajectories with joint-space impedance (PD)
+//! control whose torque is capped at the URDF's effort limits.
+//!
+//! The arm (the chain to the hand) is a reduced-coordinate multibody, so joints cannot drift
+//! apart; the hand's links ride on the last arm link (their masses lumped onto it) and its
+//! finger joints are kinematically driven: they follow their commands exactly. That is the
+//! lighter hand model that keeps 1 kHz well faster than real time (measured: see
+//! `benches/sim.rs`). Contacts between the robot's own links are off.
+
+use std::collections::HashMap;
+
+use aip_core::kinematics::{JointKind, RobotModel};
+use aip_msgs::RobotCommand;
+use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+use rapier3d::prelude::*;
+
+use crate::arm::{ArmJoint, Progress, Tracker};
+
+/// Impedance gains of the arm's joint controllers (N m / rad and N m s / rad).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gains {
+    /// Stiffness.
+    pub stiffness: f64,
+    /// Damping.
+    pub damping: f64,
+}
+
+impl Default for Gains {
+    fn default() -> Self {
+        Gains { stiffness: 4000.0, damping: 150.0 }
+    }
+}
+
+fn v(x: &Vector3<f64>) -> Vector {
+    Vector::new(x.x as f32, x.y as f32, x.z as f32)
+}
+
+fn pose(p: &Isometry3<f64>) -> Pose {
+    let q = p.rotation.quaternion();
+    Pose::from_parts(v(&p.translation.vector), Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32).normalize())
+}
+
+/// Rotation taking the x axis onto `axis` (rapier's revolute joints turn about their frame's x).
+fn x_to(axis: &Vector3<f64>) -> UnitQuaternion<f64> {
+    UnitQuaternion::rotation_between(&Vector3::x(), axis)
+        .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI))
+}
+
+struct ArmLink {
+    joint_index: usize,
+    body: RigidBodyHandle,
+    handle: MultibodyJointHandle,
+}
+
+/// The physics arm.
+pub struct PhysicsArm {
+    /// Every movable joint of the URDF, URDF order.
+    pub joints: Vec<ArmJoint>,
+    /// Measured positions (arm joints from the multibody; finger joints as commanded).
+    pub q: Vec<f64>,
+    /// Measured velocities.
+    pub qdot: Vec<f64>,
+    /// Desired positions (the controller's set point).
+    pub q_desired: Vec<f64>,
+    gains: Gains,
+    world: PhysicsWorld,
+    arm: Vec<ArmLink>,
+    hand: Vec<usize>,
+    tracker: Tracker,
+    dt: f64,
+}
+
+impl PhysicsArm {
+    /// Builds the arm from `model` and the URDF text (for the links' inertials), the chain to
+    /// `tip` being the multibody; every other movable joint is kinematically driven. `q0` (per
+    /// movable joint, URDF order) is where it starts.
+    pub fn new(model: &RobotModel, urdf: &str, tip: &str, q0: &[f64], gains: Gains, dt: f64) -> Result<Self, String> {
+        let robot = urdf_rs_inertials(urdf)?;
+        let movable = model.movable_joints();
+        if q0.len() != movable.len() {
+            return Err(format!("{} start positions for {} movable joints", q0.len(), movable.len()));
+        }
+        let chain = model.chain(tip)?;
+        let chain_names = chain.joint_names();
+        let mut world = PhysicsWorld::new();
+        world.gravity = Vector::new(0.0, 0.0, -9.81);
+        world.integration_parameters.dt = dt as f32;
+
+        // links of the arm chain, and which links ride on which arm body
+        let mut body_of_link: HashMap<usize, RigidBodyHandle> = HashMap::new();
+        let root = world.insert_body(RigidBodyBuilder::fixed().build());
+        body_of_link.insert(model.root, root);
+        let poses = {
+            let mut qj = vec![0.0; model.joints.len()];
+            for (k, &j) in movable.iter().enumerate() {
+                qj[j] = q0[k];
+            }
+            model.link_poses(&qj)
+        };
+        let mut arm = Vec::new();
+        let mut parent_body = root;
+        for jt in &chain.joints {
+            let j = model.joint(&jt.name).unwrap();
+            let child_pose = poses[jt.child];
+            if jt.kind == JointKind::Fixed {
+                body_of_link.insert(jt.child, parent_body);
+                continue;
+            }
+            if jt.kind == JointKind::Prismatic {
+                return Err(format!("joint {:?}: prismatic joints in the arm chain are not supported by the physics mode", jt.name));
+            }
+            let body = world.insert_body(RigidBodyBuilder::dynamic().pose(pose(&child_pose)).build());
+            body_of_link.insert(jt.child, body);
+            let lim = jt.limits;
+            let align = x_to(&jt.axis.into_inner());
+            let frame1 = jt.origin * Isometry3::from_parts(Default::default(), align);
+            let frame2 = Isometry3::from_parts(Default::default(), align);
+            let k = movable.iter().position(|&m| m == j).unwrap();
+            let mut builder = GenericJointBuilder::new(JointAxesMask::LOCKED_REVOLUTE_AXES)
+                .local_frame1(pose(&frame1))
+                .local_frame2(pose(&frame2))
+                .motor_model(JointAxis::AngX, MotorModel::ForceBased)
+                .motor_position(JointAxis::AngX, q0[k] as f32, gains.stiffness as f32, gains.damping as f32);
+            if lim.effort.is_finite() {
+                builder = builder.motor_max_force(JointAxis::AngX, lim.effort as f32);
+            }
+            if lim.lower.is_finite() && lim.upper.is_finite() {
+                builder = builder.limits(JointAxis::AngX, [lim.lower as f32, lim.upper as f32]);
+            }
+            let handle = world
+                .insert_multibody_joint(parent_body, body, builder.build())
+                .ok_or_else(|| format!("joint {:?}: rapier refused the multibody joint", jt.name))?;
+            arm.push(ArmLink { joint_index: k, body, handle });
+            parent_body = body;
+        }
+        // every other link rides on the body of its nearest arm ancestor
+        let tip_body = parent_body;
+        for l in 0..model.links.len() {
+            if body_of_link.contains_key(&l) {
+                continue;
+            }
+            body_of_link.insert(l, tip_body_for(model, l, &body_of_link).unwrap_or(tip_body));
+        }
+        // mass properties: each link's inertial, expressed in its body's frame
+        for (l, name) in model.links.iter().enumerate() {
+            let Some(inertial) = robot.get(name) else { continue };
+            if inertial.mass <= 0.0 {
+                continue;
+            }
+            let body = body_of_link[&l];
+            let body_pose = world.bodies[body].position();
+            let link_pose = pose(&poses[l]);
+            let rel = body_pose.inverse() * link_pose * pose(&inertial.origin);
+            let i = &inertial.inertia;
+            let m3 = Matrix::from_cols_array(&[
+                i[0] as f32,
+                i[1] as f32,
+                i[2] as f32,
+                i[1] as f32,
+                i[3] as f32,
+                i[4] as f32,
+                i[2] as f32,
+                i[4] as f32,
+                i[5] as f32,
+            ]);
+            let rot = Matrix::from_quat(rel.rotation);
+            let inertia_body = rot * m3 * rot.transpose();
+            let mp = MassProperties::with_inertia_matrix(rel.translation, inertial.mass as f32, inertia_body);
+            let mut props = world.bodies[body].mass_properties().local_mprops;
+            props += mp;
+            world.bodies[body].set_additional_mass_properties(props, true);
+        }
+        if let Some(mb) = arm.first().and_then(|a| world.multibody_joints.get_mut(a.handle)).map(|(mb, _)| mb) {
+            mb.set_self_contacts_enabled(false);
+        }
+        let hand: Vec<usize> = (0..movable.len()).filter(|k| !chain_names.contains(&model.joints[movable[*k]].name)).collect();
+        let joints: Vec<ArmJoint> =
+            movable.iter().map(|&j| ArmJoint { name: model.joints[j].name.clone(), limits: model.joints[j].limits }).collect();
+        let n = joints.len();
+        let mut s = PhysicsArm {
+            joints,
+            q: q0.to_vec(),
+            qdot: vec![0.0; n],
+            q_desired: q0.to_vec(),
+            gains,
+            world,
+            arm,
+            hand,
+            tracker: Tracker::default(),
+            dt,
+        };
+        s.read_state();
+        Ok(s)
+    }
+
+    fn read_state(&mut self) {
+        for a in &self.arm {
+            if let Some((mb, link_id)) = self.world.multibody_joints.get(a.handle) {
+                let link = mb.link(link_id).unwrap();
+                self.q[a.joint_index] = link.joint().coords()[3] as f64;
+                let v = mb.joint_velocity(link);
+                self.qdot[a.joint_index] = v.get(0).copied().unwrap_or(0.0) as f64;
+            }
+        }
+    }
+
+    /// Accepts a valid command starting where the arm is; otherwise rejects it and holds.
+    pub fn command(&mut self, cmd: RobotCommand) -> Result<(), String> {
+        self.tracker.accept(&self.joints, &self.q, cmd)
+    }
+
+    /// The running command's id and revision.
+    pub fn active(&self) -> Option<(u64, u32)> {
+        self.tracker.active()
+    }
+
+    /// Stops the running command: the arm holds the position it has reached.
+    pub fn abort(&mut self) -> Option<RobotCommand> {
+        self.q_desired = self.q.clone();
+        self.tracker.abort()
+    }
+
+    /// Advances one physics step to cell time `now`.
+    pub fn step(&mut self, now: f64) -> Progress {
+        let before = self.q_desired.clone();
+        let p = self.tracker.desired(now, &mut self.q_desired);
+        for a in &self.arm {
+            let k = a.joint_index;
+            let vd = (self.q_desired[k] - before[k]) / self.dt;
+            if let Some((mb, link_id)) = self.world.multibody_joints.get_mut(a.handle) {
+                let link = mb.link_mut(link_id).unwrap();
+                link.joint.data.set_motor(
+                    JointAxis::AngX,
+                    self.q_desired[k] as f32,
+                    vd as f32,
+                    self.gains.stiffness as f32,
+                    self.gains.damping as f32,
+                );
+            }
+        }
+        for &k in &self.hand {
+            self.qdot[k] = (self.q_desired[k] - self.q[k]) / self.dt;
+            self.q[k] = self.q_desired[k];
+        }
+        if let Some(a) = self.arm.first() {
+            self.world.wake_up(a.body, true);
+        }
+        self.world.step();
+        self.read_state();
+        p
+    }
+
+    /// World pose of the body carrying the chain's tip (the last arm link).
+    pub fn tip_pose(&self) -> Option<Isometry3<f64>> {
+        let b = self.arm.last()?.body;
+        let p = self.world.bodies[b].position();
+        let t = p.translation;
+        let r = p.rotation;
+        Some(Isometry3::from_parts(
+            Vector3::new(t.x as f64, t.y as f64, t.z as f64).into(),
+            UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(r.w as f64, r.x as f64, r.y as f64, r.z as f64)),
+        ))
+    }
+}
+
+fn tip_body_for(model: &RobotModel, link: usize, known: &HashMap<usize, RigidBodyHandle>) -> Option<RigidBodyHandle> {
+    let mut cur = link;
+    loop {
+        let j = model.joints.iter().find(|j| j.child == cur)?;
+        if let Some(b) = known.get(&j.parent) {
+            return Some(*b);
+        }
+        cur = j.parent;
+    }
+}
+
+/// A link's inertial from the URDF: mass, origin, and the inertia tensor's
+/// `[ixx, ixy, ixz, iyy, iyz, izz]` about the centre of mass in the origin's frame.
+struct Inertial {
+    mass: f64,
+    origin: Isometry3<f64>,
+    inertia: [f64; 6],
+}
+
+fn urdf_rs_inertials(urdf: &str) -> Result<HashMap<String, Inertial>, String> {
+    let robot = urdf_rs::read_from_string(urdf).map_err(|e| format!("not a valid URDF: {e}"))?;
+    Ok(robot
+        .links
+        .iter()
+        .map(|l| {
+            let i = &l.inertial;
+            let origin = aip_core::kinematics::origin_to_isometry(i.origin.xyz.0, i.origin.rpy.0);
+            (
+                l.name.clone(),
+                Inertial {
+                    mass: i.mass.value,
+                    origin,
+                    inertia: [i.inertia.ixx, i.inertia.ixy, i.inertia.ixz, i.inertia.iyy, i.inertia.iyz, i.inertia.izz],
+                },
+            )
+        })
+        .collect())
+}

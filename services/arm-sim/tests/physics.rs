@@ -1,0 +1,68 @@
+//! The physics arm: the multibody matches the URDF's kinematics, holds its pose under gravity,
+//! tracks a commanded trajectory within the documented error, and rejects bad commands.
+
+use aip_arm_sim::arm::Progress;
+use aip_arm_sim::cell::{CellLayout, DEFAULT_URDF, HOME, min_jerk_trajectory};
+use aip_arm_sim::physics::{Gains, PhysicsArm};
+use aip_msgs::{Purpose, RobotCommand};
+
+fn start(layout: &CellLayout) -> PhysicsArm {
+    let mut q0 = vec![0.0; 18];
+    q0[..7].copy_from_slice(&HOME);
+    PhysicsArm::new(&layout.model, DEFAULT_URDF, "link7", &q0, Gains::default(), 1e-3).unwrap()
+}
+
+#[test]
+fn the_multibody_agrees_with_the_urdf_kinematics() {
+    let layout = CellLayout::default_cell();
+    let mut arm = start(&layout);
+    let link7 = layout.model.chain("link7").unwrap();
+    for k in 0..200 {
+        arm.step(k as f64 * 1e-3);
+    }
+    let tip = arm.tip_pose().unwrap();
+    let fk = link7.forward(&arm.q[..7]);
+    let dp = (tip.translation.vector - fk.translation.vector).norm();
+    let dr = (tip.rotation * fk.rotation.inverse()).angle();
+    assert!(dp < 1e-4 && dr < 1e-3, "multibody tip vs FK of its own joints: {dp} m, {dr} rad");
+}
+
+#[test]
+fn the_arm_holds_its_pose_under_gravity_and_tracks_a_pregrasp() {
+    let layout = CellLayout::default_cell();
+    let mut arm = start(&layout);
+    for k in 0..500 {
+        arm.step(k as f64 * 1e-3);
+    }
+    let hold: f64 = (0..7).map(|j| (arm.q[j] - HOME[j]).abs()).fold(0.0, f64::max);
+    eprintln!("hold error {hold}");
+    assert!(hold < 0.02, "holding HOME under gravity: {hold} rad");
+    let q1 = layout.pregrasp("plate").unwrap();
+    let traj = min_jerk_trajectory(&layout.arm_joints(), &arm.q[..7], &q1, 3.0, 100.0);
+    arm.command(RobotCommand {
+        id: 1,
+        revision: 0,
+        purpose: Purpose::PreGrasp,
+        step: 0,
+        part: "FP".into(),
+        start: 0.5,
+        trajectory: traj,
+        grasp: None,
+    })
+    .unwrap();
+    let mut worst: f64 = 0.0;
+    let mut done = false;
+    for k in 500..4500 {
+        if arm.step(k as f64 * 1e-3) == Progress::Done {
+            done = true;
+        }
+        for j in 0..7 {
+            worst = worst.max((arm.q[j] - arm.q_desired[j]).abs());
+        }
+    }
+    assert!(done);
+    let end: f64 = (0..7).map(|j| (arm.q[j] - q1[j]).abs()).fold(0.0, f64::max);
+    eprintln!("tracking: worst {worst} rad, final {end} rad");
+    assert!(worst < 0.03, "tracking error {worst} rad");
+    assert!(end < 0.02, "final error {end} rad");
+}
