@@ -204,6 +204,12 @@ impl KinematicArm {
         self.tracker.abort()
     }
 
+    /// Sets a joint directly (the fingers, which are kinematically driven in both modes).
+    pub fn set_joint(&mut self, index: usize, value: f64) {
+        let l = self.joints[index].limits;
+        self.q[index] = value.clamp(l.lower, l.upper);
+    }
+
     /// Advances to cell time `now` (`dt` since the last step).
     pub fn step(&mut self, now: f64, dt: f64) -> Progress {
         let before = self.q.clone();

@@ -7,3 +7,5 @@ pub mod arm;
 pub mod cell;
 pub mod demos;
 pub mod physics;
+pub mod scripted;
+pub mod world;

@@ -221,6 +221,16 @@ impl PhysicsArm {
         self.tracker.abort()
     }
 
+    /// Sets a finger joint directly (kinematically driven); arm joints are left to the
+    /// controller (this is a no-op for them).
+    pub fn set_joint(&mut self, index: usize, value: f64) {
+        if self.hand.contains(&index) {
+            let l = self.joints[index].limits;
+            self.q_desired[index] = value.clamp(l.lower, l.upper);
+            self.q[index] = self.q_desired[index];
+        }
+    }
+
     /// Advances one physics step to cell time `now`.
     pub fn step(&mut self, now: f64) -> Progress {
         let before = self.q_desired.clone();

@@ -1,0 +1,21 @@
+//! Prints the event stream of two purely reactive handovers in the simulated cell:
+//! `cargo run -p aip-arm-sim --example reactive_trace`.
+use aip_arm_sim::scripted::ReactiveDriver;
+use aip_arm_sim::world::{World, WorldConfig};
+fn main() {
+    let cfg = WorldConfig { work_time: (3.0, 6.0), ..WorldConfig::default() };
+    let mut world = World::new(cfg, "FP SP".split(' ').map(String::from).collect()).unwrap();
+    let mut d = ReactiveDriver::new(Default::default());
+    while world.now() < 80.0 {
+        let out = world.step();
+        for s in &out.status {
+            if !matches!(s.state, aip_msgs::CommandState::Progress { .. }) {
+                println!("{:.3} status {} {:?}", world.now(), s.id, s.state);
+            }
+        }
+        for e in &out.events {
+            println!("{:.3} {:?} dist {:.3}", world.now(), e, (world.wrist() - world.grasp_position()).norm());
+        }
+        d.on_step(&mut world, &out).unwrap();
+    }
+}

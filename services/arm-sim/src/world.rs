@@ -1,0 +1,571 @@
+//! The simulated cell as one world stepped in cell time: the arm (kinematic or physics
+//! fidelity, the same code path around it), the toolbox's parts at their stations, grasping and
+//! the handover, and the human coworker following a scenario and streaming their wrist marker.
+//!
+//! A real robot driver and a mocap bridge replace this by publishing and subscribing the same
+//! messages: commands go in ([`World::command`]), joint states, statuses, wrist samples and
+//! task events come out ([`World::step`]).
+
+use aip_core::human::Reach;
+use aip_msgs::{CommandState, JointState, RobotCommand, RobotStatus, WristSample};
+use nalgebra::Vector3;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::arm::{KinematicArm, Progress};
+use crate::cell::{CellLayout, DEFAULT_URDF, GRASP_LINK, HOME};
+use crate::demos::gauss;
+use crate::physics::{Gains, PhysicsArm};
+
+/// How faithfully the arm is simulated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Fidelity {
+    /// Joints follow their commands exactly; no dynamics.
+    Kinematic,
+    /// rapier3d multibody with joint impedance control.
+    Physics,
+}
+
+impl std::str::FromStr for Fidelity {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "kinematic" => Ok(Fidelity::Kinematic),
+            "physics" => Ok(Fidelity::Physics),
+            _ => Err(format!("unknown fidelity {s:?}: use kinematic or physics")),
+        }
+    }
+}
+
+/// Parameters of the world (documented in `docs/cell.md`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct WorldConfig {
+    /// Arm fidelity.
+    pub fidelity: Fidelity,
+    /// Physics / control rate (Hz).
+    pub physics_rate: f64,
+    /// Wrist marker rate (Hz).
+    pub mocap_rate: f64,
+    /// Marker noise standard deviation (m).
+    pub marker_noise: f64,
+    /// How long the human works between two requests: uniform in `[min, max]` seconds.
+    pub work_time: (f64, f64),
+    /// The grasp frame must be this close to a part when the hand closes to pick it up (m).
+    pub grasp_distance: f64,
+    /// The human takes the part when their wrist is this close to the grasp frame (m) and the
+    /// robot's hand has come to rest (slower than `handover_speed`).
+    pub handover_distance: f64,
+    /// See `handover_distance` (m/s).
+    pub handover_speed: f64,
+    /// Seed of the human's randomness.
+    pub seed: u64,
+}
+
+impl Default for WorldConfig {
+    fn default() -> Self {
+        WorldConfig {
+            fidelity: Fidelity::Kinematic,
+            physics_rate: 1000.0,
+            mocap_rate: 100.0,
+            marker_noise: 0.001,
+            work_time: (15.0, 30.0),
+            grasp_distance: 0.03,
+            handover_distance: 0.12,
+            handover_speed: 0.005,
+            seed: 1,
+        }
+    }
+}
+
+/// Something that happened in the cell.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    /// The human started reaching for the next part: the request.
+    ReachStarted {
+        /// Step (0-based).
+        step: usize,
+        /// The part the human wants (the simulation's ground truth).
+        label: String,
+        /// Its interaction type.
+        interaction: String,
+        /// Cell time.
+        at: f64,
+    },
+    /// The hand closed on a part at its station.
+    Grasped {
+        /// The part's label.
+        label: String,
+        /// Cell time.
+        at: f64,
+    },
+    /// The hand closed with no matching part within reach.
+    GraspMissed {
+        /// The label the command asked for.
+        label: String,
+        /// Cell time.
+        at: f64,
+    },
+    /// The part is in the human's hand.
+    Delivered {
+        /// Step.
+        step: usize,
+        /// The part's label.
+        label: String,
+        /// When the reach started.
+        requested_at: f64,
+        /// Cell time.
+        at: f64,
+    },
+    /// The whole scenario is done.
+    Finished {
+        /// Cell time.
+        at: f64,
+    },
+}
+
+enum Arm {
+    Kinematic(KinematicArm),
+    Physics(Box<PhysicsArm>),
+}
+
+impl Arm {
+    fn q(&self) -> &[f64] {
+        match self {
+            Arm::Kinematic(a) => &a.q,
+            Arm::Physics(a) => &a.q,
+        }
+    }
+    fn qdot(&self) -> &[f64] {
+        match self {
+            Arm::Kinematic(a) => &a.qdot,
+            Arm::Physics(a) => &a.qdot,
+        }
+    }
+    fn command(&mut self, c: RobotCommand) -> Result<(), String> {
+        match self {
+            Arm::Kinematic(a) => a.command(c),
+            Arm::Physics(a) => a.command(c),
+        }
+    }
+    fn abort(&mut self) -> Option<RobotCommand> {
+        match self {
+            Arm::Kinematic(a) => a.abort(),
+            Arm::Physics(a) => a.abort(),
+        }
+    }
+    fn step(&mut self, now: f64, dt: f64) -> Progress {
+        match self {
+            Arm::Kinematic(a) => a.step(now, dt),
+            Arm::Physics(a) => a.step(now),
+        }
+    }
+    fn set_joint(&mut self, i: usize, v: f64) {
+        match self {
+            Arm::Kinematic(a) => a.set_joint(i, v),
+            Arm::Physics(a) => a.set_joint(i, v),
+        }
+    }
+}
+
+/// Where a part is.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PartPlace {
+    /// Waiting at its station, at this position.
+    Station(Vector3<f64>),
+    /// In the robot's hand.
+    Robot,
+    /// Handed over.
+    Human,
+}
+
+/// One part of the toolbox.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Part {
+    /// Label (`FP`, `SC`, ...).
+    pub label: String,
+    /// Where it is.
+    pub place: PartPlace,
+}
+
+enum Human {
+    Working { until: f64 },
+    Reaching { reach: Reach, t0: f64 },
+    Waiting { at: Vector3<f64> },
+    Returning { reach: Reach, t0: f64 },
+    Done,
+}
+
+/// The simulated cell.
+pub struct World {
+    /// The layout.
+    pub layout: CellLayout,
+    cfg: WorldConfig,
+    arm: Arm,
+    arm_idx: Vec<usize>,
+    hand_idx: Vec<usize>,
+    joint_names: Vec<String>,
+    grasp_chain: aip_core::kinematics::Chain,
+    /// The parts.
+    pub parts: Vec<Part>,
+    scenario: Vec<String>,
+    step_index: usize,
+    requested_at: f64,
+    human: Human,
+    holding: Option<usize>,
+    rng: ChaCha8Rng,
+    now: f64,
+    ticks: u64,
+    wrist_seq: u64,
+    joint_seq: u64,
+    pending: Vec<(u64, u32, Option<bool>, String, Option<f64>)>,
+    last_grasp: Vector3<f64>,
+    grasp_speed: f64,
+    out_status: Vec<RobotStatus>,
+}
+
+/// What one step produced.
+#[derive(Debug, Default)]
+pub struct StepOutput {
+    /// Task events.
+    pub events: Vec<Event>,
+    /// A wrist marker sample, when the mocap rate says so.
+    pub wrist: Option<WristSample>,
+    /// Status changes of commands.
+    pub status: Vec<RobotStatus>,
+}
+
+/// Closed finger posture (rad) for a joint name (0 for joints that are not fingers).
+fn closed(name: &str) -> f64 {
+    if name.ends_with("_mcp") || name.ends_with("_pip") || name.ends_with("_ip") {
+        1.0
+    } else if name == "thumb_opposition" {
+        1.2
+    } else {
+        0.0
+    }
+}
+
+impl World {
+    /// A world with the default robot and toolbox; the human follows `scenario` (labels).
+    pub fn new(cfg: WorldConfig, scenario: Vec<String>) -> Result<Self, String> {
+        Self::with_layout(CellLayout::default_cell(), DEFAULT_URDF, cfg, scenario)
+    }
+
+    /// A world from a layout and its URDF text.
+    pub fn with_layout(layout: CellLayout, urdf: &str, cfg: WorldConfig, scenario: Vec<String>) -> Result<Self, String> {
+        layout.toolbox.check_prefix(&scenario).map_err(|e| format!("scenario: {e}"))?;
+        let movable = layout.model.movable_joints();
+        let joint_names: Vec<String> = movable.iter().map(|&j| layout.model.joints[j].name.clone()).collect();
+        let arm_names = layout.arm_joints();
+        let arm_idx: Vec<usize> = arm_names.iter().map(|n| joint_names.iter().position(|m| m == n).unwrap()).collect();
+        let hand_idx: Vec<usize> = (0..joint_names.len()).filter(|i| !arm_idx.contains(i)).collect();
+        let mut q0 = vec![0.0; joint_names.len()];
+        for (k, &i) in arm_idx.iter().enumerate() {
+            q0[i] = HOME[k];
+        }
+        let dt = 1.0 / cfg.physics_rate;
+        let tip = layout
+            .arm
+            .joints
+            .iter()
+            .rev()
+            .find(|j| j.kind != aip_core::kinematics::JointKind::Fixed)
+            .map(|j| layout.model.links[j.child].clone())
+            .unwrap();
+        let arm = match cfg.fidelity {
+            Fidelity::Kinematic => Arm::Kinematic(KinematicArm::new(&layout.model, Some(&q0))),
+            Fidelity::Physics => Arm::Physics(Box::new(PhysicsArm::new(&layout.model, urdf, &tip, &q0, Gains::default(), dt)?)),
+        };
+        let mut parts = Vec::new();
+        for p in &layout.toolbox.plates {
+            parts.push(p.label.clone());
+        }
+        for j in &layout.toolbox.joints {
+            for _ in 0..j.screws {
+                parts.push(layout.toolbox.screw_label.clone());
+            }
+        }
+        let parts = parts
+            .into_iter()
+            .map(|label| {
+                let ty = layout.toolbox.interaction_of(&label).unwrap().to_string();
+                let st = layout.toolbox.stations[&ty];
+                Part { label, place: PartPlace::Station(Vector3::new(st[0], st[1], st[2])) }
+            })
+            .collect();
+        let grasp_chain = layout.model.chain(GRASP_LINK)?;
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+        let first = rng.random_range(cfg.work_time.0..=cfg.work_time.1);
+        Ok(World {
+            layout,
+            arm,
+            arm_idx,
+            hand_idx,
+            joint_names,
+            grasp_chain,
+            parts,
+            scenario,
+            step_index: 0,
+            requested_at: 0.0,
+            human: Human::Working { until: first },
+            holding: None,
+            rng,
+            now: 0.0,
+            ticks: 0,
+            wrist_seq: 0,
+            joint_seq: 0,
+            pending: vec![],
+            last_grasp: Vector3::zeros(),
+            grasp_speed: 0.0,
+            out_status: vec![],
+            cfg,
+        })
+    }
+
+    /// Cell time (s).
+    pub fn now(&self) -> f64 {
+        self.now
+    }
+
+    /// Step length (s).
+    pub fn dt(&self) -> f64 {
+        1.0 / self.cfg.physics_rate
+    }
+
+    /// Joint names, URDF order of the movable joints.
+    pub fn joint_names(&self) -> &[String] {
+        &self.joint_names
+    }
+
+    /// Arm joint positions (the chain to the grasp frame).
+    pub fn arm_q(&self) -> Vec<f64> {
+        self.arm_idx.iter().map(|&i| self.arm.q()[i]).collect()
+    }
+
+    /// Position of the grasp frame.
+    pub fn grasp_position(&self) -> Vector3<f64> {
+        self.grasp_chain.forward(&self.arm_q()).translation.vector
+    }
+
+    /// The human's true wrist position (no marker noise).
+    pub fn wrist(&self) -> Vector3<f64> {
+        match &self.human {
+            Human::Working { .. } | Human::Done => Vector3::from(self.layout.reach_model("plate").start),
+            Human::Reaching { reach, t0 } | Human::Returning { reach, t0 } => reach.position(self.now - t0),
+            Human::Waiting { at } => *at,
+        }
+    }
+
+    /// The part the robot holds.
+    pub fn holding(&self) -> Option<&str> {
+        self.holding.map(|i| self.parts[i].label.as_str())
+    }
+
+    /// Has the scenario finished?
+    pub fn finished(&self) -> bool {
+        matches!(self.human, Human::Done)
+    }
+
+    /// The joint state now.
+    pub fn joint_state(&mut self) -> JointState {
+        self.joint_seq += 1;
+        JointState {
+            stamp: self.now,
+            seq: self.joint_seq,
+            names: self.joint_names.clone(),
+            q: self.arm.q().to_vec(),
+            qdot: self.arm.qdot().to_vec(),
+        }
+    }
+
+    /// Executes a command: rejected ones leave the arm holding its pose (and any running
+    /// command) and answer `rejected` with the reason; an accepted one replaces the running one
+    /// (which is reported `aborted`).
+    pub fn command(&mut self, cmd: RobotCommand) -> RobotStatus {
+        let (id, rev, grasp, part) = (cmd.id, cmd.revision, cmd.grasp, cmd.part.clone());
+        let previous = self.pending.last().cloned();
+        let state = match self.arm.command(cmd) {
+            Ok(()) => {
+                if let Some((pid, prev_rev, ..)) = previous {
+                    if pid != id {
+                        self.out_status.push(RobotStatus {
+                            stamp: self.now,
+                            id: pid,
+                            revision: prev_rev,
+                            state: CommandState::Aborted { reason: format!("replaced by command {id}") },
+                        });
+                    }
+                }
+                self.pending = vec![(id, rev, grasp, part, None)];
+                CommandState::Accepted
+            }
+            Err(reason) => CommandState::Rejected { reason },
+        };
+        RobotStatus { stamp: self.now, id, revision: rev, state }
+    }
+
+    /// Stops the running command where the arm is.
+    pub fn abort(&mut self, reason: &str) -> Option<RobotStatus> {
+        let c = self.arm.abort()?;
+        self.pending.clear();
+        Some(RobotStatus { stamp: self.now, id: c.id, revision: c.revision, state: CommandState::Aborted { reason: reason.to_string() } })
+    }
+
+    fn set_hand(&mut self, close: bool) {
+        for k in 0..self.hand_idx.len() {
+            let i = self.hand_idx[k];
+            let v = if close { closed(&self.joint_names[i]) } else { 0.0 };
+            self.arm.set_joint(i, v);
+        }
+    }
+
+    /// Advances the world by one physics step.
+    pub fn step(&mut self) -> StepOutput {
+        let dt = self.dt();
+        self.ticks += 1;
+        self.now = self.ticks as f64 * dt;
+        let mut out = StepOutput { status: std::mem::take(&mut self.out_status), ..Default::default() };
+        let progress = self.arm.step(self.now, dt);
+        if let Progress::Done = progress {
+            if let Some((id, rev, grasp, part, _)) = self.pending.pop() {
+                out.status.push(RobotStatus { stamp: self.now, id, revision: rev, state: CommandState::Done });
+                match grasp {
+                    Some(true) => self.close_on(&part, &mut out),
+                    Some(false) => {
+                        self.set_hand(false);
+                    }
+                    None => {}
+                }
+            }
+        } else if let Progress::Running(f) = progress {
+            if let Some((id, rev, _, _, last)) = self.pending.last_mut() {
+                if last.is_none_or(|l| f - l >= 0.1) {
+                    *last = Some(f);
+                    out.status.push(RobotStatus {
+                        stamp: self.now,
+                        id: *id,
+                        revision: *rev,
+                        state: CommandState::Progress { fraction: f },
+                    });
+                }
+            }
+        }
+        self.step_human(&mut out);
+        // the handover: the part goes to the human when they want it, their hand is close and the
+        // robot's hand has stopped
+        if let Some(i) = self.holding {
+            let g = self.grasp_position();
+            self.grasp_speed = (g - self.last_grasp).norm() / dt;
+            self.last_grasp = g;
+            let wants = self.scenario.get(self.step_index).is_some_and(|l| *l == self.parts[i].label);
+            let near = (self.wrist() - g).norm() <= self.cfg.handover_distance && self.grasp_speed <= self.cfg.handover_speed;
+            if wants && near && matches!(self.human, Human::Waiting { .. } | Human::Reaching { .. }) {
+                self.parts[i].place = PartPlace::Human;
+                self.holding = None;
+                self.set_hand(false);
+                out.events.push(Event::Delivered {
+                    step: self.step_index,
+                    label: self.parts[i].label.clone(),
+                    requested_at: self.requested_at,
+                    at: self.now,
+                });
+                let from = self.wrist();
+                let rest = Vector3::from(self.layout.reach_model("plate").start);
+                let back = Reach { start: from, end: rest, duration: 1.0, arc: 0.0, arc_dir: Vector3::z() };
+                self.human = Human::Returning { reach: back, t0: self.now };
+                self.step_index += 1;
+            }
+        }
+        // the mocap stream
+        let every = (self.cfg.physics_rate / self.cfg.mocap_rate).round().max(1.0) as u64;
+        if self.ticks % every == 0 {
+            let w = self.wrist();
+            let n = self.cfg.marker_noise;
+            let noisy = [w.x + n * gauss(&mut self.rng), w.y + n * gauss(&mut self.rng), w.z + n * gauss(&mut self.rng)];
+            self.wrist_seq += 1;
+            out.wrist = Some(WristSample { stamp: self.now, seq: self.wrist_seq, position: noisy });
+        }
+        out
+    }
+
+    fn close_on(&mut self, label: &str, out: &mut StepOutput) {
+        self.set_hand(true);
+        let g = self.grasp_position();
+        let near = self.parts.iter().enumerate().filter(|(_, p)| p.label == label).find_map(|(i, p)| match p.place {
+            PartPlace::Station(at) if (at - g).norm() <= self.cfg.grasp_distance => Some(i),
+            _ => None,
+        });
+        match (near, self.holding) {
+            (Some(i), None) => {
+                self.parts[i].place = PartPlace::Robot;
+                self.holding = Some(i);
+                out.events.push(Event::Grasped { label: label.to_string(), at: self.now });
+            }
+            _ => out.events.push(Event::GraspMissed { label: label.to_string(), at: self.now }),
+        }
+    }
+
+    /// Puts the held part back at its station (after a wrong pre-trigger).
+    pub fn put_back(&mut self) -> Option<String> {
+        let i = self.holding.take()?;
+        let ty = self.layout.toolbox.interaction_of(&self.parts[i].label).unwrap().to_string();
+        let st = self.layout.toolbox.stations[&ty];
+        self.parts[i].place = PartPlace::Station(Vector3::new(st[0], st[1], st[2]));
+        self.set_hand(false);
+        Some(self.parts[i].label.clone())
+    }
+
+    fn step_human(&mut self, out: &mut StepOutput) {
+        let now = self.now;
+        let next = match &self.human {
+            Human::Working { until } if now >= *until => {
+                let label = self.scenario[self.step_index].clone();
+                let ty = self.layout.toolbox.interaction_of(&label).unwrap().to_string();
+                let reach = self.layout.reach_model(&ty).sample(&mut self.rng);
+                self.requested_at = now;
+                out.events.push(Event::ReachStarted { step: self.step_index, label, interaction: ty, at: now });
+                Some(Human::Reaching { reach, t0: now })
+            }
+            Human::Reaching { reach, t0 } if now - t0 >= reach.duration => Some(Human::Waiting { at: reach.end }),
+            Human::Returning { reach, t0 } if now - t0 >= reach.duration => {
+                if self.step_index >= self.scenario.len() {
+                    out.events.push(Event::Finished { at: now });
+                    Some(Human::Done)
+                } else {
+                    let w = self.rng.random_range(self.cfg.work_time.0..=self.cfg.work_time.1);
+                    Some(Human::Working { until: now + w })
+                }
+            }
+            _ => None,
+        };
+        if let Some(h) = next {
+            self.human = h;
+        }
+    }
+}
+
+/// Paces cell time against the wall clock: `time_scale` cell seconds per wall second
+/// (`f64::INFINITY`: as fast as possible). The same world code runs either way.
+pub struct Pacer {
+    start: std::time::Instant,
+    scale: f64,
+}
+
+impl Pacer {
+    /// Starts the clock.
+    pub fn new(time_scale: f64) -> Self {
+        Pacer { start: std::time::Instant::now(), scale: time_scale }
+    }
+
+    /// Sleeps until the wall clock has caught up with cell time `t`.
+    pub fn wait_until(&self, t: f64) {
+        if !self.scale.is_finite() {
+            return;
+        }
+        let due = std::time::Duration::from_secs_f64((t / self.scale).max(0.0));
+        let el = self.start.elapsed();
+        if due > el {
+            std::thread::sleep(due - el);
+        }
+    }
+}

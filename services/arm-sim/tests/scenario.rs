@@ -1,0 +1,68 @@
+//! A whole scenario in the simulated cell: the human asks for every part of the toolbox, the
+//! (purely reactive) robot pre-grasps, grasps and hands each over on the paper's timings.
+
+use aip_arm_sim::scripted::{Timings, run_reactive};
+use aip_arm_sim::world::{Event, Fidelity, PartPlace, World, WorldConfig};
+
+const USER1: &str = "FP SP SC SC FP SC SC BP MP SC SC BP SP SC SC SC SC";
+
+fn labels(s: &str) -> Vec<String> {
+    s.split_whitespace().map(String::from).collect()
+}
+
+fn deliveries(events: &[Event]) -> Vec<(usize, String, f64, f64)> {
+    events
+        .iter()
+        .filter_map(|e| match e {
+            Event::Delivered { step, label, requested_at, at } => Some((*step, label.clone(), *requested_at, *at)),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn a_whole_assembly_runs_and_every_part_is_delivered_once() {
+    let cfg = WorldConfig { work_time: (3.0, 6.0), ..WorldConfig::default() };
+    let mut world = World::new(cfg, labels(USER1)).unwrap();
+    let events = run_reactive(&mut world, Timings::default(), 3000.0).unwrap();
+    assert!(world.finished(), "scenario did not finish by t = {}", world.now());
+    let d = deliveries(&events);
+    assert_eq!(d.len(), 17);
+    for (i, (step, label, req, at)) in d.iter().enumerate() {
+        assert_eq!(*step, i);
+        assert_eq!(label, &labels(USER1)[i]);
+        // reactive: the human waits for the whole pre-grasp plus grasp + handover (Table 1)
+        let (pre, hand) = if label == "SC" { (11.0, 20.0) } else { (10.0, 17.0) };
+        let wait = at - req;
+        assert!(wait > pre + hand - 1.5 && wait < pre + hand + 0.5, "step {i} {label}: waited {wait:.2} s");
+    }
+    assert!(world.parts.iter().all(|p| p.place == PartPlace::Human), "every part ends in the human's hand");
+    assert_eq!(events.iter().filter(|e| matches!(e, Event::Grasped { .. })).count(), 17);
+    assert!(!events.iter().any(|e| matches!(e, Event::GraspMissed { .. })));
+}
+
+#[test]
+fn kinematic_and_physics_fidelity_give_the_same_handover_timings() {
+    // the first five handovers of the paper's first user, in both modes, same seed
+    let scenario = labels("FP SP SC SC FP");
+    let mut times = vec![];
+    for fidelity in [Fidelity::Kinematic, Fidelity::Physics] {
+        let cfg = WorldConfig { fidelity, work_time: (3.0, 6.0), ..WorldConfig::default() };
+        let mut world = World::new(cfg, scenario.clone()).unwrap();
+        let events = run_reactive(&mut world, Timings::default(), 1000.0).unwrap();
+        assert!(world.finished(), "{fidelity:?} did not finish");
+        times.push(deliveries(&events));
+    }
+    assert_eq!(times[0].len(), 5);
+    for (k, p) in times[0].iter().zip(&times[1]) {
+        let (dk, dp) = (k.3 - k.2, p.3 - p.2);
+        eprintln!("step {}: waiting kinematic {dk:.3} s, physics {dp:.3} s", k.0);
+        assert!((dk - dp).abs() < 0.25, "step {}: kinematic {dk:.3} s vs physics {dp:.3} s", k.0);
+    }
+}
+
+#[test]
+fn bad_scenarios_are_rejected() {
+    let e = World::new(WorldConfig::default(), labels("SC FP")).err().unwrap();
+    assert!(e.contains("scenario: step 1"), "{e}");
+}
