@@ -94,6 +94,30 @@ fn main() {
     println!("physics at 1 kHz, one thread, median of {BLOCKS} blocks of {STEPS} steps");
     report("aip arm-sim: lwr4_hand (7-DoF multibody + 11 finger joints)", time_arm(&layout.model, DEFAULT_URDF, "link7", &q0, &q1));
 
+    // the whole cell: arm + hand, table, 17 parts, the human, a reactive robot at work
+    {
+        use aip_arm_sim::scripted::{ReactiveDriver, Timings};
+        use aip_arm_sim::world::{Fidelity, World, WorldConfig};
+        for fidelity in [Fidelity::Physics, Fidelity::Kinematic] {
+            let cfg = WorldConfig { fidelity, work_time: (2.0, 3.0), ..WorldConfig::default() };
+            let scenario: Vec<String> = "FP SP SC SC FP SC SC BP MP SC SC BP SP SC SC SC SC".split(' ').map(String::from).collect();
+            let mut world = World::new(cfg, scenario).unwrap();
+            let mut driver = ReactiveDriver::new(Timings::default());
+            let mut blocks = Vec::new();
+            for b in 0..=BLOCKS {
+                let t0 = Instant::now();
+                for _ in 0..STEPS {
+                    let out = world.step();
+                    driver.on_step(&mut world, &out).unwrap();
+                }
+                if b > 0 {
+                    blocks.push(t0.elapsed().as_secs_f64() / STEPS as f64);
+                }
+            }
+            report(&format!("aip arm-sim world, {fidelity:?}: + table, 17 parts, human, robot"), median(blocks));
+        }
+    }
+
     let py = Command::new("python3").arg("-c").arg(PYBULLET).output();
     match py {
         Ok(o) if o.status.success() => {

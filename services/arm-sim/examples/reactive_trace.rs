@@ -3,10 +3,15 @@
 use aip_arm_sim::scripted::ReactiveDriver;
 use aip_arm_sim::world::{World, WorldConfig};
 fn main() {
-    let cfg = WorldConfig { work_time: (3.0, 6.0), ..WorldConfig::default() };
-    let mut world = World::new(cfg, "FP SP".split(' ').map(String::from).collect()).unwrap();
+    let fidelity = if std::env::args().any(|a| a == "physics") {
+        aip_arm_sim::world::Fidelity::Physics
+    } else {
+        aip_arm_sim::world::Fidelity::Kinematic
+    };
+    let cfg = WorldConfig { fidelity, work_time: (3.0, 6.0), ..WorldConfig::default() };
+    let mut world = World::new(cfg, "FP SP SC SC FP".split(' ').map(String::from).collect()).unwrap();
     let mut d = ReactiveDriver::new(Default::default());
-    while world.now() < 80.0 {
+    while world.now() < 200.0 {
         let out = world.step();
         for s in &out.status {
             if !matches!(s.state, aip_msgs::CommandState::Progress { .. }) {

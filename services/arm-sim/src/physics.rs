@@ -47,6 +47,40 @@ fn x_to(axis: &Vector3<f64>) -> UnitQuaternion<f64> {
         .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI))
 }
 
+/// Collision groups: the robot's links, the table, the parts.
+const ROBOT: Group = Group::GROUP_1;
+const TABLE: Group = Group::GROUP_2;
+const PARTS: Group = Group::GROUP_3;
+
+/// Shapes of the toolbox's parts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PartShape {
+    /// A 20 x 15 x 0.5 cm plate, 300 g.
+    Plate,
+    /// A 4 cm screw, 8 mm across, 10 g.
+    Screw,
+}
+
+struct PartBody {
+    body: RigidBodyHandle,
+    joint: Option<ImpulseJointHandle>,
+}
+
+/// A rapier collider for a URDF primitive, with the rotation that aligns rapier's shape axis
+/// (cylinders along y) with URDF's (along z). Meshes have no collider (the link keeps its mass).
+fn collider_of(g: &urdf_rs::Geometry) -> Option<(ColliderBuilder, Pose)> {
+    let along_z = Pose::from_rotation(Rotation::from_rotation_x(std::f32::consts::FRAC_PI_2));
+    match g {
+        urdf_rs::Geometry::Box { size } => {
+            Some((ColliderBuilder::cuboid(size.0[0] as f32 / 2.0, size.0[1] as f32 / 2.0, size.0[2] as f32 / 2.0), Pose::IDENTITY))
+        }
+        urdf_rs::Geometry::Cylinder { radius, length } => Some((ColliderBuilder::cylinder(*length as f32 / 2.0, *radius as f32), along_z)),
+        urdf_rs::Geometry::Capsule { radius, length } => Some((ColliderBuilder::capsule_y(*length as f32 / 2.0, *radius as f32), along_z)),
+        urdf_rs::Geometry::Sphere { radius } => Some((ColliderBuilder::ball(*radius as f32), Pose::IDENTITY)),
+        urdf_rs::Geometry::Mesh { .. } => None,
+    }
+}
+
 struct ArmLink {
     joint_index: usize,
     body: RigidBodyHandle,
@@ -67,6 +101,8 @@ pub struct PhysicsArm {
     world: PhysicsWorld,
     arm: Vec<ArmLink>,
     hand: Vec<usize>,
+    tip: RigidBodyHandle,
+    parts: Vec<PartBody>,
     tracker: Tracker,
     dt: f64,
 }
@@ -178,6 +214,29 @@ impl PhysicsArm {
         let joints: Vec<ArmJoint> =
             movable.iter().map(|&j| ArmJoint { name: model.joints[j].name.clone(), limits: model.joints[j].limits }).collect();
         let n = joints.len();
+        // collision shapes of the robot (contacts with the table only; none between its links)
+        let urdf_robot = urdf_rs::read_from_string(urdf).map_err(|e| format!("not a valid URDF: {e}"))?;
+        for l in &urdf_robot.links {
+            let Some(li) = model.link(&l.name) else { continue };
+            let body = body_of_link[&li];
+            let body_pose = *world.bodies[body].position();
+            for c in &l.collision {
+                let Some(shape) = collider_of(&c.geometry) else { continue };
+                let origin = aip_core::kinematics::origin_to_isometry(c.origin.xyz.0, c.origin.rpy.0);
+                let rel = body_pose.inverse() * pose(&poses[li]) * pose(&origin) * shape.1;
+                let col = shape
+                    .0
+                    .density(0.0)
+                    .position(rel)
+                    .collision_groups(InteractionGroups::new(ROBOT, TABLE, InteractionTestMode::And))
+                    .build();
+                world.insert_collider(col, Some(body));
+            }
+        }
+        // the table top at z = 0
+        let table = world.insert_body(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.02)).build());
+        let table_groups = InteractionGroups::new(TABLE, ROBOT | PARTS, InteractionTestMode::And);
+        world.insert_collider(ColliderBuilder::cuboid(1.5, 1.5, 0.02).collision_groups(table_groups).build(), Some(table));
         let mut s = PhysicsArm {
             joints,
             q: q0.to_vec(),
@@ -187,6 +246,8 @@ impl PhysicsArm {
             world,
             arm,
             hand,
+            tip: tip_body,
+            parts: vec![],
             tracker: Tracker::default(),
             dt,
         };
@@ -259,6 +320,55 @@ impl PhysicsArm {
         self.world.step();
         self.read_state();
         p
+    }
+
+    /// Adds a part held by its station's fixture at `at` (kinematic until grasped); returns its
+    /// index.
+    pub fn add_part(&mut self, shape: PartShape, at: &Vector3<f64>) -> usize {
+        let body = self.world.insert_body(RigidBodyBuilder::kinematic_position_based().translation(v(at)).build());
+        let (builder, mass) = match shape {
+            PartShape::Plate => (ColliderBuilder::cuboid(0.10, 0.075, 0.0025), 0.3),
+            PartShape::Screw => (ColliderBuilder::cylinder(0.02, 0.004), 0.01),
+        };
+        let col = builder.mass(mass).collision_groups(InteractionGroups::new(PARTS, TABLE, InteractionTestMode::And)).build();
+        self.world.insert_collider(col, Some(body));
+        self.parts.push(PartBody { body, joint: None });
+        self.parts.len() - 1
+    }
+
+    /// Position of a part.
+    pub fn part_position(&self, part: usize) -> Vector3<f64> {
+        let t = self.world.bodies[self.parts[part].body].translation();
+        Vector3::new(t.x as f64, t.y as f64, t.z as f64)
+    }
+
+    /// The hand closes on a part: it becomes a dynamic body fixed to the hand (its mass now
+    /// loads the arm).
+    pub fn attach(&mut self, part: usize) {
+        let pb = &self.parts[part];
+        let tip_pose = *self.world.bodies[self.tip].position();
+        let part_pose = *self.world.bodies[pb.body].position();
+        let rel = tip_pose.inverse() * part_pose;
+        self.world.bodies[pb.body].set_body_type(RigidBodyType::Dynamic, true);
+        let joint = FixedJointBuilder::new().local_frame1(rel).local_frame2(Pose::IDENTITY).build();
+        let h = self.world.insert_impulse_joint(self.tip, pb.body, joint);
+        self.parts[part].joint = Some(h);
+    }
+
+    /// The part leaves the hand and is held at `at` (by the human's hand or by its fixture).
+    pub fn release_to(&mut self, part: usize, at: &Vector3<f64>) {
+        if let Some(j) = self.parts[part].joint.take() {
+            self.world.remove_impulse_joint(j);
+        }
+        let b = &mut self.world.bodies[self.parts[part].body];
+        b.set_body_type(RigidBodyType::KinematicPositionBased, true);
+        b.set_translation(v(at), true);
+        b.set_next_kinematic_translation(v(at));
+    }
+
+    /// Moves a held (kinematic) part to `at` by the next step.
+    pub fn move_part(&mut self, part: usize, at: &Vector3<f64>) {
+        self.world.bodies[self.parts[part].body].set_next_kinematic_translation(v(at));
     }
 
     /// World pose of the body carrying the chain's tip (the last arm link).

@@ -15,7 +15,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::arm::{KinematicArm, Progress};
 use crate::cell::{CellLayout, DEFAULT_URDF, GRASP_LINK, HOME};
 use crate::demos::gauss;
-use crate::physics::{Gains, PhysicsArm};
+use crate::physics::{Gains, PartShape, PhysicsArm};
 
 /// How faithfully the arm is simulated.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -52,8 +52,8 @@ pub struct WorldConfig {
     pub work_time: (f64, f64),
     /// The grasp frame must be this close to a part when the hand closes to pick it up (m).
     pub grasp_distance: f64,
-    /// The human takes the part when their wrist is this close to the grasp frame (m) and the
-    /// robot's hand has come to rest (slower than `handover_speed`).
+    /// The human takes the part when the robot presents it (its last command has finished and
+    /// its hand is slower than `handover_speed`) with the grasp frame this close to the wrist (m).
     pub handover_distance: f64,
     /// See `handover_distance` (m/s).
     pub handover_speed: f64,
@@ -285,7 +285,7 @@ impl World {
                 parts.push(layout.toolbox.screw_label.clone());
             }
         }
-        let parts = parts
+        let parts: Vec<Part> = parts
             .into_iter()
             .map(|label| {
                 let ty = layout.toolbox.interaction_of(&label).unwrap().to_string();
@@ -293,6 +293,14 @@ impl World {
                 Part { label, place: PartPlace::Station(Vector3::new(st[0], st[1], st[2])) }
             })
             .collect();
+        let mut arm = arm;
+        if let Arm::Physics(pa) = &mut arm {
+            for p in &parts {
+                let PartPlace::Station(at) = &p.place else { unreachable!() };
+                let shape = if p.label == layout.toolbox.screw_label { PartShape::Screw } else { PartShape::Plate };
+                pa.add_part(shape, at);
+            }
+        }
         let grasp_chain = layout.model.chain(GRASP_LINK)?;
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
         let first = rng.random_range(cfg.work_time.0..=cfg.work_time.1);
@@ -354,6 +362,23 @@ impl World {
             Human::Reaching { reach, t0 } | Human::Returning { reach, t0 } => reach.position(self.now - t0),
             Human::Waiting { at } => *at,
         }
+    }
+
+    /// Where part `i` is now (in physics fidelity, where its rigid body is).
+    pub fn part_position(&self, i: usize) -> Vector3<f64> {
+        if let Arm::Physics(pa) = &self.arm {
+            return pa.part_position(i);
+        }
+        match &self.parts[i].place {
+            PartPlace::Station(at) => *at,
+            PartPlace::Robot => self.grasp_position(),
+            PartPlace::Human => self.wrist(),
+        }
+    }
+
+    /// Index of the part the robot holds.
+    pub fn holding_index(&self) -> Option<usize> {
+        self.holding
     }
 
     /// The part the robot holds.
@@ -458,10 +483,16 @@ impl World {
             self.grasp_speed = (g - self.last_grasp).norm() / dt;
             self.last_grasp = g;
             let wants = self.scenario.get(self.step_index).is_some_and(|l| *l == self.parts[i].label);
-            let near = (self.wrist() - g).norm() <= self.cfg.handover_distance && self.grasp_speed <= self.cfg.handover_speed;
+            // the robot presents the part: its last command has finished and the hand is still
+            let presented = self.pending.is_empty() && self.grasp_speed <= self.cfg.handover_speed;
+            let near = presented && (self.wrist() - g).norm() <= self.cfg.handover_distance;
             if wants && near && matches!(self.human, Human::Waiting { .. } | Human::Reaching { .. }) {
                 self.parts[i].place = PartPlace::Human;
                 self.holding = None;
+                let w = self.wrist();
+                if let Arm::Physics(pa) = &mut self.arm {
+                    pa.release_to(i, &w);
+                }
                 self.set_hand(false);
                 out.events.push(Event::Delivered {
                     step: self.step_index,
@@ -474,6 +505,19 @@ impl World {
                 let back = Reach { start: from, end: rest, duration: 1.0, arc: 0.0, arc_dir: Vector3::z() };
                 self.human = Human::Returning { reach: back, t0: self.now };
                 self.step_index += 1;
+            }
+        }
+        // parts in the human's hand go where the hand goes
+        if let Arm::Physics(pa) = &mut self.arm {
+            let w = match &self.human {
+                Human::Reaching { reach, t0 } | Human::Returning { reach, t0 } => reach.position(self.now - t0),
+                Human::Waiting { at } => *at,
+                _ => Vector3::from(self.layout.reach_model("plate").start),
+            };
+            for (i, p) in self.parts.iter().enumerate() {
+                if p.place == PartPlace::Human {
+                    pa.move_part(i, &w);
+                }
             }
         }
         // the mocap stream
@@ -491,13 +535,17 @@ impl World {
     fn close_on(&mut self, label: &str, out: &mut StepOutput) {
         self.set_hand(true);
         let g = self.grasp_position();
-        let near = self.parts.iter().enumerate().filter(|(_, p)| p.label == label).find_map(|(i, p)| match p.place {
-            PartPlace::Station(at) if (at - g).norm() <= self.cfg.grasp_distance => Some(i),
-            _ => None,
+        let near = (0..self.parts.len()).find(|&i| {
+            self.parts[i].label == label
+                && matches!(self.parts[i].place, PartPlace::Station(_))
+                && (self.part_position(i) - g).norm() <= self.cfg.grasp_distance
         });
         match (near, self.holding) {
             (Some(i), None) => {
                 self.parts[i].place = PartPlace::Robot;
+                if let Arm::Physics(pa) = &mut self.arm {
+                    pa.attach(i);
+                }
                 self.holding = Some(i);
                 out.events.push(Event::Grasped { label: label.to_string(), at: self.now });
             }
@@ -510,7 +558,11 @@ impl World {
         let i = self.holding.take()?;
         let ty = self.layout.toolbox.interaction_of(&self.parts[i].label).unwrap().to_string();
         let st = self.layout.toolbox.stations[&ty];
-        self.parts[i].place = PartPlace::Station(Vector3::new(st[0], st[1], st[2]));
+        let at = Vector3::new(st[0], st[1], st[2]);
+        self.parts[i].place = PartPlace::Station(at);
+        if let Arm::Physics(pa) = &mut self.arm {
+            pa.release_to(i, &at);
+        }
         self.set_hand(false);
         Some(self.parts[i].label.clone())
     }
@@ -567,5 +619,44 @@ impl Pacer {
         if due > el {
             std::thread::sleep(due - el);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_pacer_runs_cell_time_at_the_time_scale() {
+        // 0.5 cell seconds at 10x take about 50 ms of wall time; as fast as possible, none
+        let p = Pacer::new(10.0);
+        let t0 = std::time::Instant::now();
+        for k in 1..=50 {
+            p.wait_until(k as f64 * 0.01);
+        }
+        let el = t0.elapsed().as_secs_f64();
+        assert!((0.045..0.5).contains(&el), "{el} s");
+        let p = Pacer::new(f64::INFINITY);
+        let t0 = std::time::Instant::now();
+        p.wait_until(1000.0);
+        assert!(t0.elapsed().as_secs_f64() < 0.01);
+    }
+
+    #[test]
+    fn the_wrist_stream_has_the_mocap_rate_and_marker_noise() {
+        let cfg = WorldConfig { mocap_rate: 100.0, marker_noise: 0.002, ..WorldConfig::default() };
+        let mut w = World::new(cfg, vec!["FP".into()]).unwrap();
+        let mut samples = vec![];
+        for _ in 0..2000 {
+            let out = w.step();
+            if let Some(s) = out.wrist {
+                samples.push((s, w.wrist()));
+            }
+        }
+        assert_eq!(samples.len(), 200, "100 Hz over 2 s");
+        assert!(samples.windows(2).all(|p| p[1].0.seq == p[0].0.seq + 1 && (p[1].0.stamp - p[0].0.stamp - 0.01).abs() < 1e-9));
+        let err: Vec<f64> = samples.iter().map(|(s, truth)| s.position[0] - truth.x).collect();
+        let (m, sd) = aip_core::stats::mean_std(&err);
+        assert!(m.abs() < 0.0006 && (sd - 0.002).abs() < 0.0005, "noise mean {m}, std {sd}");
     }
 }

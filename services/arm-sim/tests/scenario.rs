@@ -66,3 +66,37 @@ fn bad_scenarios_are_rejected() {
     let e = World::new(WorldConfig::default(), labels("SC FP")).err().unwrap();
     assert!(e.contains("scenario: step 1"), "{e}");
 }
+
+#[test]
+fn in_physics_fidelity_the_part_is_a_body_carried_by_the_hand() {
+    use aip_arm_sim::scripted::ReactiveDriver;
+    let cfg = WorldConfig { fidelity: Fidelity::Physics, work_time: (2.0, 3.0), ..WorldConfig::default() };
+    let mut world = World::new(cfg, labels("FP")).unwrap();
+    let mut driver = ReactiveDriver::new(Timings::default());
+    let mut carried_steps = 0;
+    let mut worst: f64 = 0.0;
+    let mut offset: Option<nalgebra::Vector3<f64>> = None;
+    let mut delivered = false;
+    while world.now() < 60.0 && !world.finished() {
+        let out = world.step();
+        driver.on_step(&mut world, &out).unwrap();
+        if let Some(i) = world.holding_index() {
+            carried_steps += 1;
+            // the plate stays where the hand closed on it, relative to the grasp frame (the
+            // offset is a world-frame vector: compare it in the hand's frame)
+            let r = world.layout.arm.forward(&world.arm_q()).rotation;
+            let rel = r.inverse() * (world.part_position(i) - world.grasp_position());
+            let o = *offset.get_or_insert(rel);
+            worst = worst.max((rel - o).norm());
+        }
+        if out.events.iter().any(|e| matches!(e, Event::Delivered { .. })) {
+            delivered = true;
+            let i = world.parts.iter().position(|p| p.place == PartPlace::Human).unwrap();
+            world.step();
+            assert!((world.part_position(i) - world.wrist()).norm() < 0.02, "the plate is in the human's hand");
+        }
+    }
+    assert!(delivered && driver.rejected.is_empty());
+    assert!(carried_steps > 10_000, "carried for {carried_steps} steps");
+    assert!(worst < 0.005, "the plate moved {worst} m in the hand");
+}
