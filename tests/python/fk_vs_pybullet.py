@@ -74,5 +74,6 @@ if "mesh" in stderr and "not loaded" in stderr:
 else:
     failed += 1
     print("FAIL: aip gave no mesh warning for the iiwa URDF:", stderr)
-print(f"fk_vs_pybullet: {passed} passed, {failed} failed")
+sys.stdout.flush()
+print(f"\nfk_vs_pybullet: {passed} passed, {failed} failed")
 sys.exit(1 if failed else 0)
