@@ -9,9 +9,10 @@ fn main() {
         aip_arm_sim::world::Fidelity::Kinematic
     };
     let cfg = WorldConfig { fidelity, work_time: (3.0, 6.0), ..WorldConfig::default() };
-    let mut world = World::new(cfg, "FP SP SC SC FP".split(' ').map(String::from).collect()).unwrap();
+    let mut world =
+        World::new(cfg, std::env::var("SEQ").unwrap_or("FP SP SC SC FP".into()).split_whitespace().map(String::from).collect()).unwrap();
     let mut d = ReactiveDriver::new(Default::default());
-    while world.now() < 200.0 {
+    while world.now() < 2000.0 {
         let out = world.step();
         for s in &out.status {
             if !matches!(s.state, aip_msgs::CommandState::Progress { .. }) {

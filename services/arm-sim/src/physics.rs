@@ -170,6 +170,23 @@ impl PhysicsArm {
             arm.push(ArmLink { joint_index: k, body, handle });
             parent_body = body;
         }
+        // multibody joints are inserted at coordinate 0: put them at q0 and move the bodies there
+        if let Some(first) = arm.first() {
+            let mut disp = vec![0.0f32; 0];
+            if let Some((mb, _)) = world.multibody_joints.get(first.handle) {
+                disp = vec![0.0; mb.ndofs()];
+                for a in &arm {
+                    let (_, link_id) = world.multibody_joints.get(a.handle).unwrap();
+                    let link = mb.link(link_id).unwrap();
+                    disp[link.assembly_id()] = q0[a.joint_index] as f32 - link.joint().coords()[3];
+                }
+            }
+            if let Some((mb, _)) = world.multibody_joints.get_mut(first.handle) {
+                mb.apply_displacements(&disp);
+                mb.forward_kinematics(&world.bodies, false);
+                mb.update_rigid_bodies(&mut world.bodies, false);
+            }
+        }
         // every other link rides on the body of its nearest arm ancestor
         let tip_body = parent_body;
         for l in 0..model.links.len() {

@@ -17,11 +17,13 @@ pub struct Timings {
     pub handover: (f64, f64),
     /// Back to rest after a handover.
     pub home: f64,
+    /// The contingency: back off from a wrong pre-grasp to rest (the paper hand-codes it).
+    pub back_off: f64,
 }
 
 impl Default for Timings {
     fn default() -> Self {
-        Timings { pregrasp: (10.0, 11.0), handover: (17.0, 20.0), home: 5.0 }
+        Timings { pregrasp: (10.0, 11.0), handover: (17.0, 20.0), home: 5.0, back_off: 5.0 }
     }
 }
 
@@ -49,6 +51,12 @@ pub fn grasp_posture(layout: &CellLayout, interaction: &str, q_pregrasp: &[f64])
         return Err(format!("cannot reach the {interaction} station"));
     }
     Ok(s.q.iter().copied().collect())
+}
+
+/// The contingency trajectory: from wherever a wrong pre-grasp left the arm back to rest, so
+/// that the correct pre-grasp can start (purpose `return`).
+pub fn back_off(layout: &CellLayout, id: u64, step: u32, part: &str, start: f64, from: &[f64], timings: &Timings) -> RobotCommand {
+    motion(layout, id, Purpose::Return, step, part, start, from, &HOME, timings.back_off, Some(false))
 }
 
 /// A command for a min-jerk move.
@@ -158,7 +166,7 @@ impl ReactiveDriver {
                 let wrist = self.last_wrist.unwrap_or_else(|| world.wrist());
                 let target = world.layout.handover_posture(&ty, &wrist, &q)?;
                 let d = self.timings.handover_of(&ty) * HANDOVER_SPLIT[2];
-                self.send(world, &q, &target, d, Purpose::Handover, step, &label, None);
+                self.send(world, &q, &target, d, Purpose::Handover, step, &label, Some(false));
                 self.phase = Phase::Handover;
             }
             Phase::Home => self.phase = Phase::Idle,

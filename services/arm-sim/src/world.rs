@@ -52,8 +52,9 @@ pub struct WorldConfig {
     pub work_time: (f64, f64),
     /// The grasp frame must be this close to a part when the hand closes to pick it up (m).
     pub grasp_distance: f64,
-    /// The human takes the part when the robot presents it (its last command has finished and
-    /// its hand is slower than `handover_speed`) with the grasp frame this close to the wrist (m).
+    /// The human takes the part when the robot presents it (a command with `grasp: false` has
+    /// finished while holding it, no command runs, the hand is slower than `handover_speed`)
+    /// with the grasp frame this close to the wrist (m).
     pub handover_distance: f64,
     /// See `handover_distance` (m/s).
     pub handover_speed: f64,
@@ -220,6 +221,7 @@ pub struct World {
     pending: Vec<(u64, u32, Option<bool>, String, Option<f64>)>,
     last_grasp: Vector3<f64>,
     grasp_speed: f64,
+    offering: bool,
     out_status: Vec<RobotStatus>,
 }
 
@@ -325,6 +327,7 @@ impl World {
             pending: vec![],
             last_grasp: Vector3::zeros(),
             grasp_speed: 0.0,
+            offering: false,
             out_status: vec![],
             cfg,
         })
@@ -422,6 +425,7 @@ impl World {
                     }
                 }
                 self.pending = vec![(id, rev, grasp, part, None)];
+                self.offering = false;
                 CommandState::Accepted
             }
             Err(reason) => CommandState::Rejected { reason },
@@ -456,9 +460,10 @@ impl World {
                 out.status.push(RobotStatus { stamp: self.now, id, revision: rev, state: CommandState::Done });
                 match grasp {
                     Some(true) => self.close_on(&part, &mut out),
-                    Some(false) => {
-                        self.set_hand(false);
-                    }
+                    // holding a part, opening the hand is offering it: it opens when the
+                    // human takes it
+                    Some(false) if self.holding.is_some() => self.offering = true,
+                    Some(false) => self.set_hand(false),
                     None => {}
                 }
             }
@@ -483,12 +488,14 @@ impl World {
             self.grasp_speed = (g - self.last_grasp).norm() / dt;
             self.last_grasp = g;
             let wants = self.scenario.get(self.step_index).is_some_and(|l| *l == self.parts[i].label);
-            // the robot presents the part: its last command has finished and the hand is still
-            let presented = self.pending.is_empty() && self.grasp_speed <= self.cfg.handover_speed;
+            // the robot presents the part: a command that ends by opening the hand has finished,
+            // no other has started, and the hand is still
+            let presented = self.offering && self.pending.is_empty() && self.grasp_speed <= self.cfg.handover_speed;
             let near = presented && (self.wrist() - g).norm() <= self.cfg.handover_distance;
             if wants && near && matches!(self.human, Human::Waiting { .. } | Human::Reaching { .. }) {
                 self.parts[i].place = PartPlace::Human;
                 self.holding = None;
+                self.offering = false;
                 let w = self.wrist();
                 if let Arm::Physics(pa) = &mut self.arm {
                     pa.release_to(i, &w);
@@ -560,6 +567,7 @@ impl World {
         let st = self.layout.toolbox.stations[&ty];
         let at = Vector3::new(st[0], st[1], st[2]);
         self.parts[i].place = PartPlace::Station(at);
+        self.offering = false;
         if let Arm::Physics(pa) = &mut self.arm {
             pa.release_to(i, &at);
         }

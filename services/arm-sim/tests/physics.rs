@@ -16,7 +16,13 @@ fn start(layout: &CellLayout) -> PhysicsArm {
 fn the_multibody_agrees_with_the_urdf_kinematics() {
     let layout = CellLayout::default_cell();
     let mut arm = start(&layout);
+    // the multibody starts where it was asked to, not at its zero coordinates
+    for j in 0..7 {
+        assert!((arm.q[j] - HOME[j]).abs() < 1e-5, "joint {j} starts at {} instead of {}", arm.q[j], HOME[j]);
+    }
     let link7 = layout.model.chain("link7").unwrap();
+    let tip = arm.tip_pose().unwrap();
+    assert!((tip.translation.vector - link7.forward(&HOME).translation.vector).norm() < 1e-5);
     for k in 0..200 {
         arm.step(k as f64 * 1e-3);
     }

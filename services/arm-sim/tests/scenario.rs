@@ -34,7 +34,7 @@ fn a_whole_assembly_runs_and_every_part_is_delivered_once() {
         // reactive: the human waits for the whole pre-grasp plus grasp + handover (Table 1)
         let (pre, hand) = if label == "SC" { (11.0, 20.0) } else { (10.0, 17.0) };
         let wait = at - req;
-        assert!(wait > pre + hand - 1.5 && wait < pre + hand + 0.5, "step {i} {label}: waited {wait:.2} s");
+        assert!((wait - (pre + hand)).abs() < 0.01, "step {i} {label}: waited {wait:.3} s");
     }
     assert!(world.parts.iter().all(|p| p.place == PartPlace::Human), "every part ends in the human's hand");
     assert_eq!(events.iter().filter(|e| matches!(e, Event::Grasped { .. })).count(), 17);
@@ -99,4 +99,33 @@ fn in_physics_fidelity_the_part_is_a_body_carried_by_the_hand() {
     assert!(delivered && driver.rejected.is_empty());
     assert!(carried_steps > 10_000, "carried for {carried_steps} steps");
     assert!(worst < 0.005, "the plate moved {worst} m in the hand");
+}
+
+#[test]
+fn a_wrong_pregrasp_backs_off_to_rest_on_the_contingency_trajectory() {
+    use aip_arm_sim::cell::HOME;
+    use aip_arm_sim::scripted::{back_off, motion};
+    use aip_msgs::{CommandState, Purpose};
+    for fidelity in [Fidelity::Kinematic, Fidelity::Physics] {
+        let cfg = WorldConfig { fidelity, work_time: (30.0, 30.0), ..WorldConfig::default() };
+        let mut world = World::new(cfg, labels("FP")).unwrap();
+        // pre-trigger the screw (wrong: the human will want a plate)
+        let pre = world.layout.pregrasp("screw").unwrap();
+        let c = motion(&world.layout, 1, Purpose::PreGrasp, 0, "SC", 0.0, &HOME, &pre, 11.0, Some(false));
+        assert_eq!(world.command(c).state, CommandState::Accepted);
+        while world.now() < 11.5 {
+            world.step();
+        }
+        let c = back_off(&world.layout, 2, 0, "SC", world.now(), &world.arm_q(), &Timings::default());
+        assert_eq!(c.purpose, Purpose::Return);
+        assert_eq!(world.command(c).state, CommandState::Accepted);
+        let mut done = false;
+        while world.now() < 17.0 {
+            let out = world.step();
+            done |= out.status.iter().any(|s| s.id == 2 && s.state == CommandState::Done);
+        }
+        assert!(done, "{fidelity:?}: the back-off finished in its 5 s");
+        let err: f64 = world.arm_q().iter().zip(HOME).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert!(err < 0.02, "{fidelity:?}: back at rest within {err} rad");
+    }
 }

@@ -10,6 +10,7 @@ mod data_cmd;
 mod ipromp_cmd;
 mod predict_cmd;
 mod robot_cmd;
+mod sim_cmd;
 
 /// aip: anticipative interaction primitives for human-robot collaboration.
 #[derive(Parser)]
@@ -32,6 +33,8 @@ enum Cmd {
     /// Generate the seeded data: users' sequences, handover demonstrations.
     #[command(subcommand)]
     Data(data_cmd::DataCmd),
+    /// Run one simulated user's assembly in the simulated cell with a purely reactive robot.
+    Sim(sim_cmd::SimArgs),
     /// Robot kinematics from a URDF.
     #[command(subcommand)]
     Robot(robot_cmd::RobotCmd),
@@ -46,6 +49,7 @@ fn main() -> ExitCode {
         Cmd::Condition(a) => ipromp_cmd::condition(a),
         Cmd::Robot(c) => robot_cmd::run(c),
         Cmd::Data(c) => data_cmd::run(c),
+        Cmd::Sim(a) => sim_cmd::run(a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

@@ -195,3 +195,16 @@ fn train_recognize_condition_round_trip() {
     let e = fails(&["recognize", "--model", obs.to_str().unwrap(), "--observation", obs.to_str().unwrap()]);
     assert!(e.contains("obs.csv: (file): not valid JSON"), "{e}");
 }
+
+#[test]
+fn sim_runs_a_whole_reactive_assembly_on_the_embedded_table() {
+    let out = ok(&["sim", "--user", "2", "--fidelity", "kinematic"]);
+    let rows: Vec<&str> = out.lines().filter(|l| l.trim_start().chars().next().is_some_and(|c| c.is_ascii_digit())).collect();
+    assert_eq!(rows.len(), 17, "{out}");
+    assert!(out.contains("plate: 7 handovers, mean wait 27.00 s"), "{out}");
+    assert!(out.contains("screw: 10 handovers, mean wait 31.00 s"), "{out}");
+    let e = fails(&["sim", "--sequence", "SC FP"]);
+    assert!(e.contains("scenario: step 1"), "{e}");
+    let e = fails(&["sim", "--user", "99"]);
+    assert!(e.contains("--user 99"), "{e}");
+}

@@ -114,6 +114,8 @@ pub struct LookupTable {
     /// Per distinct sequence: first data row and number of occurrences.
     unique_first: Vec<u32>,
     unique_count: Vec<u32>,
+    /// For each row, its distinct sequence.
+    row_to_unique: Vec<u32>,
     /// Packed codes, `words` u64 per distinct sequence, plane-major (`packed[i * distinct + u]`
     /// is word `i` of sequence `u`).
     packed: Vec<u64>,
@@ -206,11 +208,16 @@ impl LookupTable {
         let mut unique_codes = Vec::new();
         let mut unique_first = Vec::new();
         let mut unique_count: Vec<u32> = Vec::new();
+        let mut row_to_unique = Vec::with_capacity(rows);
         for r in 0..rows {
             let row = &codes[r * len..(r + 1) * len];
             match seen.get(row) {
-                Some(&u) => unique_count[u] += 1,
+                Some(&u) => {
+                    unique_count[u] += 1;
+                    row_to_unique.push(u as u32);
+                }
                 None => {
+                    row_to_unique.push(unique_first.len() as u32);
                     seen.insert(row, unique_first.len());
                     unique_codes.extend_from_slice(row);
                     unique_first.push(r as u32);
@@ -237,7 +244,7 @@ impl LookupTable {
                 packed[i * n_unique + u] = *w;
             }
         }
-        LookupTable { source, alphabet, index, len, rows, unique_codes, unique_first, unique_count, packed, words, bits }
+        LookupTable { source, alphabet, index, len, rows, unique_codes, unique_first, unique_count, row_to_unique, packed, words, bits }
     }
 
     /// Number of data rows `D`.
@@ -263,6 +270,19 @@ impl LookupTable {
     /// Where the table came from.
     pub fn source(&self) -> &str {
         &self.source
+    }
+
+    /// Row `i` (0-based, data lines only) as labels.
+    pub fn row(&self, i: usize) -> Option<Vec<String>> {
+        if i >= self.rows {
+            return None;
+        }
+        self.row_to_unique.get(i).map(|&u| {
+            self.unique_codes[u as usize * self.len..(u as usize + 1) * self.len]
+                .iter()
+                .map(|&c| self.alphabet[c as usize].clone())
+                .collect()
+        })
     }
 
     /// Codes of a history, checked against the table.
@@ -450,6 +470,9 @@ FP SC SC SP SC SC FP BP MP SC SC BP SP  # user 3 asks for one plate, then its sc
         assert_eq!(t.sequence_len(), 13);
         assert_eq!(t.distinct(), 2);
         assert_eq!(t.alphabet(), &h("FP SP SC BP MP")[..]);
+        assert_eq!(t.row(2).unwrap(), h("FP SC SC SP SC SC FP BP MP SC SC BP SP"));
+        assert_eq!(t.row(1), t.row(0));
+        assert_eq!(t.row(3), None);
     }
 
     #[test]
