@@ -1,1 +1,188 @@
-//! Sequence prediction service (lookup table, eq. 1). Not built yet: see issue 4.
+//! The sequencer: the lookup table of demonstrated sequences (eq. 1) as a service. It keeps the
+//! confirmed history of the cell's assembly from `task/action`, publishes `sequence/prediction`
+//! after every confirmed action (and once at start, the `K = 0` initialisation), and answers
+//! `sequence/predict` for any history. It holds no robot state, so it can run on another
+//! machine.
+
+use std::future::Future;
+use std::path::PathBuf;
+
+use aip_core::lookup::{Init, LookupTable};
+use aip_msgs::{PredictReply, PredictRequest, Prediction, TaskAction, Topic};
+use aip_node::{Node, NodeArgs, TypedPublisher};
+use anyhow::{Result, anyhow};
+use clap::Parser;
+
+/// The shipped users' table, the default.
+pub const SHIPPED_TABLE: &str = include_str!("../../../data/sequences.txt");
+
+/// `aip-sequencer` options.
+#[derive(Parser, Debug, Clone)]
+#[command(name = "aip-sequencer", version, about = "aip sequence prediction service (lookup table, eq. 1)")]
+pub struct Config {
+    /// Lookup table (default: the shipped data/sequences.txt, embedded).
+    #[arg(long, env = "AIP_TABLE")]
+    pub table: Option<PathBuf>,
+    /// Prediction before the first confirmed action.
+    #[arg(long, default_value_t = Init::MostFrequent)]
+    pub init: Init,
+    /// Zenoh and cell options.
+    #[command(flatten)]
+    pub node: NodeArgs,
+}
+
+/// The confirmed history, from `task/action` messages.
+#[derive(Debug, Default, Clone, PartialEq)]
+pub struct History {
+    labels: Vec<String>,
+}
+
+impl History {
+    /// Applies a confirmed action: the next step appends; an earlier step corrects the history
+    /// from that step on (a mismatch that was resolved later); a step beyond the next is a gap
+    /// and is refused.
+    pub fn apply(&mut self, step: usize, label: &str) -> Result<(), String> {
+        if step > self.labels.len() {
+            return Err(format!("step {step} confirmed but only {} steps are known: a gap", self.labels.len()));
+        }
+        self.labels.truncate(step);
+        self.labels.push(label.to_string());
+        Ok(())
+    }
+
+    /// The labels so far.
+    pub fn labels(&self) -> &[String] {
+        &self.labels
+    }
+}
+
+/// The wire form of an eq. (1) result.
+pub fn to_wire(p: &aip_core::Prediction, history_len: usize, stamp: f64) -> Prediction {
+    Prediction {
+        stamp,
+        history_len: history_len as u32,
+        next: p.next.clone(),
+        sequence: p.sequence.clone(),
+        row: p.row.map(|r| r as u64),
+        distance: p.distance.map(|d| d as u64),
+        confidence: p.confidence,
+    }
+}
+
+/// Loads the table of `cfg`.
+pub fn load_table(cfg: &Config) -> Result<LookupTable> {
+    match &cfg.table {
+        Some(p) => Ok(LookupTable::from_path(p, None)?),
+        None => Ok(LookupTable::parse(SHIPPED_TABLE, "data/sequences.txt (embedded)", None)?),
+    }
+}
+
+async fn publish(table: &LookupTable, init: Init, history: &History, stamp: f64, out: &TypedPublisher<Prediction>) -> Result<()> {
+    match table.predict(history.labels(), init) {
+        Ok(p) => {
+            tracing::info!(k = history.labels().len(), next = ?p.next, row = ?p.row, distance = ?p.distance, "prediction");
+            out.put(&to_wire(&p, history.labels().len(), stamp)).await
+        }
+        Err(e) => {
+            tracing::warn!(error = %e, "history does not fit the table; no prediction published");
+            Ok(())
+        }
+    }
+}
+
+/// Runs the sequencer on an open node until `shutdown` resolves.
+pub async fn run(node: &Node, table: LookupTable, init: Init, shutdown: impl Future<Output = ()>) -> Result<()> {
+    let actions = node.subscriber::<TaskAction>(Topic::TaskAction).await?;
+    let out = node.publisher::<Prediction>(Topic::SequencePrediction).await?;
+    let queryable = node.session.declare_queryable(node.keys.sequence_predict()).await.map_err(|e| anyhow!("declare queryable: {e}"))?;
+    let (reply_enc_str, reply_enc) = aip_node::encoding_of::<PredictReply>(node.codec);
+    tracing::info!(table = table.source(), rows = table.rows(), distinct = table.distinct(), steps = table.sequence_len(), %init, "sequencer ready");
+    let mut history = History::default();
+    publish(&table, init, &history, 0.0, &out).await?;
+    tokio::pin!(shutdown);
+    loop {
+        tokio::select! {
+            _ = &mut shutdown => break,
+            a = actions.recv() => {
+                let Some(a) = a else { break };
+                match history.apply(a.step as usize, &a.label) {
+                    Ok(()) => publish(&table, init, &history, a.stamp, &out).await?,
+                    Err(e) => tracing::warn!(error = %e, "ignored task/action"),
+                }
+            }
+            q = queryable.recv_async() => {
+                let Ok(q) = q else { break };
+                let enc = q.encoding().map(|e| e.to_string()).unwrap_or_default();
+                let bytes = q.payload().map(|p| p.to_bytes().to_vec()).unwrap_or_default();
+                let reply = match aip_msgs::decode::<PredictRequest>(&enc, &bytes) {
+                    Ok(req) => match table.predict(&req.history, init) {
+                        Ok(p) => PredictReply::Ok(to_wire(&p, req.history.len(), 0.0)),
+                        Err(e) => PredictReply::Error { message: e.to_string() },
+                    },
+                    Err(e) => {
+                        tracing::warn!(error = %e, "bad sequence/predict request");
+                        PredictReply::Error { message: format!("bad request: {e}") }
+                    }
+                };
+                let bytes = aip_msgs::codec::encode_bytes(&reply, node.codec);
+                if let Err(e) = q.reply(node.keys.sequence_predict(), bytes).encoding(reply_enc.clone()).await {
+                    tracing::warn!(error = %e, encoding = %reply_enc_str, "could not reply");
+                }
+            }
+        }
+    }
+    tracing::info!(rejected = node.rejected.get(), "sequencer stopped");
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn history_appends_corrects_and_refuses_gaps() {
+        let mut h = History::default();
+        h.apply(0, "FP").unwrap();
+        h.apply(1, "SP").unwrap();
+        assert_eq!(h.labels(), ["FP", "SP"]);
+        // step 1 re-confirmed as SC (a mismatch resolved): the history is corrected
+        h.apply(1, "SC").unwrap();
+        assert_eq!(h.labels(), ["FP", "SC"]);
+        assert!(h.apply(5, "SC").unwrap_err().contains("gap"));
+        assert_eq!(h.labels(), ["FP", "SC"]);
+    }
+
+    #[test]
+    fn the_embedded_table_loads() {
+        let cfg = Config::parse_from(["aip-sequencer"]);
+        let t = load_table(&cfg).unwrap();
+        assert_eq!((t.rows(), t.sequence_len()), (26, 17));
+    }
+}
+
+/// The binary: parse the options, open the node, run until SIGINT / SIGTERM, close cleanly.
+pub fn main_entry() -> std::process::ExitCode {
+    aip_node::init_tracing();
+    let cfg = Config::parse();
+    let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: cannot start the runtime: {e}");
+            return std::process::ExitCode::FAILURE;
+        }
+    };
+    let r = rt.block_on(async {
+        let table = load_table(&cfg)?;
+        let node = Node::open("sequencer", &cfg.node).await?;
+        run(&node, table, cfg.init, aip_node::shutdown_signal()).await?;
+        node.close().await
+    });
+    match r {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e:#}");
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

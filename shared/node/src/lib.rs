@@ -1,1 +1,219 @@
-//! What every aip service needs (zenoh session, typed pub/sub, clock, shutdown). Not built yet: see issue 4.
+//! `aip-node`: what every aip service needs. A zenoh session from a config file,
+//! `ZENOH_CONFIG` or flags (`-c`, `-m`, `-e`, `-l`, like zenoh's own tools); typed publishers and
+//! subscribers over `aip-msgs` (every publication carries its schema in its encoding; every
+//! received payload is decoded by its encoding, and bad ones are counted and logged, never
+//! fatal); the service's liveliness token `aip/{cell}/alive/{service}`; logging from `RUST_LOG`;
+//! and shutdown on SIGINT / SIGTERM.
+
+use std::marker::PhantomData;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use aip_msgs::{Codec, Keys, Message, Topic};
+use anyhow::{Result, anyhow};
+use clap::Args;
+use zenoh::bytes::Encoding;
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::liveliness::LivelinessToken;
+use zenoh::sample::Sample;
+
+/// The zenoh and cell options every aip binary takes.
+#[derive(Args, Debug, Clone, Default)]
+pub struct NodeArgs {
+    /// A zenoh configuration file (JSON5); `ZENOH_CONFIG` is used when not given.
+    #[arg(short = 'c', long = "config", value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Zenoh session mode: peer, client or router.
+    #[arg(short = 'm', long = "mode", value_name = "MODE")]
+    pub mode: Option<String>,
+    /// Endpoints to connect to, e.g. tcp/127.0.0.1:7447 (repeatable).
+    #[arg(short = 'e', long = "connect", value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// Endpoints to listen on, e.g. tcp/127.0.0.1:7448 (repeatable).
+    #[arg(short = 'l', long = "listen", value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// Turn off multicast scouting (use only the endpoints given).
+    #[arg(long)]
+    pub no_multicast_scouting: bool,
+    /// The cell id: every key is aip/{cell}/...
+    #[arg(long, env = "AIP_CELL", default_value = "cell")]
+    pub cell: String,
+    /// Wire format of what this node publishes: postcard or json.
+    #[arg(long, env = "AIP_WIRE", default_value = "postcard")]
+    pub wire: Codec,
+}
+
+impl NodeArgs {
+    /// The zenoh configuration these options describe.
+    pub fn zenoh_config(&self) -> Result<zenoh::Config> {
+        let mut c = match &self.config {
+            Some(p) => zenoh::Config::from_file(p).map_err(|e| anyhow!("{}: not a usable zenoh config: {e}", p.display()))?,
+            None if std::env::var_os("ZENOH_CONFIG").is_some() => zenoh::Config::from_env().map_err(|e| anyhow!("ZENOH_CONFIG: {e}"))?,
+            None => zenoh::Config::default(),
+        };
+        let set = |c: &mut zenoh::Config, key: &str, value: String| {
+            c.insert_json5(key, &value).map_err(|e| anyhow!("zenoh config {key} = {value}: {e}"))
+        };
+        if let Some(m) = &self.mode {
+            if !["peer", "client", "router"].contains(&m.as_str()) {
+                return Err(anyhow!("--mode {m:?}: use peer, client or router"));
+            }
+            set(&mut c, "mode", format!("{m:?}"))?;
+        }
+        if !self.connect.is_empty() {
+            set(&mut c, "connect/endpoints", serde_json::to_string(&self.connect)?)?;
+        }
+        if !self.listen.is_empty() {
+            set(&mut c, "listen/endpoints", serde_json::to_string(&self.listen)?)?;
+        }
+        if self.no_multicast_scouting {
+            set(&mut c, "scouting/multicast/enabled", "false".into())?;
+        }
+        Ok(c)
+    }
+}
+
+/// Logs to stderr, filtered by `RUST_LOG` (default `info`).
+pub fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    use std::io::IsTerminal;
+    let ansi = std::io::stderr().is_terminal();
+    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_ansi(ansi).with_writer(std::io::stderr).try_init();
+}
+
+/// Resolves when the process gets SIGINT or SIGTERM.
+pub async fn shutdown_signal() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        let mut term = signal(SignalKind::terminate()).expect("install the SIGTERM handler");
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => tracing::info!("SIGINT: shutting down"),
+            _ = term.recv() => tracing::info!("SIGTERM: shutting down"),
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = tokio::signal::ctrl_c().await;
+    }
+}
+
+/// Counts of received payloads that could not be used.
+#[derive(Debug, Default)]
+pub struct RejectCounter {
+    count: AtomicU64,
+}
+
+impl RejectCounter {
+    /// How many payloads were rejected so far.
+    pub fn get(&self) -> u64 {
+        self.count.load(Ordering::Relaxed)
+    }
+}
+
+/// An open aip node: one zenoh session, its cell's keys, its wire format, its liveliness token.
+pub struct Node {
+    /// The session.
+    pub session: zenoh::Session,
+    /// The cell's keys.
+    pub keys: Keys,
+    /// What this node publishes with.
+    pub codec: Codec,
+    /// Payloads received and rejected (wrong schema, unknown version, garbage).
+    pub rejected: Arc<RejectCounter>,
+    name: String,
+    _token: LivelinessToken,
+}
+
+impl Node {
+    /// Opens the session and declares `aip/{cell}/alive/{service}`.
+    pub async fn open(service: &str, args: &NodeArgs) -> Result<Self> {
+        let keys = Keys::new(&args.cell)?;
+        let session = zenoh::open(args.zenoh_config()?).await.map_err(|e| anyhow!("cannot open the zenoh session: {e}"))?;
+        let token = session
+            .liveliness()
+            .declare_token(keys.alive(service))
+            .await
+            .map_err(|e| anyhow!("cannot declare the liveliness token: {e}"))?;
+        tracing::info!(service, cell = keys.cell(), zid = %session.zid(), wire = %args.wire, "node up");
+        Ok(Node { session, keys, codec: args.wire, rejected: Arc::new(RejectCounter::default()), name: service.to_string(), _token: token })
+    }
+
+    /// A typed publisher on a topic of the cell.
+    pub async fn publisher<M: Message>(&self, topic: Topic) -> Result<TypedPublisher<M>> {
+        let key = self.keys.key(topic);
+        let (_, enc) = encoding_of::<M>(self.codec);
+        let p = self.session.declare_publisher(key.clone()).encoding(enc).await.map_err(|e| anyhow!("declare publisher {key}: {e}"))?;
+        Ok(TypedPublisher { inner: p, codec: self.codec, _m: PhantomData })
+    }
+
+    /// A typed subscriber on a topic of the cell.
+    pub async fn subscriber<M: Message>(&self, topic: Topic) -> Result<TypedSubscriber<M>> {
+        let key = self.keys.key(topic);
+        let s = self.session.declare_subscriber(key.clone()).await.map_err(|e| anyhow!("declare subscriber {key}: {e}"))?;
+        Ok(TypedSubscriber { inner: s, rejected: self.rejected.clone(), key, _m: PhantomData })
+    }
+
+    /// The service's name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Closes the session (undeclares everything, the liveliness token included).
+    pub async fn close(self) -> Result<()> {
+        self.session.close().await.map_err(|e| anyhow!("closing the session: {e}"))
+    }
+}
+
+/// The zenoh encoding of `M` under `codec`.
+pub fn encoding_of<M: Message>(codec: Codec) -> (String, Encoding) {
+    let s = aip_msgs::WireEncoding::of::<M>(codec).to_string();
+    let e = Encoding::from(s.as_str());
+    (s, e)
+}
+
+/// Decodes a zenoh sample as `M` by its encoding.
+pub fn decode_sample<M: Message>(sample: &Sample) -> Result<M, aip_msgs::DecodeError> {
+    let enc = sample.encoding().to_string();
+    aip_msgs::decode::<M>(&enc, &sample.payload().to_bytes())
+}
+
+/// Publishes `M` with its encoding.
+pub struct TypedPublisher<M> {
+    inner: zenoh::pubsub::Publisher<'static>,
+    codec: Codec,
+    _m: PhantomData<M>,
+}
+
+impl<M: Message> TypedPublisher<M> {
+    /// Encodes and publishes.
+    pub async fn put(&self, msg: &M) -> Result<()> {
+        let bytes = aip_msgs::codec::encode_bytes(msg, self.codec);
+        self.inner.put(bytes).await.map_err(|e| anyhow!("publish on {}: {e}", self.inner.key_expr()))
+    }
+}
+
+/// Receives `M`: payloads that do not decode are counted, logged and skipped.
+pub struct TypedSubscriber<M> {
+    inner: zenoh::pubsub::Subscriber<FifoChannelHandler<Sample>>,
+    rejected: Arc<RejectCounter>,
+    key: String,
+    _m: PhantomData<M>,
+}
+
+impl<M: Message> TypedSubscriber<M> {
+    /// The next message that decodes; `None` when the subscriber is closed.
+    pub async fn recv(&self) -> Option<M> {
+        loop {
+            let sample = self.inner.recv_async().await.ok()?;
+            match decode_sample::<M>(&sample) {
+                Ok(m) => return Some(m),
+                Err(e) => {
+                    let n = self.rejected.count.fetch_add(1, Ordering::Relaxed) + 1;
+                    tracing::warn!(key = %self.key, error = %e, rejected = n, "ignored a payload");
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,5 @@
+//! `aip-sequencer`: see the library.
+
+fn main() -> std::process::ExitCode {
+    aip_sequencer::main_entry()
+}

@@ -1,0 +1,127 @@
+//! Helpers for the integration tests: start the real service binaries on loopback ports, talk
+//! to them from a zenoh client session, stop them with SIGTERM.
+
+use std::path::PathBuf;
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+use aip_msgs::{Codec, Message};
+
+/// A free TCP port on 127.0.0.1.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// A running service process; killed when dropped (if still running).
+pub struct Service {
+    /// The process.
+    pub child: Child,
+    /// Where its stderr goes.
+    pub log: PathBuf,
+}
+
+impl Service {
+    /// Starts `bin` with `args`, logging to a file under the system temp folder.
+    pub fn start(bin: &str, args: &[&str]) -> Service {
+        let log = std::env::temp_dir().join(format!(
+            "aip-it-{}-{}.log",
+            std::path::Path::new(bin).file_name().unwrap().to_string_lossy(),
+            std::process::id() as u64 * 1000 + free_port() as u64
+        ));
+        let f = std::fs::File::create(&log).unwrap();
+        let child = Command::new(bin)
+            .args(args)
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::null())
+            .stderr(f)
+            .spawn()
+            .unwrap_or_else(|e| panic!("start {bin}: {e}"));
+        Service { child, log }
+    }
+
+    /// Sends SIGTERM and waits (at most `timeout`) for the exit status.
+    pub fn terminate(&mut self, timeout: Duration) -> Option<ExitStatus> {
+        let _ = Command::new("kill").args(["-TERM", &self.child.id().to_string()]).status();
+        let t0 = Instant::now();
+        while t0.elapsed() < timeout {
+            if let Ok(Some(s)) = self.child.try_wait() {
+                return Some(s);
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        None
+    }
+
+    /// Kills it at once (SIGKILL).
+    pub fn kill(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+
+    /// Is it still running?
+    pub fn running(&mut self) -> bool {
+        matches!(self.child.try_wait(), Ok(None))
+    }
+
+    /// What it logged.
+    pub fn log_text(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+}
+
+impl Drop for Service {
+    fn drop(&mut self) {
+        if self.running() {
+            self.kill();
+        }
+    }
+}
+
+/// A client session connected to `endpoint` only (no scouting).
+pub async fn client(endpoint: &str) -> zenoh::Session {
+    let mut c = zenoh::Config::default();
+    c.insert_json5("mode", "\"peer\"").unwrap();
+    c.insert_json5("connect/endpoints", &serde_json::to_string(&[endpoint]).unwrap()).unwrap();
+    c.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    zenoh::open(c).await.unwrap()
+}
+
+/// Waits until a liveliness token matching `key` is alive (true) or `timeout` passes (false).
+pub async fn wait_alive(s: &zenoh::Session, key: &str, timeout: Duration) -> bool {
+    let t0 = Instant::now();
+    while t0.elapsed() < timeout {
+        if let Ok(replies) = s.liveliness().get(key).timeout(Duration::from_millis(500)).await {
+            while let Ok(r) = replies.recv_async().await {
+                if r.result().is_ok() {
+                    return true;
+                }
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    false
+}
+
+/// Waits until no liveliness token matches `key` (true) or `timeout` passes (false).
+pub async fn wait_gone(s: &zenoh::Session, key: &str, timeout: Duration) -> bool {
+    let t0 = Instant::now();
+    while t0.elapsed() < timeout {
+        let mut alive = false;
+        if let Ok(replies) = s.liveliness().get(key).timeout(Duration::from_millis(500)).await {
+            while let Ok(r) = replies.recv_async().await {
+                alive |= r.result().is_ok();
+            }
+        }
+        if !alive {
+            return true;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    false
+}
+
+/// Publishes `msg` on `key` with its encoding.
+pub async fn put<M: Message>(s: &zenoh::Session, key: &str, msg: &M, codec: Codec) {
+    let (bytes, enc) = aip_msgs::encode(msg, codec);
+    s.put(key, bytes).encoding(zenoh::bytes::Encoding::from(enc.as_str())).await.unwrap();
+}

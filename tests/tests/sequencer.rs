@@ -1,0 +1,137 @@
+//! The sequencer binary over zenoh on loopback.
+
+use std::time::Duration;
+
+use aip_integration_tests::*;
+use aip_msgs::{Codec, PredictReply, PredictRequest, Prediction, TaskAction};
+use zenoh::bytes::Encoding;
+
+const BIN: &str = env!("CARGO_BIN_EXE_aip-sequencer");
+
+fn action(step: u32, label: &str) -> TaskAction {
+    TaskAction {
+        stamp: step as f64,
+        step,
+        label: label.into(),
+        interaction: if label == "SC" { "screw" } else { "plate" }.into(),
+        predicted: None,
+    }
+}
+
+async fn next_prediction(
+    sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+) -> (Prediction, String) {
+    let s = tokio::time::timeout(Duration::from_secs(10), sub.recv_async()).await.expect("a prediction within 10 s").unwrap();
+    let enc = s.encoding().to_string();
+    (aip_node::decode_sample::<Prediction>(&s).unwrap(), enc)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_sequencer_predicts_answers_queries_survives_garbage_and_stops_cleanly() {
+    let port = free_port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let mut svc = Service::start(BIN, &["-m", "peer", "-l", &ep, "--no-multicast-scouting", "--cell", "it1"]);
+    let s = client(&ep).await;
+    assert!(wait_alive(&s, "aip/it1/alive/sequencer", Duration::from_secs(20)).await, "no liveliness token; log:\n{}", svc.log_text());
+    let sub = s.declare_subscriber("aip/it1/sequence/prediction").await.unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+
+    // the first user of the shipped table, one confirmed action at a time (eq. 1 each time)
+    put(&s, "aip/it1/task/action", &action(0, "FP"), Codec::Postcard).await;
+    let (p, enc) = next_prediction(&sub).await;
+    assert_eq!(enc, "application/octet-stream;aip.Prediction/1");
+    assert_eq!(p.history_len, 1);
+    assert!(p.next.is_some() && p.sequence.len() == 17 && p.distance == Some(0));
+    put(&s, "aip/it1/task/action", &action(1, "SP"), Codec::Postcard).await;
+    put(&s, "aip/it1/task/action", &action(2, "SC"), Codec::Postcard).await;
+    let _ = next_prediction(&sub).await;
+    let (p, _) = next_prediction(&sub).await;
+    assert_eq!((p.history_len, p.next.as_deref()), (3, Some("SC")));
+
+    // garbage, a wrong schema, an unknown version on task/action: ignored, counted, logged
+    s.put("aip/it1/task/action", vec![0xffu8; 7]).encoding(Encoding::from("application/octet-stream;aip.TaskAction/1")).await.unwrap();
+    let (b, e) = aip_msgs::encode(&p, Codec::Postcard);
+    s.put("aip/it1/task/action", b).encoding(Encoding::from(e.as_str())).await.unwrap();
+    s.put("aip/it1/task/action", vec![1u8, 2, 3]).encoding(Encoding::from("application/octet-stream;aip.TaskAction/9")).await.unwrap();
+    s.put("aip/it1/task/action", "hello").await.unwrap();
+    // the corrected history of the paper's mismatch case: step 1 was SC, not SP
+    put(&s, "aip/it1/task/action", &action(1, "SC"), Codec::Json).await;
+    let (p, _) = next_prediction(&sub).await;
+    assert_eq!(p.history_len, 2, "the correction after the garbage is applied");
+    assert!(svc.running());
+
+    // sequence/predict, request / reply
+    let (b, e) = aip_msgs::encode(&PredictRequest { history: vec!["FP".into(), "SP".into(), "SC".into()] }, Codec::Postcard);
+    let replies =
+        s.get("aip/it1/sequence/predict").payload(b).encoding(Encoding::from(e.as_str())).timeout(Duration::from_secs(5)).await.unwrap();
+    let r = replies.recv_async().await.unwrap().into_result().unwrap();
+    let reply: PredictReply = aip_node::decode_sample(&r).unwrap();
+    match reply {
+        PredictReply::Ok(p) => assert_eq!((p.next.as_deref(), p.history_len), (Some("SC"), 3)),
+        other => panic!("{other:?}"),
+    }
+    // a bad request gets an error reply, not silence
+    let replies = s
+        .get("aip/it1/sequence/predict")
+        .payload(vec![9u8; 3])
+        .encoding(Encoding::from("application/octet-stream;aip.PredictRequest/1"))
+        .timeout(Duration::from_secs(5))
+        .await
+        .unwrap();
+    let r = replies.recv_async().await.unwrap().into_result().unwrap();
+    assert!(matches!(aip_node::decode_sample::<PredictReply>(&r).unwrap(), PredictReply::Error { .. }));
+    let (b, e) = aip_msgs::encode(&PredictRequest { history: vec!["XX".into()] }, Codec::Postcard);
+    let replies =
+        s.get("aip/it1/sequence/predict").payload(b).encoding(Encoding::from(e.as_str())).timeout(Duration::from_secs(5)).await.unwrap();
+    let r = replies.recv_async().await.unwrap().into_result().unwrap();
+    match aip_node::decode_sample::<PredictReply>(&r).unwrap() {
+        PredictReply::Error { message } => assert!(message.contains("XX"), "{message}"),
+        other => panic!("{other:?}"),
+    }
+
+    // SIGTERM: a clean exit, the token goes away
+    let status = svc.terminate(Duration::from_secs(10)).expect("exits on SIGTERM");
+    assert!(status.success(), "exit status {status:?}; log:\n{}", svc.log_text());
+    assert!(wait_gone(&s, "aip/it1/alive/sequencer", Duration::from_secs(10)).await);
+    let log = svc.log_text();
+    assert!(log.contains("ignored a payload") && log.contains("rejected=4"), "rejections are logged and counted:\n{log}");
+    s.close().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn with_wire_json_predictions_are_plain_json() {
+    let port = free_port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let _svc = Service::start(BIN, &["-l", &ep, "--no-multicast-scouting", "--cell", "it2", "--wire", "json"]);
+    let s = client(&ep).await;
+    assert!(wait_alive(&s, "aip/it2/alive/sequencer", Duration::from_secs(20)).await);
+    let sub = s.declare_subscriber("aip/it2/sequence/prediction").await.unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    put(&s, "aip/it2/task/action", &action(0, "FP"), Codec::Postcard).await;
+    let smp = tokio::time::timeout(Duration::from_secs(10), sub.recv_async()).await.unwrap().unwrap();
+    assert_eq!(smp.encoding().to_string(), "application/json;aip.Prediction/1");
+    let v: serde_json::Value = serde_json::from_slice(&smp.payload().to_bytes()).unwrap();
+    assert_eq!(v["history_len"], 1);
+    assert!(v["next"].is_string());
+    s.close().await.unwrap();
+}
+
+#[test]
+fn a_python_zenoh_client_receives_predictions() {
+    let has_zenoh = std::process::Command::new("python3").args(["-c", "import zenoh"]).status().map(|s| s.success()).unwrap_or(false);
+    if !has_zenoh {
+        assert!(std::env::var_os("CI").is_none(), "CI must install eclipse-zenoh (see .ci/run)");
+        eprintln!("SKIPPED: python3 has no zenoh module (pip install eclipse-zenoh==1.10.2)");
+        return;
+    }
+    let port = free_port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let _svc = Service::start(BIN, &["-l", &ep, "--no-multicast-scouting", "--cell", "it3", "--wire", "json"]);
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/python/prediction_client.py");
+    let out = std::process::Command::new("python3").args([script, &ep, "it3"]).output().unwrap();
+    assert!(out.status.success(), "python client: {}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["encoding"], "application/json;aip.Prediction/1");
+    assert_eq!(v["payload"]["history_len"], 1);
+    assert_eq!(v["payload"]["sequence"].as_array().unwrap().len(), 17);
+}
