@@ -11,6 +11,7 @@ mod ipromp_cmd;
 mod predict_cmd;
 mod robot_cmd;
 mod sim_cmd;
+mod watch_cmd;
 
 /// aip: anticipative interaction primitives for human-robot collaboration.
 #[derive(Parser)]
@@ -35,6 +36,8 @@ enum Cmd {
     Data(data_cmd::DataCmd),
     /// Run one simulated user's assembly in the simulated cell with a purely reactive robot.
     Sim(sim_cmd::SimArgs),
+    /// Print every sample on a key expression as a JSON line, decoded by its encoding.
+    Watch(watch_cmd::WatchArgs),
     /// Robot kinematics from a URDF.
     #[command(subcommand)]
     Robot(robot_cmd::RobotCmd),
@@ -50,6 +53,7 @@ fn main() -> ExitCode {
         Cmd::Robot(c) => robot_cmd::run(c),
         Cmd::Data(c) => data_cmd::run(c),
         Cmd::Sim(a) => sim_cmd::run(a),
+        Cmd::Watch(a) => watch_cmd::run(a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,
