@@ -112,6 +112,9 @@ pub enum Event {
         step: usize,
         /// The part's label.
         label: String,
+        /// The part the human wanted (the simulation's ground truth); a part of the right type
+        /// but another label is taken, and counted as wrong by whoever reads this.
+        wanted: String,
         /// When the reach started.
         requested_at: f64,
         /// Cell time.
@@ -222,6 +225,7 @@ pub struct World {
     last_grasp: Vector3<f64>,
     grasp_speed: f64,
     offering: bool,
+    offer: Option<(u64, u32)>,
     out_status: Vec<RobotStatus>,
 }
 
@@ -328,6 +332,7 @@ impl World {
             last_grasp: Vector3::zeros(),
             grasp_speed: 0.0,
             offering: false,
+            offer: None,
             out_status: vec![],
             cfg,
         })
@@ -426,6 +431,14 @@ impl World {
                 }
                 self.pending = vec![(id, rev, grasp, part, None)];
                 self.offering = false;
+                if let Some((oid, orev)) = self.offer.take() {
+                    self.out_status.push(RobotStatus {
+                        stamp: self.now,
+                        id: oid,
+                        revision: orev,
+                        state: CommandState::Aborted { reason: format!("offer withdrawn by command {id}") },
+                    });
+                }
                 CommandState::Accepted
             }
             Err(reason) => CommandState::Rejected { reason },
@@ -457,7 +470,12 @@ impl World {
         let progress = self.arm.step(self.now, dt);
         if let Progress::Done = progress {
             if let Some((id, rev, grasp, part, _)) = self.pending.pop() {
-                out.status.push(RobotStatus { stamp: self.now, id, revision: rev, state: CommandState::Done });
+                if grasp == Some(false) && self.holding.is_some() {
+                    // an offer is done when the human has taken the part
+                    self.offer = Some((id, rev));
+                } else {
+                    out.status.push(RobotStatus { stamp: self.now, id, revision: rev, state: CommandState::Done });
+                }
                 match grasp {
                     Some(true) => self.close_on(&part, &mut out),
                     // holding a part, opening the hand is offering it: it opens when the
@@ -487,7 +505,9 @@ impl World {
             let g = self.grasp_position();
             self.grasp_speed = (g - self.last_grasp).norm() / dt;
             self.last_grasp = g;
-            let wants = self.scenario.get(self.step_index).is_some_and(|l| *l == self.parts[i].label);
+            let tb = &self.layout.toolbox;
+            let wanted = self.scenario.get(self.step_index).cloned().unwrap_or_default();
+            let wants = !wanted.is_empty() && tb.interaction_of(&wanted) == tb.interaction_of(&self.parts[i].label);
             // the robot presents the part: a command that ends by opening the hand has finished,
             // no other has started, and the hand is still
             let presented = self.offering && self.pending.is_empty() && self.grasp_speed <= self.cfg.handover_speed;
@@ -501,9 +521,13 @@ impl World {
                     pa.release_to(i, &w);
                 }
                 self.set_hand(false);
+                if let Some((id, rev)) = self.offer.take() {
+                    out.status.push(RobotStatus { stamp: self.now, id, revision: rev, state: CommandState::Done });
+                }
                 out.events.push(Event::Delivered {
                     step: self.step_index,
                     label: self.parts[i].label.clone(),
+                    wanted,
                     requested_at: self.requested_at,
                     at: self.now,
                 });
@@ -542,10 +566,13 @@ impl World {
     fn close_on(&mut self, label: &str, out: &mut StepOutput) {
         self.set_hand(true);
         let g = self.grasp_position();
-        let near = (0..self.parts.len()).find(|&i| {
-            self.parts[i].label == label
-                && matches!(self.parts[i].place, PartPlace::Station(_))
-                && (self.part_position(i) - g).norm() <= self.cfg.grasp_distance
+        let at_hand = |i: usize| {
+            matches!(self.parts[i].place, PartPlace::Station(_)) && (self.part_position(i) - g).norm() <= self.cfg.grasp_distance
+        };
+        let ty = self.layout.toolbox.interaction_of(label);
+        // the part asked for, or (when none is left) another of the same type in that fixture
+        let near = (0..self.parts.len()).find(|&i| self.parts[i].label == label && at_hand(i)).or_else(|| {
+            (0..self.parts.len()).find(|&i| ty.is_some() && self.layout.toolbox.interaction_of(&self.parts[i].label) == ty && at_hand(i))
         });
         match (near, self.holding) {
             (Some(i), None) => {
@@ -554,7 +581,7 @@ impl World {
                     pa.attach(i);
                 }
                 self.holding = Some(i);
-                out.events.push(Event::Grasped { label: label.to_string(), at: self.now });
+                out.events.push(Event::Grasped { label: self.parts[i].label.clone(), at: self.now });
             }
             _ => out.events.push(Event::GraspMissed { label: label.to_string(), at: self.now }),
         }

@@ -14,7 +14,7 @@ fn deliveries(events: &[Event]) -> Vec<(usize, String, f64, f64)> {
     events
         .iter()
         .filter_map(|e| match e {
-            Event::Delivered { step, label, requested_at, at } => Some((*step, label.clone(), *requested_at, *at)),
+            Event::Delivered { step, label, requested_at, at, .. } => Some((*step, label.clone(), *requested_at, *at)),
             _ => None,
         })
         .collect()

@@ -70,7 +70,7 @@ pub fn run(a: SimArgs) -> Result<()> {
         let out = world.step();
         driver.on_step(&mut world, &out).map_err(anyhow::Error::msg)?;
         for e in &out.events {
-            if let Event::Delivered { step, label, requested_at, at } = e {
+            if let Event::Delivered { step, label, requested_at, at, .. } = e {
                 println!("{:>4}  {:<5} {:>10.2} {:>10.2} {:>8.2}", step + 1, label, requested_at, at, at - requested_at);
                 waits.push((label.clone(), at - requested_at));
             }
