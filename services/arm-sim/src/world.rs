@@ -192,10 +192,23 @@ pub struct Part {
 }
 
 enum Human {
-    Working { until: f64 },
-    Reaching { reach: Reach, t0: f64 },
-    Waiting { at: Vector3<f64> },
-    Returning { reach: Reach, t0: f64 },
+    /// Working at the assembly until `until`; the next reach is already drawn (the wrist rests
+    /// at its start).
+    Working {
+        until: f64,
+        next: Option<Reach>,
+    },
+    Reaching {
+        reach: Reach,
+        t0: f64,
+    },
+    Waiting {
+        at: Vector3<f64>,
+    },
+    Returning {
+        reach: Reach,
+        t0: f64,
+    },
     Done,
 }
 
@@ -226,6 +239,7 @@ pub struct World {
     grasp_speed: f64,
     offering: bool,
     offer: Option<(u64, u32)>,
+    next_reach: Option<Reach>,
     out_status: Vec<RobotStatus>,
 }
 
@@ -310,7 +324,7 @@ impl World {
         let grasp_chain = layout.model.chain(GRASP_LINK)?;
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
         let first = rng.random_range(cfg.work_time.0..=cfg.work_time.1);
-        Ok(World {
+        let mut w = World {
             layout,
             arm,
             arm_idx,
@@ -321,7 +335,7 @@ impl World {
             scenario,
             step_index: 0,
             requested_at: 0.0,
-            human: Human::Working { until: first },
+            human: Human::Working { until: first, next: None },
             holding: None,
             rng,
             now: 0.0,
@@ -333,9 +347,13 @@ impl World {
             grasp_speed: 0.0,
             offering: false,
             offer: None,
+            next_reach: None,
             out_status: vec![],
             cfg,
-        })
+        };
+        let next = w.draw_reach(0);
+        w.human = Human::Working { until: first, next };
+        Ok(w)
     }
 
     /// Cell time (s).
@@ -366,6 +384,7 @@ impl World {
     /// The human's true wrist position (no marker noise).
     pub fn wrist(&self) -> Vector3<f64> {
         match &self.human {
+            Human::Working { next: Some(r), .. } => r.start,
             Human::Working { .. } | Human::Done => Vector3::from(self.layout.reach_model("plate").start),
             Human::Reaching { reach, t0 } | Human::Returning { reach, t0 } => reach.position(self.now - t0),
             Human::Waiting { at } => *at,
@@ -532,7 +551,10 @@ impl World {
                     at: self.now,
                 });
                 let from = self.wrist();
-                let rest = Vector3::from(self.layout.reach_model("plate").start);
+                // the next reach is drawn now: the hand goes back to where it will start from
+                self.next_reach = self.draw_reach(self.step_index + 1);
+                let rest =
+                    self.next_reach.as_ref().map(|r| r.start).unwrap_or_else(|| Vector3::from(self.layout.reach_model("plate").start));
                 let back = Reach { start: from, end: rest, duration: 1.0, arc: 0.0, arc_dir: Vector3::z() };
                 self.human = Human::Returning { reach: back, t0: self.now };
                 self.step_index += 1;
@@ -543,6 +565,7 @@ impl World {
             let w = match &self.human {
                 Human::Reaching { reach, t0 } | Human::Returning { reach, t0 } => reach.position(self.now - t0),
                 Human::Waiting { at } => *at,
+                Human::Working { next: Some(r), .. } => r.start,
                 _ => Vector3::from(self.layout.reach_model("plate").start),
             };
             for (i, p) in self.parts.iter().enumerate() {
@@ -602,13 +625,20 @@ impl World {
         Some(self.parts[i].label.clone())
     }
 
+    /// Draws the reach of step `k` of the scenario.
+    fn draw_reach(&mut self, k: usize) -> Option<Reach> {
+        let label = self.scenario.get(k)?;
+        let ty = self.layout.toolbox.interaction_of(label)?.to_string();
+        Some(self.layout.reach_model(&ty).sample(&mut self.rng))
+    }
+
     fn step_human(&mut self, out: &mut StepOutput) {
         let now = self.now;
         let next = match &self.human {
-            Human::Working { until } if now >= *until => {
+            Human::Working { until, next } if now >= *until => {
                 let label = self.scenario[self.step_index].clone();
                 let ty = self.layout.toolbox.interaction_of(&label).unwrap().to_string();
-                let reach = self.layout.reach_model(&ty).sample(&mut self.rng);
+                let reach = next.clone().expect("the next reach is drawn when work starts");
                 self.requested_at = now;
                 out.events.push(Event::ReachStarted { step: self.step_index, label, interaction: ty, at: now });
                 Some(Human::Reaching { reach, t0: now })
@@ -620,7 +650,8 @@ impl World {
                     Some(Human::Done)
                 } else {
                     let w = self.rng.random_range(self.cfg.work_time.0..=self.cfg.work_time.1);
-                    Some(Human::Working { until: now + w })
+                    let next = self.next_reach.take().or_else(|| self.draw_reach(self.step_index));
+                    Some(Human::Working { until: now + w, next })
                 }
             }
             _ => None,

@@ -1,0 +1,144 @@
+//! Detecting the start of the human's reach from the wrist marker stream.
+
+use nalgebra::Vector3;
+
+/// Detects when the wrist leaves its rest position.
+///
+/// The detector arms itself once the wrist has stayed within `still_radius` of one place for
+/// `still_time` (that place becomes the rest position). Then a reach is detected when the
+/// average of the last `window` samples is more than `threshold` from rest; its start is dated
+/// back to the last sample that was within `start_radius` of rest (so that the phase of the
+/// movement starts where the movement does, not where it was noticed).
+#[derive(Debug, Clone)]
+pub struct ReachDetector {
+    /// Displacement that counts as a reach (m).
+    pub threshold: f64,
+    /// Displacement below which the hand is still at rest (m).
+    pub start_radius: f64,
+    /// Radius and duration of stillness that (re)arm the detector.
+    pub still_radius: f64,
+    /// See `still_radius` (s).
+    pub still_time: f64,
+    /// Samples averaged.
+    pub window: usize,
+    recent: Vec<(f64, Vector3<f64>)>,
+    rest: Option<Vector3<f64>>,
+    still_since: Option<(f64, Vector3<f64>, usize)>,
+    last_at_rest: Option<f64>,
+}
+
+impl Default for ReachDetector {
+    fn default() -> Self {
+        ReachDetector {
+            threshold: 0.02,
+            start_radius: 0.005,
+            still_radius: 0.01,
+            still_time: 0.5,
+            window: 3,
+            recent: vec![],
+            rest: None,
+            still_since: None,
+            last_at_rest: None,
+        }
+    }
+}
+
+impl ReachDetector {
+    /// Feeds one sample; returns the estimated start time of a reach when one is detected.
+    /// After a detection the detector disarms until the hand is still again.
+    pub fn push(&mut self, t: f64, p: Vector3<f64>) -> Option<f64> {
+        self.recent.push((t, p));
+        if self.recent.len() > self.window {
+            self.recent.remove(0);
+        }
+        let avg = self.recent.iter().map(|(_, p)| *p).sum::<Vector3<f64>>() / self.recent.len() as f64;
+        match self.rest {
+            None => {
+                // wait for stillness
+                match &mut self.still_since {
+                    Some((t0, c, n)) if (avg - *c).norm() <= self.still_radius => {
+                        *c = (*c * *n as f64 + avg) / (*n as f64 + 1.0);
+                        *n += 1;
+                        if t - *t0 >= self.still_time {
+                            self.rest = Some(*c);
+                            self.last_at_rest = Some(t);
+                        }
+                    }
+                    _ => self.still_since = Some((t, avg, 1)),
+                }
+                None
+            }
+            Some(rest) => {
+                let d = (avg - rest).norm();
+                if d <= self.start_radius {
+                    self.last_at_rest = Some(t);
+                }
+                if d > self.threshold {
+                    let start = self.last_at_rest.unwrap_or(t);
+                    self.rest = None;
+                    self.still_since = None;
+                    return Some(start);
+                }
+                None
+            }
+        }
+    }
+
+    /// Is it armed (waiting for a reach)?
+    pub fn armed(&self) -> bool {
+        self.rest.is_some()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use aip_core::human::ReachModel;
+    use rand::SeedableRng;
+
+    #[test]
+    fn detects_a_reach_soon_after_it_starts_and_dates_it_back() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for kind in [ReachModel::plate(), ReachModel::screw()] {
+            let reach = kind.sample(&mut rng);
+            let mut d = ReachDetector::default();
+            let start = 2.0;
+            let mut found = None;
+            for k in 0..400 {
+                let t = k as f64 * 0.01;
+                let p = if t < start { reach.start } else { reach.position(t - start) };
+                let noise =
+                    Vector3::new(((k * 7919) % 13) as f64 - 6.0, ((k * 104729) % 11) as f64 - 5.0, ((k * 1299709) % 9) as f64 - 4.0)
+                        * 0.0002;
+                if let Some(s) = d.push(t, p + noise) {
+                    found = Some((t, s));
+                    break;
+                }
+            }
+            let (noticed, s) = found.expect("a reach is detected");
+            assert!(noticed - start < 0.45, "noticed {:.2} s after the start", noticed - start);
+            assert!((s - start).abs() < 0.2, "dated to {s:.2}, started at {start}");
+        }
+    }
+
+    #[test]
+    fn stays_quiet_while_the_hand_is_still_and_rearms_after_stillness() {
+        let mut d = ReachDetector::default();
+        let rest = Vector3::new(1.2, 0.3, 0.12);
+        for k in 0..300 {
+            assert!(d.push(k as f64 * 0.01, rest + Vector3::new(0.0005 * ((k % 3) as f64 - 1.0), 0.0, 0.0)).is_none());
+        }
+        assert!(d.armed());
+        // jumps away: detected (the average of the window passes the threshold), once
+        let mut hit = 0;
+        for k in 0..5 {
+            hit += d.push(3.0 + k as f64 * 0.01, rest + Vector3::new(0.2, 0.0, 0.0)).is_some() as usize;
+        }
+        assert!(hit == 1 && !d.armed());
+        // not armed while moving back; armed after 0.5 s still
+        for k in 0..100 {
+            d.push(3.1 + k as f64 * 0.01, rest);
+        }
+        assert!(d.armed());
+    }
+}

@@ -1,0 +1,104 @@
+//! The anticipative executive in the simulated cell: the paper's Table 1.
+
+use aip_arm_sim::cell::CellLayout;
+use aip_arm_sim::world::{Fidelity, World, WorldConfig};
+use aip_core::ipromp::{InteractionPrimitive, TrainOptions};
+use aip_core::lookup::{Init, LookupTable};
+use aip_core::model::Model;
+use aip_primitives::executive::{ExecConfig, Executive, Mode};
+use aip_primitives::harness::{RunResult, run};
+use std::path::Path;
+
+fn model() -> Model {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/demos");
+    let sets = aip_core::demos::read_demo_dir(&dir).unwrap();
+    let human: Vec<String> = ["wrist_x", "wrist_y", "wrist_z"].iter().map(|s| s.to_string()).collect();
+    let robot: Vec<String> = (1..=7).map(|i| format!("lwr_a{i}")).collect();
+    Model::new(
+        sets.iter().map(|s| InteractionPrimitive::train(&s.name, &human, &robot, &s.demos, &TrainOptions::default()).unwrap()).collect(),
+    )
+    .unwrap()
+}
+
+fn table() -> LookupTable {
+    LookupTable::from_path(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/sequences.txt"), None).unwrap()
+}
+
+fn go(mode: Mode, scenario: Vec<String>, t: &LookupTable, m: &Model, fidelity: Fidelity) -> RunResult {
+    let cfg = WorldConfig { fidelity, ..WorldConfig::default() };
+    let mut world = World::new(cfg, scenario).unwrap();
+    let mut exec = Executive::new(ExecConfig { mode, ..ExecConfig::default() }, CellLayout::default_cell(), m.clone(), t.clone()).unwrap();
+    let r = run(&mut world, &mut exec, Some((t, Init::MostFrequent)), 3000.0);
+    assert!(world.finished(), "{mode:?}: the assembly did not finish (t = {:.0}); rejected: {:?}", world.now(), r.rejected);
+    r
+}
+
+fn world_type(label: &str) -> &'static str {
+    if label == "SC" { "screw" } else { "plate" }
+}
+
+fn mean_wait(r: &RunResult, ty: &str, only_correct: bool) -> f64 {
+    let w: Vec<f64> =
+        r.steps.iter().filter(|s| s.report.interaction == ty && (!only_correct || s.report.correct)).map(|s| s.wait()).collect();
+    w.iter().sum::<f64>() / w.len() as f64
+}
+
+#[test]
+fn anticipation_cuts_the_waiting_time_as_in_table_1() {
+    let t = table();
+    let m = model();
+    let scenario = t.row(19).unwrap(); // a user whose sequence is in the table
+    let reactive = go(Mode::Reactive, scenario.clone(), &t, &m, Fidelity::Kinematic);
+    let antic = go(Mode::Anticipative, scenario.clone(), &t, &m, Fidelity::Kinematic);
+    for r in [&reactive, &antic] {
+        assert!(r.rejected.is_empty(), "{:?}", r.rejected);
+        assert_eq!(r.steps.len(), 17);
+        // recognition tells plate from screw; which plate is the table's guess: count the misses
+        let wrong_type = r.steps.iter().filter(|s| s.report.interaction != world_type(&s.wanted)).count();
+        assert_eq!(wrong_type, 0, "recognition gave the wrong interaction type");
+        let wrong_label = r.steps.iter().filter(|s| s.wanted != s.delivered).count();
+        eprintln!("parts of the right type but another label: {wrong_label} of 17");
+    }
+    assert!(antic.steps.iter().all(|s| s.report.pretriggered));
+    let right = antic.steps.iter().filter(|s| s.report.correct).count();
+    eprintln!("pre-triggers of the right type: {right} of 17, mismatches {}", antic.mismatches);
+    assert!(right >= 12, "a user in the table is mostly predicted right: {right} of 17");
+    for (ty, paper) in [("plate", 0.37), ("screw", 0.35)] {
+        let (rw, aw) = (mean_wait(&reactive, ty, false), mean_wait(&antic, ty, true));
+        let red = 1.0 - aw / rw;
+        eprintln!("{ty}: reactive {rw:.2} s, anticipative {aw:.2} s, reduction {:.1} % (paper {:.0} %)", red * 100.0, paper * 100.0);
+        assert!((red - paper).abs() <= 0.02, "{ty}: reduction {red:.3} vs the paper's {paper}");
+    }
+    // the executive's own reports agree with the simulation's ground truth
+    for s in &antic.steps {
+        assert!((s.report.delivered_at - s.delivered_at).abs() < 1e-6);
+        assert!(
+            (s.report.requested_at - s.requested_at).abs() < 0.25,
+            "onset detected {:.2} s off",
+            s.report.requested_at - s.requested_at
+        );
+    }
+}
+
+#[test]
+fn a_user_absent_from_the_table_causes_mismatches_back_off_and_switch_and_still_completes() {
+    let t = table();
+    let m = model();
+    // plates first, then every screw: a style the pairwise-heavy table mostly mispredicts
+    let odd: Vec<String> = "FP SP BP MP BP FP SP SC SC SC SC SC SC SC SC SC SC".split(' ').map(String::from).collect();
+    t.predict(&odd, Init::Wait).unwrap();
+    let r = go(Mode::Anticipative, odd.clone(), &t, &m, Fidelity::Kinematic);
+    assert!(r.rejected.is_empty(), "{:?}", r.rejected);
+    assert_eq!(r.steps.len(), 17);
+    assert!(r.mismatches >= 1, "expected a mismatch");
+    let wrong: Vec<_> = r.steps.iter().filter(|s| s.report.pretriggered && !s.report.correct).collect();
+    assert!(!wrong.is_empty());
+    // a mismatch costs more than reacting would have: back-off + pre-grasp + grasp + handover
+    for s in &wrong {
+        let ty = &s.report.interaction;
+        let reactive = if ty == "plate" { 27.0 } else { 31.0 };
+        if t.predict(&odd, Init::Wait).is_ok() {
+            assert!(s.wait() > reactive - 1.0, "{ty}: {:.1} s", s.wait());
+        }
+    }
+}
