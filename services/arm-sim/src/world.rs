@@ -120,6 +120,13 @@ pub enum Event {
         /// Cell time.
         at: f64,
     },
+    /// Backing off (a `return` command) with a part in the hand put it back in its fixture.
+    PutBack {
+        /// The part's label.
+        label: String,
+        /// Cell time.
+        at: f64,
+    },
     /// The whole scenario is done.
     Finished {
         /// Cell time.
@@ -234,7 +241,7 @@ pub struct World {
     ticks: u64,
     wrist_seq: u64,
     joint_seq: u64,
-    pending: Vec<(u64, u32, Option<bool>, String, Option<f64>)>,
+    pending: Vec<(u64, u32, Option<bool>, String, Option<f64>, aip_msgs::Purpose)>,
     last_grasp: Vector3<f64>,
     grasp_speed: f64,
     offering: bool,
@@ -434,7 +441,7 @@ impl World {
     /// command) and answer `rejected` with the reason; an accepted one replaces the running one
     /// (which is reported `aborted`).
     pub fn command(&mut self, cmd: RobotCommand) -> RobotStatus {
-        let (id, rev, grasp, part) = (cmd.id, cmd.revision, cmd.grasp, cmd.part.clone());
+        let (id, rev, grasp, part, purpose) = (cmd.id, cmd.revision, cmd.grasp, cmd.part.clone(), cmd.purpose);
         let previous = self.pending.last().cloned();
         let state = match self.arm.command(cmd) {
             Ok(()) => {
@@ -448,7 +455,7 @@ impl World {
                         });
                     }
                 }
-                self.pending = vec![(id, rev, grasp, part, None)];
+                self.pending = vec![(id, rev, grasp, part, None, purpose)];
                 self.offering = false;
                 if let Some((oid, orev)) = self.offer.take() {
                     self.out_status.push(RobotStatus {
@@ -488,15 +495,31 @@ impl World {
         let mut out = StepOutput { status: std::mem::take(&mut self.out_status), ..Default::default() };
         let progress = self.arm.step(self.now, dt);
         if let Progress::Done = progress {
-            if let Some((id, rev, grasp, part, _)) = self.pending.pop() {
-                if grasp == Some(false) && self.holding.is_some() {
+            if let Some((id, rev, grasp, part, _, purpose)) = self.pending.pop() {
+                if purpose == aip_msgs::Purpose::Return && self.holding.is_some() {
+                    // backing off with a part: it goes back to its fixture
+                    if let Some(label) = self.put_back() {
+                        out.events.push(Event::PutBack { label, at: self.now });
+                    }
+                    out.status.push(RobotStatus { stamp: self.now, id, revision: rev, state: CommandState::Done });
+                } else if grasp == Some(false) && self.holding.is_some() {
                     // an offer is done when the human has taken the part
                     self.offer = Some((id, rev));
+                } else if grasp == Some(true) {
+                    // a grasp is done when the hand holds a part
+                    let state = if self.close_on(&part, &mut out) {
+                        CommandState::Done
+                    } else {
+                        CommandState::Aborted {
+                            reason: format!("grasp missed: no {part} within {} m of the hand", self.cfg.grasp_distance),
+                        }
+                    };
+                    out.status.push(RobotStatus { stamp: self.now, id, revision: rev, state });
                 } else {
                     out.status.push(RobotStatus { stamp: self.now, id, revision: rev, state: CommandState::Done });
                 }
                 match grasp {
-                    Some(true) => self.close_on(&part, &mut out),
+                    Some(true) => {}
                     // holding a part, opening the hand is offering it: it opens when the
                     // human takes it
                     Some(false) if self.holding.is_some() => self.offering = true,
@@ -505,7 +528,7 @@ impl World {
                 }
             }
         } else if let Progress::Running(f) = progress {
-            if let Some((id, rev, _, _, last)) = self.pending.last_mut() {
+            if let Some((id, rev, _, _, last, _)) = self.pending.last_mut() {
                 if last.is_none_or(|l| f - l >= 0.1) {
                     *last = Some(f);
                     out.status.push(RobotStatus {
@@ -586,7 +609,7 @@ impl World {
         out
     }
 
-    fn close_on(&mut self, label: &str, out: &mut StepOutput) {
+    fn close_on(&mut self, label: &str, out: &mut StepOutput) -> bool {
         self.set_hand(true);
         let g = self.grasp_position();
         let at_hand = |i: usize| {
@@ -605,8 +628,12 @@ impl World {
                 }
                 self.holding = Some(i);
                 out.events.push(Event::Grasped { label: self.parts[i].label.clone(), at: self.now });
+                true
             }
-            _ => out.events.push(Event::GraspMissed { label: label.to_string(), at: self.now }),
+            _ => {
+                out.events.push(Event::GraspMissed { label: label.to_string(), at: self.now });
+                false
+            }
         }
     }
 

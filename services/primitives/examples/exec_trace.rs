@@ -26,7 +26,14 @@ fn main() {
     let scenario = table.row(user).unwrap();
     println!("user {user}: {}", scenario.join(" "));
     let mut world = World::new(WorldConfig::default(), scenario).unwrap();
-    let mut exec = Executive::new(ExecConfig { mode, ..ExecConfig::default() }, CellLayout::default_cell(), model, table.clone()).unwrap();
+    let limit: f64 = std::env::var("UNTIL").ok().and_then(|v| v.parse().ok()).unwrap_or(400.0);
+    let early = std::env::var("EARLY").is_ok();
+    let cfg = if early {
+        ExecConfig { mode, confidence: 0.5, min_fraction: 0.0, min_samples: 1, ..ExecConfig::default() }
+    } else {
+        ExecConfig { mode, ..ExecConfig::default() }
+    };
+    let mut exec = Executive::new(cfg, CellLayout::default_cell(), model, table.clone()).unwrap();
     let mut queue = vec![];
     let mut history: Vec<String> = vec![];
     let p = table.predict::<String>(&[], Init::MostFrequent).unwrap();
@@ -40,7 +47,7 @@ fn main() {
         confidence: p.confidence,
     };
     queue.extend(exec.on_prediction(&wire(&p, 0), 0.0));
-    while world.now() < 400.0 && !world.finished() {
+    while world.now() < limit && !world.finished() {
         let out = world.step();
         exec.on_joints(&world.arm_q());
         for s in &out.status {

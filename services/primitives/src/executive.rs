@@ -79,6 +79,9 @@ pub struct ExecConfig {
     /// these multiples of each interaction's mean duration (a uniform prior over them) and
     /// coordination conditions with the most likely one.
     pub duration_scales: Vec<f64>,
+    /// An offered part not taken within this many seconds after the approach ended was the
+    /// wrong one (recognition erred): back off with it and bring the next most likely type.
+    pub offer_timeout: f64,
 }
 
 impl Default for ExecConfig {
@@ -91,8 +94,9 @@ impl Default for ExecConfig {
             max_fraction: 0.7,
             trajectory_rate: 20.0,
             observation_noise: 1e-4,
-            min_fraction: 0.15,
+            min_fraction: 0.25,
             duration_scales: (0..9).map(|i| 0.8 + 0.05 * i as f64).collect(),
+            offer_timeout: 4.0,
         }
     }
 }
@@ -124,8 +128,9 @@ enum Phase {
     Grasp { id: u64 },
     /// Lifting to the start of the handover primitive.
     Lift { id: u64 },
-    /// Reaching the human's hand and offering the part (done when it is taken).
-    Offer { id: u64 },
+    /// Reaching the human's hand and offering the part (done when it is taken); refused if
+    /// not taken by `until`.
+    Offer { id: u64, until: f64 },
     /// Going home after the handover.
     Home { id: u64 },
 }
@@ -138,6 +143,10 @@ struct Recog {
     /// log-likelihood (eq. 5).
     posts: Vec<Vec<LatentPosterior>>,
     decided: Option<usize>,
+    /// The latest posterior over the interactions (eq. 4).
+    posterior: Vec<f64>,
+    /// Interactions the human refused this step.
+    refused: Vec<usize>,
 }
 
 /// The executive.
@@ -288,6 +297,56 @@ impl Executive {
 
     /// A wrist marker sample.
     pub fn on_wrist(&mut self, w: &WristSample) -> Vec<Output> {
+        let mut recovery = vec![];
+        if let Phase::Offer { until, .. } = self.phase {
+            if w.stamp > until {
+                recovery = self.refused(w.stamp);
+            }
+        }
+        let mut out = self.on_wrist_inner(w);
+        recovery.append(&mut out);
+        recovery
+    }
+
+    /// The human did not take the offered part: recognition was wrong. Back off with it (it goes
+    /// back to its fixture), switch to the most likely interaction not yet refused, correct the
+    /// confirmed action (the sequencer recomputes), and bring that part.
+    fn refused(&mut self, now: f64) -> Vec<Output> {
+        let Some(c) = self.current.clone() else { return vec![] };
+        let Some(r) = self.recog.as_mut() else { return vec![] };
+        if let Some(d) = r.decided {
+            r.refused.push(d);
+        }
+        let refused = r.refused.clone();
+        let post = r.posterior.clone();
+        let Some(next) = (0..self.model.interactions.len())
+            .filter(|i| !refused.contains(i))
+            .max_by(|a, b| post.get(*a).unwrap_or(&0.0).total_cmp(post.get(*b).unwrap_or(&0.0)))
+        else {
+            return vec![];
+        };
+        r.decided = Some(next);
+        let ty = self.model.interactions[next].name.clone();
+        let previous = c.label.clone();
+        self.history.truncate(c.step as usize);
+        let tb = &self.layout.toolbox;
+        let label = match self.table.predict_where(&self.history, |l| tb.interaction_of(l) == Some(ty.as_str())) {
+            Ok(p) if p.next.is_some() => p.next.unwrap(),
+            _ => tb.labels().into_iter().find(|l| tb.interaction_of(l) == Some(ty.as_str())).unwrap_or_default(),
+        };
+        self.history.push(label.clone());
+        if let Some(cur) = self.current.as_mut() {
+            cur.label = Some(label.clone());
+            cur.ty = Some(ty.clone());
+        }
+        let id = self.id();
+        let back =
+            aip_arm_sim::scripted::back_off(&self.layout, id, c.step, previous.as_deref().unwrap_or(""), now, &self.q, &self.cfg.timings);
+        self.phase = Phase::BackOff { id };
+        vec![Output::Action(TaskAction { stamp: now, step: c.step, label, interaction: ty, predicted: previous }), Output::Command(back)]
+    }
+
+    fn on_wrist_inner(&mut self, w: &WristSample) -> Vec<Output> {
         let p = Vector3::from(w.position);
         self.buffer.push((w.stamp, p));
         let keep = self.buffer.len().saturating_sub(400);
@@ -301,7 +360,7 @@ impl Executive {
                 {
                     let posts =
                         self.model.interactions.iter().map(|m| vec![m.prior.prior_latent(); self.cfg.duration_scales.len()]).collect();
-                    self.recog = Some(Recog { onset, samples: vec![], posts, decided: None });
+                    self.recog = Some(Recog { onset, samples: vec![], posts, decided: None, posterior: vec![], refused: vec![] });
                     match self.current.as_mut() {
                         Some(c) => c.requested_at = onset,
                         None => {
@@ -355,6 +414,7 @@ impl Executive {
         let prior = vec![0.0; ll.len()];
         let post = posterior_from_log(&ll, &prior);
         let best = (0..post.len()).fold(0, |b, i| if post[i] > post[b] { i } else { b });
+        r.posterior = post.clone();
         let frac = (t - r.onset) / self.model.interactions[best].duration.mean;
         let rec = Recognition {
             stamp: t,
@@ -471,6 +531,10 @@ impl Executive {
             (CommandState::Rejected { reason }, _) => {
                 eprintln!("command {} rejected: {reason}", s.id);
             }
+            (CommandState::Aborted { .. }, Phase::Grasp { id }) if id == s.id => {
+                // no such part at the station: what was recognised cannot be what is wanted
+                out.extend(self.refused(now));
+            }
             (CommandState::Done, Phase::PreGrasp { id, label, ty }) if id == s.id => {
                 self.phase = Phase::AtPreGrasp { label: label.clone(), ty: ty.clone() };
                 if let Some(c) = self.current.clone() {
@@ -527,11 +591,11 @@ impl Executive {
                         trajectory: JointTrajectory { joints: self.layout.arm_joints(), points },
                         grasp: Some(false),
                     };
-                    self.phase = Phase::Offer { id };
+                    self.phase = Phase::Offer { id, until: now + d + self.cfg.offer_timeout };
                     out.push(Output::Command(cmd));
                 }
             }
-            (CommandState::Done, Phase::Offer { id }) if id == s.id => {
+            (CommandState::Done, Phase::Offer { id, .. }) if id == s.id => {
                 // the part is in the human's hand
                 let c = self.current.take().unwrap();
                 let label = c.label.clone().unwrap_or_default();

@@ -102,3 +102,22 @@ fn a_user_absent_from_the_table_causes_mismatches_back_off_and_switch_and_still_
         }
     }
 }
+
+#[test]
+fn a_refused_part_is_taken_back_and_the_other_type_brought() {
+    // an executive that decides far too early misrecognises some reaches; the human does not
+    // take a part of the wrong type, the executive backs off with it and switches
+    let t = table();
+    let m = model();
+    let scenario = t.row(2).unwrap();
+    let mut world = World::new(WorldConfig::default(), scenario).unwrap();
+    let cfg = ExecConfig { confidence: 0.5, min_fraction: 0.0, min_samples: 1, ..ExecConfig::default() };
+    let mut exec = Executive::new(cfg, CellLayout::default_cell(), m, t.clone()).unwrap();
+    let r = run(&mut world, &mut exec, Some((&t, Init::MostFrequent)), 4000.0);
+    assert!(world.finished(), "did not finish; rejected {:?}", r.rejected);
+    assert!(r.rejected.is_empty());
+    assert_eq!(r.steps.len(), 17);
+    for s in &r.steps {
+        assert_eq!(world_type(&s.wanted), world_type(&s.delivered), "step {}: the right type in the end", s.report.step);
+    }
+}

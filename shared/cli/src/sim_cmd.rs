@@ -1,16 +1,25 @@
-//! `aip sim`: one simulated user assembling the toolbox with a purely reactive robot (the
-//! paper's semi-autonomous baseline), in the simulated cell, no zenoh.
+//! `aip sim`: one simulated user assembles the toolbox in the simulated cell, with the
+//! executive of `aip-primitives` (anticipative, reactive, or both to compare) and the
+//! sequencer's eq. (1) in the loop, all in one process (no zenoh).
 
 use std::path::PathBuf;
 
-use aip_arm_sim::scripted::{ReactiveDriver, Timings};
-use aip_arm_sim::world::{Event, Fidelity, Pacer, World, WorldConfig};
+use aip_arm_sim::cell::CellLayout;
+use aip_arm_sim::world::{Fidelity, World, WorldConfig};
 use aip_core::LookupTable;
+use aip_core::ipromp::{InteractionPrimitive, TrainOptions};
+use aip_core::lookup::Init;
+use aip_core::model::Model;
+use aip_primitives::executive::{ExecConfig, Executive, Mode};
+use aip_primitives::harness::{self, RunResult};
 use anyhow::{Result, bail};
 use clap::Args;
 
 /// The shipped users' table, the default for `--user`.
 pub const SHIPPED_TABLE: &str = include_str!("../../../data/sequences.txt");
+
+/// The shipped demonstrations, embedded: the default model is trained from them at start.
+const DEMOS: &[(&str, &str)] = &include!(concat!(env!("OUT_DIR"), "/demos.rs"));
 
 #[derive(Args)]
 pub struct SimArgs {
@@ -20,75 +29,132 @@ pub struct SimArgs {
     /// The sequence to assemble, labels separated by white space.
     #[arg(long)]
     sequence: Option<String>,
-    /// Lookup table the user is taken from (default: the shipped data/sequences.txt, embedded).
+    /// Lookup table (default: the shipped data/sequences.txt, embedded).
     #[arg(long)]
     table: Option<PathBuf>,
+    /// Interaction ProMP model (default: trained at start from the shipped demonstrations).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// anticipative, reactive, or compare (both, and the reduction per part type).
+    #[arg(long, default_value = "compare")]
+    mode: String,
     /// Arm fidelity: physics (rapier) or kinematic.
     #[arg(long, default_value = "physics")]
     fidelity: Fidelity,
-    /// Cell seconds per wall second (1 = real time); default as fast as possible.
-    #[arg(long)]
-    time_scale: Option<f64>,
     /// Seed of the human's randomness.
     #[arg(long, default_value_t = 1)]
     seed: u64,
 }
 
+/// The default model: trained from the embedded demonstrations.
+pub fn default_model() -> Result<Model> {
+    let human: Vec<String> = aip_arm_sim::demos::HUMAN_DOFS.iter().map(|s| s.to_string()).collect();
+    let robot: Vec<String> = CellLayout::default_cell().arm_joints();
+    let mut by_kind: Vec<(String, Vec<aip_core::demos::Trajectory>)> = vec![];
+    for (path, text) in DEMOS {
+        let kind = path.split('/').next().unwrap_or("").to_string();
+        let t = aip_core::demos::Trajectory::parse_csv(text, &format!("data/demos/{path}"))?;
+        match by_kind.iter_mut().find(|(k, _)| *k == kind) {
+            Some((_, v)) => v.push(t),
+            None => by_kind.push((kind, vec![t])),
+        }
+    }
+    let prims = by_kind
+        .iter()
+        .map(|(k, d)| InteractionPrimitive::train(k, &human, &robot, d, &TrainOptions::default()))
+        .collect::<Result<Vec<_>, _>>()?;
+    Model::new(prims).map_err(anyhow::Error::msg)
+}
+
+fn once(mode: Mode, a: &SimArgs, labels: &[String], table: &LookupTable, model: &Model) -> Result<RunResult> {
+    let cfg = WorldConfig { fidelity: a.fidelity, seed: a.seed, ..WorldConfig::default() };
+    let mut world = World::new(cfg, labels.to_vec()).map_err(anyhow::Error::msg)?;
+    let mut exec = Executive::new(ExecConfig { mode, ..ExecConfig::default() }, CellLayout::default_cell(), model.clone(), table.clone())
+        .map_err(anyhow::Error::msg)?;
+    let r = harness::run(&mut world, &mut exec, Some((table, Init::MostFrequent)), 200.0 * labels.len() as f64);
+    if !r.rejected.is_empty() {
+        bail!("the arm rejected commands: {:?}", r.rejected);
+    }
+    if !world.finished() {
+        bail!("the assembly did not finish within {:.0} cell seconds", world.now());
+    }
+    println!("\n{mode:?}:");
+    println!("{:>4}  {:<5} {:<6} {:<12} {:>10} {:>10} {:>8}", "step", "want", "got", "pre-trigger", "asked (s)", "got (s)", "wait (s)");
+    for s in &r.steps {
+        let pre = match (s.report.pretriggered, s.report.correct) {
+            (false, _) => "-".to_string(),
+            (true, true) => "right".to_string(),
+            (true, false) => "wrong".to_string(),
+        };
+        println!(
+            "{:>4}  {:<5} {:<6} {:<12} {:>10.2} {:>10.2} {:>8.2}",
+            s.report.step + 1,
+            s.wanted,
+            s.delivered,
+            pre,
+            s.requested_at,
+            s.delivered_at,
+            s.wait()
+        );
+    }
+    Ok(r)
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
 pub fn run(a: SimArgs) -> Result<()> {
+    let (text, name) = match &a.table {
+        Some(p) => (std::fs::read_to_string(p).map_err(|e| anyhow::anyhow!("{}: cannot read: {e}", p.display()))?, p.display().to_string()),
+        None => (SHIPPED_TABLE.to_string(), "data/sequences.txt (embedded)".to_string()),
+    };
+    let table = LookupTable::parse(&text, &name, None)?;
     let labels: Vec<String> = match (&a.sequence, a.user) {
         (Some(s), _) => s.split_whitespace().map(String::from).collect(),
         (None, u) => {
-            let (text, name) = match &a.table {
-                Some(p) => {
-                    (std::fs::read_to_string(p).map_err(|e| anyhow::anyhow!("{}: cannot read: {e}", p.display()))?, p.display().to_string())
-                }
-                None => (SHIPPED_TABLE.to_string(), "data/sequences.txt (embedded)".to_string()),
-            };
-            let t = LookupTable::parse(&text, &name, None)?;
             let u = u.unwrap_or(0);
-            if u >= t.rows() {
-                bail!("--user {u}: {name} has users 0..{}", t.rows() - 1);
+            if u >= table.rows() {
+                bail!("--user {u}: {name} has users 0..{}", table.rows() - 1);
             }
-            t.row(u).expect("row exists")
+            table.row(u).expect("row exists")
         }
     };
-    if let Some(s) = a.time_scale {
-        if !(s > 0.0) {
-            bail!("--time-scale {s}: must be positive");
-        }
-    }
-    let cfg = WorldConfig { fidelity: a.fidelity, seed: a.seed, ..WorldConfig::default() };
-    let mut world = World::new(cfg, labels.clone()).map_err(anyhow::Error::msg)?;
-    let mut driver = ReactiveDriver::new(Timings::default());
-    let pacer = Pacer::new(a.time_scale.unwrap_or(f64::INFINITY));
+    CellLayout::default_cell().toolbox.check_prefix(&labels).map_err(|e| anyhow::anyhow!("scenario: {e}"))?;
+    let model = match &a.model {
+        Some(p) => Model::load(p)?,
+        None => default_model()?,
+    };
+    let modes: Vec<Mode> = match a.mode.as_str() {
+        "compare" => vec![Mode::Reactive, Mode::Anticipative],
+        m => vec![m.parse().map_err(anyhow::Error::msg)?],
+    };
+    eprintln!("simulated cell ({:?}), {} handovers: {}", a.fidelity, labels.len(), labels.join(" "));
     let wall = std::time::Instant::now();
-    eprintln!("simulated cell ({:?}), {} handovers, reactive robot: {}", a.fidelity, labels.len(), labels.join(" "));
-    println!("{:>4}  {:<5} {:>10} {:>10} {:>8}", "step", "part", "asked (s)", "got (s)", "wait (s)");
-    let mut waits: Vec<(String, f64)> = vec![];
-    let limit = 200.0 * labels.len() as f64;
-    while !world.finished() && world.now() < limit {
-        let out = world.step();
-        driver.on_step(&mut world, &out).map_err(anyhow::Error::msg)?;
-        for e in &out.events {
-            if let Event::Delivered { step, label, requested_at, at, .. } = e {
-                println!("{:>4}  {:<5} {:>10.2} {:>10.2} {:>8.2}", step + 1, label, requested_at, at, at - requested_at);
-                waits.push((label.clone(), at - requested_at));
-            }
-        }
-        pacer.wait_until(world.now());
+    let mut results = vec![];
+    for m in &modes {
+        results.push((*m, once(*m, &a, &labels, &table, &model)?));
     }
-    if !driver.rejected.is_empty() {
-        bail!("the arm rejected commands: {:?}", driver.rejected);
-    }
-    if !world.finished() {
-        bail!("the assembly did not finish within {limit} cell seconds");
-    }
+    println!("\n{:<6} {:>11} {:>10} {:>13} {:>13} {:>10}", "part", "mode", "handovers", "mean wait (s)", "right pre (n)", "reduction");
+    let reactive = results.iter().find(|(m, _)| *m == Mode::Reactive).map(|(_, r)| r.clone());
     for ty in ["plate", "screw"] {
-        let w: Vec<f64> = waits.iter().filter(|(l, _)| world.layout.toolbox.interaction_of(l) == Some(ty)).map(|(_, w)| *w).collect();
-        if !w.is_empty() {
-            println!("{ty}: {} handovers, mean wait {:.2} s", w.len(), w.iter().sum::<f64>() / w.len() as f64);
+        for (m, r) in &results {
+            let all: Vec<f64> = r.steps.iter().filter(|s| s.report.interaction == ty).map(|s| s.wait()).collect();
+            let right: Vec<f64> = r.steps.iter().filter(|s| s.report.interaction == ty && s.report.correct).map(|s| s.wait()).collect();
+            let red = match (&reactive, m) {
+                (Some(rr), Mode::Anticipative) if !right.is_empty() => {
+                    let rw: Vec<f64> = rr.steps.iter().filter(|s| s.report.interaction == ty).map(|s| s.wait()).collect();
+                    format!("{:.1} %", 100.0 * (1.0 - mean(&right) / mean(&rw)))
+                }
+                _ => "-".into(),
+            };
+            let shown = if *m == Mode::Anticipative && !right.is_empty() { mean(&right) } else { mean(&all) };
+            println!("{ty:<6} {:>11} {:>10} {:>13.2} {:>13} {:>10}", format!("{m:?}").to_lowercase(), all.len(), shown, right.len(), red);
         }
     }
-    eprintln!("done: {:.1} cell seconds in {:.1} wall seconds", world.now(), wall.elapsed().as_secs_f64());
+    println!(
+        "(the anticipative mean wait and the reduction count the handovers whose pre-trigger was right, as the paper's Table 1; paper: plate 37 %, screw 35 %)"
+    );
+    eprintln!("done in {:.1} wall seconds", wall.elapsed().as_secs_f64());
     Ok(())
 }

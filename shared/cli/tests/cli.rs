@@ -197,14 +197,21 @@ fn train_recognize_condition_round_trip() {
 }
 
 #[test]
-fn sim_runs_a_whole_reactive_assembly_on_the_embedded_table() {
-    let out = ok(&["sim", "--user", "2", "--fidelity", "kinematic"]);
+fn sim_compares_reactive_and_anticipative_on_the_embedded_data() {
+    let out = ok(&["sim", "--user", "19", "--fidelity", "kinematic"]);
     let rows: Vec<&str> = out.lines().filter(|l| l.trim_start().chars().next().is_some_and(|c| c.is_ascii_digit())).collect();
-    assert_eq!(rows.len(), 17, "{out}");
-    assert!(out.contains("plate: 7 handovers, mean wait 27.00 s"), "{out}");
-    assert!(out.contains("screw: 10 handovers, mean wait 31.00 s"), "{out}");
+    assert_eq!(rows.len(), 34, "17 handovers per mode:\n{out}");
+    let reduction = |ty: &str| -> f64 {
+        let line = out.lines().find(|l| l.starts_with(ty) && l.contains("anticipative")).unwrap();
+        line.split_whitespace().rev().nth(1).unwrap().parse().unwrap()
+    };
+    // the paper's Table 1: 37 % (plate) and 35 % (screw), within 2 points
+    assert!((reduction("plate") - 37.0).abs() <= 2.0, "{out}");
+    assert!((reduction("screw") - 35.0).abs() <= 2.0, "{out}");
     let e = fails(&["sim", "--sequence", "SC FP"]);
     assert!(e.contains("scenario: step 1"), "{e}");
     let e = fails(&["sim", "--user", "99"]);
     assert!(e.contains("--user 99"), "{e}");
+    let e = fails(&["sim", "--mode", "sometimes"]);
+    assert!(e.contains("anticipative or reactive"), "{e}");
 }
