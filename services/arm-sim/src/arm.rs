@@ -52,10 +52,10 @@ pub fn validate(joints: &[ArmJoint], traj: &JointTrajectory) -> Result<Vec<usize
             if q < j.limits.lower - LIMIT_TOL || q > j.limits.upper + LIMIT_TOL {
                 return Err(format!("point {k}: {} = {q:.4} is outside its limits [{:.4}, {:.4}]", j.name, j.limits.lower, j.limits.upper));
             }
-            if let Some(&v) = p.qdot.get(c) {
-                if !v.is_finite() || v.abs() > j.limits.velocity * (1.0 + LIMIT_TOL) {
-                    return Err(format!("point {k}: {} velocity {v:.4} exceeds its limit {:.4}", j.name, j.limits.velocity));
-                }
+            if let Some(&v) = p.qdot.get(c)
+                && (!v.is_finite() || v.abs() > j.limits.velocity * (1.0 + LIMIT_TOL))
+            {
+                return Err(format!("point {k}: {} velocity {v:.4} exceeds its limit {:.4}", j.name, j.limits.velocity));
             }
         }
         if let Some((t0, q0)) = prev {

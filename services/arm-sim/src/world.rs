@@ -241,13 +241,25 @@ pub struct World {
     ticks: u64,
     wrist_seq: u64,
     joint_seq: u64,
-    pending: Vec<(u64, u32, Option<bool>, String, Option<f64>, aip_msgs::Purpose)>,
+    pending: Option<Pending>,
     last_grasp: Vector3<f64>,
     grasp_speed: f64,
     offering: bool,
     offer: Option<(u64, u32)>,
     next_reach: Option<Reach>,
     out_status: Vec<RobotStatus>,
+}
+
+/// The command being executed, as the world tracks it.
+#[derive(Debug, Clone)]
+struct Pending {
+    id: u64,
+    revision: u32,
+    grasp: Option<bool>,
+    part: String,
+    purpose: aip_msgs::Purpose,
+    /// Fraction last reported in a `progress` status.
+    reported: Option<f64>,
 }
 
 /// What one step produced.
@@ -349,7 +361,7 @@ impl World {
             ticks: 0,
             wrist_seq: 0,
             joint_seq: 0,
-            pending: vec![],
+            pending: None,
             last_grasp: Vector3::zeros(),
             grasp_speed: 0.0,
             offering: false,
@@ -442,20 +454,20 @@ impl World {
     /// (which is reported `aborted`).
     pub fn command(&mut self, cmd: RobotCommand) -> RobotStatus {
         let (id, rev, grasp, part, purpose) = (cmd.id, cmd.revision, cmd.grasp, cmd.part.clone(), cmd.purpose);
-        let previous = self.pending.last().cloned();
+        let previous = self.pending.clone();
         let state = match self.arm.command(cmd) {
             Ok(()) => {
-                if let Some((pid, prev_rev, ..)) = previous {
-                    if pid != id {
-                        self.out_status.push(RobotStatus {
-                            stamp: self.now,
-                            id: pid,
-                            revision: prev_rev,
-                            state: CommandState::Aborted { reason: format!("replaced by command {id}") },
-                        });
-                    }
+                if let Some(p) = previous
+                    && p.id != id
+                {
+                    self.out_status.push(RobotStatus {
+                        stamp: self.now,
+                        id: p.id,
+                        revision: p.revision,
+                        state: CommandState::Aborted { reason: format!("replaced by command {id}") },
+                    });
                 }
-                self.pending = vec![(id, rev, grasp, part, None, purpose)];
+                self.pending = Some(Pending { id, revision: rev, grasp, part, purpose, reported: None });
                 self.offering = false;
                 if let Some((oid, orev)) = self.offer.take() {
                     self.out_status.push(RobotStatus {
@@ -475,7 +487,7 @@ impl World {
     /// Stops the running command where the arm is.
     pub fn abort(&mut self, reason: &str) -> Option<RobotStatus> {
         let c = self.arm.abort()?;
-        self.pending.clear();
+        self.pending = None;
         Some(RobotStatus { stamp: self.now, id: c.id, revision: c.revision, state: CommandState::Aborted { reason: reason.to_string() } })
     }
 
@@ -495,7 +507,7 @@ impl World {
         let mut out = StepOutput { status: std::mem::take(&mut self.out_status), ..Default::default() };
         let progress = self.arm.step(self.now, dt);
         if let Progress::Done = progress {
-            if let Some((id, rev, grasp, part, _, purpose)) = self.pending.pop() {
+            if let Some(Pending { id, revision: rev, grasp, part, purpose, .. }) = self.pending.take() {
                 if purpose == aip_msgs::Purpose::Return && self.holding.is_some() {
                     // backing off with a part: it goes back to its fixture
                     if let Some(label) = self.put_back() {
@@ -527,18 +539,12 @@ impl World {
                     None => {}
                 }
             }
-        } else if let Progress::Running(f) = progress {
-            if let Some((id, rev, _, _, last, _)) = self.pending.last_mut() {
-                if last.is_none_or(|l| f - l >= 0.1) {
-                    *last = Some(f);
-                    out.status.push(RobotStatus {
-                        stamp: self.now,
-                        id: *id,
-                        revision: *rev,
-                        state: CommandState::Progress { fraction: f },
-                    });
-                }
-            }
+        } else if let Progress::Running(f) = progress
+            && let Some(Pending { id, revision: rev, reported: last, .. }) = self.pending.as_mut()
+            && last.is_none_or(|l| f - l >= 0.1)
+        {
+            *last = Some(f);
+            out.status.push(RobotStatus { stamp: self.now, id: *id, revision: *rev, state: CommandState::Progress { fraction: f } });
         }
         self.step_human(&mut out);
         // the handover: the part goes to the human when they want it, their hand is close and the
@@ -552,7 +558,7 @@ impl World {
             let wants = !wanted.is_empty() && tb.interaction_of(&wanted) == tb.interaction_of(&self.parts[i].label);
             // the robot presents the part: a command that ends by opening the hand has finished,
             // no other has started, and the hand is still
-            let presented = self.offering && self.pending.is_empty() && self.grasp_speed <= self.cfg.handover_speed;
+            let presented = self.offering && self.pending.is_none() && self.grasp_speed <= self.cfg.handover_speed;
             let near = presented && (self.wrist() - g).norm() <= self.cfg.handover_distance;
             if wants && near && matches!(self.human, Human::Waiting { .. } | Human::Reaching { .. }) {
                 self.parts[i].place = PartPlace::Human;
@@ -599,7 +605,7 @@ impl World {
         }
         // the mocap stream
         let every = (self.cfg.physics_rate / self.cfg.mocap_rate).round().max(1.0) as u64;
-        if self.ticks % every == 0 {
+        if self.ticks.is_multiple_of(every) {
             let w = self.wrist();
             let n = self.cfg.marker_noise;
             let noisy = [w.x + n * gauss(&mut self.rng), w.y + n * gauss(&mut self.rng), w.z + n * gauss(&mut self.rng)];

@@ -62,7 +62,7 @@ fn main() {
         for e in &out.events {
             println!("{:8.3} world {e:?}", world.now());
         }
-        if std::env::var("DIST").is_ok() && (world.now() * 1000.0).round() as u64 % 2000 == 0 {
+        if std::env::var("DIST").is_ok() && ((world.now() * 1000.0).round() as u64).is_multiple_of(2000) {
             println!(
                 "{:8.3} wrist {:?} grasp {:?} dist {:.3}",
                 world.now(),

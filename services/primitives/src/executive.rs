@@ -298,10 +298,10 @@ impl Executive {
     /// A wrist marker sample.
     pub fn on_wrist(&mut self, w: &WristSample) -> Vec<Output> {
         let mut recovery = vec![];
-        if let Phase::Offer { until, .. } = self.phase {
-            if w.stamp > until {
-                recovery = self.refused(w.stamp);
-            }
+        if let Phase::Offer { until, .. } = self.phase
+            && w.stamp > until
+        {
+            recovery = self.refused(w.stamp);
         }
         let mut out = self.on_wrist_inner(w);
         recovery.append(&mut out);
@@ -537,27 +537,26 @@ impl Executive {
             }
             (CommandState::Done, Phase::PreGrasp { id, label, ty }) if id == s.id => {
                 self.phase = Phase::AtPreGrasp { label: label.clone(), ty: ty.clone() };
-                if let Some(c) = self.current.clone() {
-                    if let (Some(l), Some(t)) = (c.label, c.ty) {
-                        if t == ty {
-                            out.extend(self.grasp(&l, &t, now));
-                        } else {
-                            let id = self.id();
-                            let cmd = aip_arm_sim::scripted::back_off(&self.layout, id, self.step(), &l, now, &self.q, &self.cfg.timings);
-                            self.phase = Phase::BackOff { id };
-                            out.push(Output::Command(cmd));
-                        }
+                if let Some(c) = self.current.clone()
+                    && let (Some(l), Some(t)) = (c.label, c.ty)
+                {
+                    if t == ty {
+                        out.extend(self.grasp(&l, &t, now));
+                    } else {
+                        let id = self.id();
+                        let cmd = aip_arm_sim::scripted::back_off(&self.layout, id, self.step(), &l, now, &self.q, &self.cfg.timings);
+                        self.phase = Phase::BackOff { id };
+                        out.push(Output::Command(cmd));
                     }
                 }
             }
             (CommandState::Done, Phase::BackOff { id }) if id == s.id => {
                 self.phase = Phase::Rest;
-                if let Some(c) = self.current.clone() {
-                    if let (Some(l), Some(t)) = (c.label, c.ty) {
-                        if let Ok(o) = self.pregrasp(&l, &t, now) {
-                            out.extend(o);
-                        }
-                    }
+                if let Some(c) = self.current.clone()
+                    && let (Some(l), Some(t)) = (c.label, c.ty)
+                    && let Ok(o) = self.pregrasp(&l, &t, now)
+                {
+                    out.extend(o);
                 }
             }
             (CommandState::Done, Phase::Grasp { id }) if id == s.id => {

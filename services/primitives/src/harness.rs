@@ -63,10 +63,10 @@ pub fn run(world: &mut World, exec: &mut Executive, sequencer: Option<(&LookupTa
     let mut pending_reports: Vec<Handover> = vec![];
     let mut truth: Vec<(String, String, f64, f64)> = vec![];
     let mut queue: Vec<Output> = vec![];
-    if let Some((t, init)) = sequencer {
-        if let Ok(p) = t.predict::<String>(&[], init) {
-            queue.extend(exec.on_prediction(&wire(&p, 0), 0.0));
-        }
+    if let Some((t, init)) = sequencer
+        && let Ok(p) = t.predict::<String>(&[], init)
+    {
+        queue.extend(exec.on_prediction(&wire(&p, 0), 0.0));
     }
     while world.now() < max_time && !world.finished() {
         let out = world.step();
@@ -96,10 +96,10 @@ pub fn run(world: &mut World, exec: &mut Executive, sequencer: Option<(&LookupTa
                     }
                     history.truncate(a.step as usize);
                     history.push(a.label.clone());
-                    if let Some((t, init)) = sequencer {
-                        if let Ok(p) = t.predict(&history, init) {
-                            queue.extend(exec.on_prediction(&wire(&p, history.len()), a.stamp));
-                        }
+                    if let Some((t, init)) = sequencer
+                        && let Ok(p) = t.predict(&history, init)
+                    {
+                        queue.extend(exec.on_prediction(&wire(&p, history.len()), a.stamp));
                     }
                 }
                 Output::Recognition(_) => {}

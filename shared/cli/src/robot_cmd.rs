@@ -1,6 +1,6 @@
 //! `aip robot`: kinematics of any URDF.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use aip_core::kinematics::{RobotModel, pose_arrays};
 use anyhow::{Result, bail};
@@ -40,7 +40,7 @@ pub struct JointsArgs {
     link: String,
 }
 
-fn load(urdf: &PathBuf) -> Result<RobotModel> {
+fn load(urdf: &Path) -> Result<RobotModel> {
     let m = RobotModel::from_urdf_file(urdf)?;
     for w in &m.warnings {
         eprintln!("warning: {}: {w}", urdf.display());

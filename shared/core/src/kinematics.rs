@@ -248,11 +248,11 @@ impl RobotModel {
         while done < self.links.len() - 1 {
             let before = done;
             for (j, jt) in self.joints.iter().enumerate() {
-                if poses[jt.child].is_none() {
-                    if let Some(p) = poses[jt.parent] {
-                        poses[jt.child] = Some(p * jt.origin * joint_motion(jt, q[j]));
-                        done += 1;
-                    }
+                if poses[jt.child].is_none()
+                    && let Some(p) = poses[jt.parent]
+                {
+                    poses[jt.child] = Some(p * jt.origin * joint_motion(jt, q[j]));
+                    done += 1;
                 }
             }
             if done == before {

@@ -335,7 +335,7 @@ fn assemble(tb: &Toolbox, style: Style, order: &[usize], whim: f64, rng: &mut Ch
         let both = |j: usize| s.plates & tb.joint_mask[j] == tb.joint_mask[j];
         // screws: the joint touching the latest plate first, then joint order
         let mut screws: Vec<usize> = f.iter().filter_map(|a| if let Action::Screw(j) = a { Some(*j) } else { None }).collect();
-        screws.sort_by_key(|&j| (!last_plate.is_some_and(|p| tb.joint_mask[j] & (1 << p) != 0), j));
+        screws.sort_by_key(|&j| (last_plate.is_none_or(|p| tb.joint_mask[j] & (1 << p) == 0), j));
         let screw_both = screws.iter().copied().find(|&j| both(j)).map(Action::Screw);
         let screw_any = screws.first().copied().map(Action::Screw);
         // the joint between the latest plate and the next plate the user wants: its screws go
