@@ -58,6 +58,18 @@ fn wire(p: &aip_core::Prediction, k: usize) -> Prediction {
 /// Runs the world with the executive until the scenario finishes or `max_time` passes. When
 /// `sequencer` is `None` no prediction ever arrives (as with the sequencer gone).
 pub fn run(world: &mut World, exec: &mut Executive, sequencer: Option<(&LookupTable, Init)>, max_time: f64) -> RunResult {
+    run_with(world, exec, sequencer, max_time, |_| {})
+}
+
+/// [`run`], calling `after_step(cell_time)` after every step (to pace the cell against the wall
+/// clock, or to show progress).
+pub fn run_with(
+    world: &mut World,
+    exec: &mut Executive,
+    sequencer: Option<(&LookupTable, Init)>,
+    max_time: f64,
+    mut after_step: impl FnMut(f64),
+) -> RunResult {
     let mut res = RunResult::default();
     let mut history: Vec<String> = vec![];
     let mut pending_reports: Vec<Handover> = vec![];
@@ -106,6 +118,7 @@ pub fn run(world: &mut World, exec: &mut Executive, sequencer: Option<(&LookupTa
                 Output::Handover(h) => pending_reports.push(h),
             }
         }
+        after_step(world.now());
     }
     for (mut h, (delivered, wanted, req, at)) in pending_reports.into_iter().zip(truth) {
         h.true_label = Some(wanted.clone());

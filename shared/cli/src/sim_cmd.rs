@@ -44,6 +44,10 @@ pub struct SimArgs {
     /// Seed of the human's randomness.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Cell seconds per wall second (1 = real time); default: as fast as possible. The same
+    /// code runs either way.
+    #[arg(long)]
+    time_scale: Option<f64>,
 }
 
 /// The default model: trained from the embedded demonstrations.
@@ -71,7 +75,9 @@ fn once(mode: Mode, a: &SimArgs, labels: &[String], table: &LookupTable, model: 
     let mut world = World::new(cfg, labels.to_vec()).map_err(anyhow::Error::msg)?;
     let mut exec = Executive::new(ExecConfig { mode, ..ExecConfig::default() }, CellLayout::default_cell(), model.clone(), table.clone())
         .map_err(anyhow::Error::msg)?;
-    let r = harness::run(&mut world, &mut exec, Some((table, Init::MostFrequent)), 200.0 * labels.len() as f64);
+    let pacer = aip_arm_sim::world::Pacer::new(a.time_scale.unwrap_or(f64::INFINITY));
+    let r =
+        harness::run_with(&mut world, &mut exec, Some((table, Init::MostFrequent)), 200.0 * labels.len() as f64, |t| pacer.wait_until(t));
     if !r.rejected.is_empty() {
         bail!("the arm rejected commands: {:?}", r.rejected);
     }
@@ -120,6 +126,11 @@ pub fn run(a: SimArgs) -> Result<()> {
             table.row(u).expect("row exists")
         }
     };
+    if let Some(s) = a.time_scale
+        && !(s > 0.0 && s.is_finite())
+    {
+        bail!("--time-scale {s}: must be a positive number");
+    }
     CellLayout::default_cell().toolbox.check_prefix(&labels).map_err(|e| anyhow::anyhow!("scenario: {e}"))?;
     let model = match &a.model {
         Some(p) => Model::load(p)?,
