@@ -3,7 +3,7 @@
 
 use aip_arm_sim::cell::CellLayout;
 use aip_arm_sim::world::{World, WorldConfig};
-use aip_core::ipromp::{InteractionPrimitive, TrainOptions};
+use aip_core::ipromp::TrainOptions;
 use aip_core::lookup::{Init, LookupTable};
 use aip_core::model::Model;
 use aip_msgs::CommandState;
@@ -18,10 +18,7 @@ fn main() {
     let sets = aip_core::demos::read_demo_dir(&root.join("data/demos")).unwrap();
     let human: Vec<String> = ["wrist_x", "wrist_y", "wrist_z"].iter().map(|s| s.to_string()).collect();
     let robot: Vec<String> = (1..=7).map(|i| format!("lwr_a{i}")).collect();
-    let model = Model::new(
-        sets.iter().map(|s| InteractionPrimitive::train(&s.name, &human, &robot, &s.demos, &TrainOptions::default()).unwrap()).collect(),
-    )
-    .unwrap();
+    let model = Model::train(&sets, &human, &robot, &TrainOptions::default()).unwrap();
     let table = LookupTable::from_path(&root.join("data/sequences.txt"), None).unwrap();
     let scenario = table.row(user).unwrap();
     println!("user {user}: {}", scenario.join(" "));

@@ -2,7 +2,7 @@
 //! counts handovers whose pre-trigger was right but that waited longer than reacting would.
 use aip_arm_sim::cell::CellLayout;
 use aip_arm_sim::world::{World, WorldConfig};
-use aip_core::ipromp::{InteractionPrimitive, TrainOptions};
+use aip_core::ipromp::TrainOptions;
 use aip_core::lookup::{Init, LookupTable};
 use aip_core::model::Model;
 use aip_primitives::executive::{ExecConfig, Executive};
@@ -12,10 +12,7 @@ fn main() {
     let sets = aip_core::demos::read_demo_dir(&root.join("data/demos")).unwrap();
     let human: Vec<String> = ["wrist_x", "wrist_y", "wrist_z"].iter().map(|s| s.to_string()).collect();
     let robot: Vec<String> = (1..=7).map(|i| format!("lwr_a{i}")).collect();
-    let model = Model::new(
-        sets.iter().map(|s| InteractionPrimitive::train(&s.name, &human, &robot, &s.demos, &TrainOptions::default()).unwrap()).collect(),
-    )
-    .unwrap();
+    let model = Model::train(&sets, &human, &robot, &TrainOptions::default()).unwrap();
     let table = LookupTable::from_path(&root.join("data/sequences.txt"), None).unwrap();
     for (conf, minf, noise) in
         [(0.9, 0.15, 1e-4), (0.95, 0.2, 1e-4), (0.9, 0.25, 1e-4), (0.95, 0.3, 1e-4), (0.9, 0.2, 4e-4), (0.95, 0.25, 4e-4)]

@@ -2,7 +2,7 @@
 
 use aip_arm_sim::cell::CellLayout;
 use aip_arm_sim::world::{Fidelity, World, WorldConfig};
-use aip_core::ipromp::{InteractionPrimitive, TrainOptions};
+use aip_core::ipromp::TrainOptions;
 use aip_core::lookup::{Init, LookupTable};
 use aip_core::model::Model;
 use aip_primitives::executive::{ExecConfig, Executive, Mode};
@@ -14,10 +14,7 @@ fn model() -> Model {
     let sets = aip_core::demos::read_demo_dir(&dir).unwrap();
     let human: Vec<String> = ["wrist_x", "wrist_y", "wrist_z"].iter().map(|s| s.to_string()).collect();
     let robot: Vec<String> = (1..=7).map(|i| format!("lwr_a{i}")).collect();
-    Model::new(
-        sets.iter().map(|s| InteractionPrimitive::train(&s.name, &human, &robot, &s.demos, &TrainOptions::default()).unwrap()).collect(),
-    )
-    .unwrap()
+    Model::train(&sets, &human, &robot, &TrainOptions::default()).unwrap()
 }
 
 fn table() -> LookupTable {

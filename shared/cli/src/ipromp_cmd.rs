@@ -4,7 +4,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use aip_core::demos::{Trajectory, read_demo_dir};
-use aip_core::ipromp::{self, HumanObservation, InteractionPrimitive, TrainOptions};
+use aip_core::ipromp::{self, HumanObservation, TrainOptions};
 use aip_core::model::Model;
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -56,10 +56,8 @@ pub fn train(a: TrainArgs) -> Result<()> {
         bail!("no robot DoFs: the demonstrations have no column besides t and --human-dofs");
     }
     let opts = TrainOptions { basis: a.basis, width: a.width, normalized: a.normalized, ridge: a.ridge, obs_noise: a.obs_noise };
-    let mut prims = Vec::new();
-    for (i, s) in sets.iter().enumerate() {
-        let p = InteractionPrimitive::train(&s.name, &human, &robot, &s.demos, &opts)
-            .with_context(|| format!("interaction {:?} ({})", s.name, s.dir.display()))?;
+    let model = Model::train(&sets, &human, &robot, &opts).map_err(anyhow::Error::msg)?;
+    for (i, (p, s)) in model.interactions.iter().zip(&sets).enumerate() {
         eprintln!(
             "[{}/{}] {}: {} demonstrations, duration {:.3} ± {:.3} s, {} weights, covariance rank {}, obs noise {:.3e}",
             i + 1,
@@ -72,9 +70,7 @@ pub fn train(a: TrainArgs) -> Result<()> {
             p.prior.rank(),
             p.obs_noise
         );
-        prims.push(p);
     }
-    let model = Model::new(prims).map_err(anyhow::Error::msg)?;
     write_atomic(&a.out, &model.to_json())?;
     eprintln!("wrote {} ({} interactions, human {:?}, robot {:?})", a.out.display(), model.interactions.len(), human, robot);
     Ok(())

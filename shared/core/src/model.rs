@@ -90,6 +90,23 @@ impl Model {
         Ok(Model { interactions })
     }
 
+    /// Trains one primitive per interaction folder (eq. 2 and 3), in folder order.
+    pub fn train(
+        sets: &[crate::demos::InteractionDemos],
+        human: &[String],
+        robot: &[String],
+        opts: &crate::ipromp::TrainOptions,
+    ) -> Result<Self, String> {
+        let prims = sets
+            .iter()
+            .map(|s| {
+                InteractionPrimitive::train(&s.name, human, robot, &s.demos, opts)
+                    .map_err(|e| format!("interaction {:?} ({}): {e}", s.name, s.dir.display()))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        Model::new(prims)
+    }
+
     /// The human DoFs every primitive observes.
     pub fn human_dofs(&self) -> &[String] {
         &self.interactions[0].human_dofs
