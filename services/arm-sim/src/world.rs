@@ -26,6 +26,15 @@ pub enum Fidelity {
     Physics,
 }
 
+impl std::fmt::Display for Fidelity {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Fidelity::Kinematic => "kinematic",
+            Fidelity::Physics => "physics",
+        })
+    }
+}
+
 impl std::str::FromStr for Fidelity {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {

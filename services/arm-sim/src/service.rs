@@ -1,0 +1,168 @@
+//! The simulated cell as a zenoh service: steps the [`World`] against the wall clock
+//! (`--time-scale`), executes `robot/command`, and publishes `clock`, `human/wrist`,
+//! `robot/joint_state` and `robot/status`. A real robot driver plus a mocap bridge replace it
+//! by serving the same keys.
+
+use std::future::Future;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use aip_core::LookupTable;
+use aip_msgs::{Clock, CommandState, JointState, RobotCommand, RobotStatus, Topic, WristSample};
+use aip_node::{Node, NodeArgs};
+use anyhow::{Result, anyhow, bail};
+use clap::Parser;
+
+use crate::world::{Event, Fidelity, World, WorldConfig};
+
+/// The shipped users' table (for `--user`).
+pub const SHIPPED_TABLE: &str = include_str!("../../../data/sequences.txt");
+
+/// `aip-arm-sim` options.
+#[derive(Parser, Debug, Clone)]
+#[command(name = "aip-arm-sim", version, about = "aip simulated cell: arm + hand, toolbox, human coworker")]
+pub struct Config {
+    /// Arm fidelity: physics (rapier) or kinematic.
+    #[arg(long, env = "AIP_FIDELITY", default_value = "physics")]
+    pub fidelity: Fidelity,
+    /// Cell seconds per wall second (1 = real time).
+    #[arg(long, env = "AIP_TIME_SCALE", default_value_t = 1.0)]
+    pub time_scale: f64,
+    /// The human's sequence (labels separated by white space).
+    #[arg(long, conflicts_with = "user")]
+    pub sequence: Option<String>,
+    /// The human is this user of --table (0-based).
+    #[arg(long)]
+    pub user: Option<usize>,
+    /// Lookup table for --user (default: the shipped data/sequences.txt, embedded).
+    #[arg(long)]
+    pub table: Option<PathBuf>,
+    /// Seed of the human's randomness.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Rate of `robot/joint_state` and `clock` (Hz).
+    #[arg(long, default_value_t = 100.0)]
+    pub state_rate: f64,
+    /// Zenoh and cell options.
+    #[command(flatten)]
+    pub node: NodeArgs,
+}
+
+/// The scenario of `cfg`.
+pub fn scenario(cfg: &Config) -> Result<Vec<String>> {
+    if let Some(s) = &cfg.sequence {
+        return Ok(s.split_whitespace().map(String::from).collect());
+    }
+    let (text, name) = match &cfg.table {
+        Some(p) => (std::fs::read_to_string(p).map_err(|e| anyhow!("{}: cannot read: {e}", p.display()))?, p.display().to_string()),
+        None => (SHIPPED_TABLE.to_string(), "data/sequences.txt (embedded)".to_string()),
+    };
+    let t = LookupTable::parse(&text, &name, None)?;
+    let u = cfg.user.unwrap_or(0);
+    t.row(u).ok_or_else(|| anyhow!("--user {u}: {name} has users 0..{}", t.rows() - 1))
+}
+
+/// Runs the cell on an open node until `shutdown` resolves.
+pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) -> Result<()> {
+    if !(cfg.time_scale > 0.0 && cfg.time_scale.is_finite()) {
+        bail!("--time-scale {}: must be a positive number", cfg.time_scale);
+    }
+    let wcfg = WorldConfig { fidelity: cfg.fidelity, seed: cfg.seed, ..WorldConfig::default() };
+    let mut world = World::new(wcfg, scenario(cfg)?).map_err(|e| anyhow!(e))?;
+    let commands = node.subscriber::<RobotCommand>(Topic::RobotCommand).await?;
+    let clock = node.publisher::<Clock>(Topic::Clock).await?;
+    let wrist = node.publisher::<WristSample>(Topic::HumanWrist).await?;
+    let joints = node.publisher::<JointState>(Topic::RobotJointState).await?;
+    let status = node.publisher::<RobotStatus>(Topic::RobotStatus).await?;
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<RobotCommand>();
+    let reader = tokio::spawn(async move {
+        while let Some(c) = commands.recv().await {
+            if tx.send(c).is_err() {
+                break;
+            }
+        }
+    });
+    tracing::info!(fidelity = ?cfg.fidelity, time_scale = cfg.time_scale, "arm-sim running");
+    let start = Instant::now();
+    let state_every = ((1.0 / cfg.state_rate) / world.dt()).round().max(1.0) as u64;
+    let mut ticks = 0u64;
+    let mut clock_seq = 0u64;
+    tokio::pin!(shutdown);
+    loop {
+        // commands that arrived
+        while let Ok(c) = rx.try_recv() {
+            let (id, purpose) = (c.id, c.purpose);
+            let st = world.command(c);
+            match &st.state {
+                CommandState::Rejected { reason } => tracing::warn!(id, ?purpose, %reason, "command rejected"),
+                _ => tracing::debug!(id, ?purpose, "command accepted"),
+            }
+            status.put(&st).await?;
+        }
+        // step up to where the wall clock says cell time is
+        let due = start.elapsed().as_secs_f64() * cfg.time_scale;
+        let mut budget = 2000;
+        while world.now() + world.dt() <= due && budget > 0 {
+            budget -= 1;
+            let out = world.step();
+            ticks += 1;
+            for s in &out.status {
+                status.put(s).await?;
+            }
+            if let Some(w) = &out.wrist {
+                wrist.put(w).await?;
+            }
+            for e in &out.events {
+                match e {
+                    Event::ReachStarted { step, label, .. } => {
+                        tracing::info!(step, %label, t = world.now(), "the human reaches for the next part")
+                    }
+                    Event::Delivered { step, label, wanted, requested_at, at } => {
+                        tracing::info!(step, %label, %wanted, wait = at - requested_at, "part delivered")
+                    }
+                    Event::Finished { .. } => tracing::info!("the human has every part"),
+                    other => tracing::debug!(?other, "cell event"),
+                }
+            }
+            if ticks % state_every == 0 {
+                let js = world.joint_state();
+                joints.put(&js).await?;
+                clock_seq += 1;
+                clock.put(&Clock { t: world.now(), time_scale: cfg.time_scale, seq: clock_seq }).await?;
+            }
+        }
+        tokio::select! {
+            _ = &mut shutdown => break,
+            _ = tokio::time::sleep(Duration::from_millis(1)) => {}
+        }
+    }
+    reader.abort();
+    tracing::info!(t = world.now(), rejected = node.rejected.get(), "arm-sim stopped");
+    Ok(())
+}
+
+/// The binary: parse, open the node, run until SIGINT / SIGTERM, close cleanly.
+pub fn main_entry() -> std::process::ExitCode {
+    aip_node::init_tracing();
+    let cfg = Config::parse();
+    let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: cannot start the runtime: {e}");
+            return std::process::ExitCode::FAILURE;
+        }
+    };
+    let r = rt.block_on(async {
+        let node = Node::open("arm-sim", &cfg.node).await?;
+        run(&node, &cfg, aip_node::shutdown_signal()).await?;
+        node.close().await
+    });
+    match r {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e:#}");
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

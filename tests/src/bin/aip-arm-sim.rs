@@ -1,0 +1,3 @@
+fn main() -> std::process::ExitCode {
+    aip_arm_sim::service::main_entry()
+}

@@ -1,0 +1,100 @@
+//! The arm-sim binary over zenoh on loopback: its streams, command execution and rejection,
+//! garbage on its command key, clean shutdown.
+
+use std::time::Duration;
+
+use aip_arm_sim::cell::{CellLayout, HOME};
+use aip_arm_sim::scripted::motion;
+use aip_integration_tests::*;
+use aip_msgs::{Clock, Codec, CommandState, JointState, Purpose, RobotStatus, WristSample};
+use zenoh::bytes::Encoding;
+
+const BIN: &str = env!("CARGO_BIN_EXE_aip-arm-sim");
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn arm_sim_streams_executes_rejects_and_stops_cleanly() {
+    let port = free_port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let mut svc = Service::start(
+        BIN,
+        &["-l", &ep, "--no-multicast-scouting", "--cell", "as1", "--fidelity", "kinematic", "--time-scale", "5", "--sequence", "FP"],
+    );
+    let s = client(&ep).await;
+    assert!(wait_alive(&s, "aip/as1/alive/arm-sim", Duration::from_secs(20)).await, "no token; log:\n{}", svc.log_text());
+    let wrist = s.declare_subscriber("aip/as1/human/wrist").await.unwrap();
+    let joints = s.declare_subscriber("aip/as1/robot/joint_state").await.unwrap();
+    let clock = s.declare_subscriber("aip/as1/clock").await.unwrap();
+    let status = s.declare_subscriber("aip/as1/robot/status").await.unwrap();
+
+    // the streams: wrist at 100 Hz of cell time, joint states with every joint, the clock
+    let mut w: Vec<WristSample> = vec![];
+    while w.len() < 50 {
+        let smp = tokio::time::timeout(Duration::from_secs(10), wrist.recv_async()).await.expect("wrist samples").unwrap();
+        w.push(aip_node::decode_sample(&smp).unwrap());
+    }
+    let gaps: Vec<f64> = w.windows(2).filter(|p| p[1].seq == p[0].seq + 1).map(|p| p[1].stamp - p[0].stamp).collect();
+    assert!(gaps.len() > 40 && gaps.iter().all(|g| (g - 0.01).abs() < 1e-6), "100 Hz of cell time: {gaps:?}");
+    let js: JointState =
+        aip_node::decode_sample(&tokio::time::timeout(Duration::from_secs(10), joints.recv_async()).await.unwrap().unwrap()).unwrap();
+    assert_eq!(js.names.len(), 18);
+    let c: Clock =
+        aip_node::decode_sample(&tokio::time::timeout(Duration::from_secs(10), clock.recv_async()).await.unwrap().unwrap()).unwrap();
+    assert_eq!(c.time_scale, 5.0);
+
+    let layout = CellLayout::default_cell();
+    let q_arm: Vec<f64> = js.q[..7].to_vec();
+    for (a, b) in q_arm.iter().zip(HOME) {
+        assert!((a - b).abs() < 1e-9, "starts at rest");
+    }
+    // garbage on the command key: ignored
+    s.put("aip/as1/robot/command", vec![0u8; 5]).encoding(Encoding::from("application/octet-stream;aip.RobotCommand/1")).await.unwrap();
+    s.put("aip/as1/robot/command", "nonsense").await.unwrap();
+    // a NaN command: rejected with the reason
+    let pre = layout.pregrasp("plate").unwrap();
+    let mut bad = motion(&layout, 7, Purpose::PreGrasp, 0, "FP", c.t, &HOME, &pre, 2.0, Some(false));
+    bad.trajectory.points[3].q[2] = f64::NAN;
+    put(&s, "aip/as1/robot/command", &bad, Codec::Postcard).await;
+    let st = next_status(&status, 7).await;
+    match st.state {
+        CommandState::Rejected { reason } => assert!(reason.contains("NaN") && reason.contains("lwr_a3"), "{reason}"),
+        other => panic!("{other:?}"),
+    }
+    // a good one: accepted, progress, done, and the arm is there
+    let now: Clock = aip_node::decode_sample(&clock.recv_async().await.unwrap()).unwrap();
+    let good = motion(&layout, 8, Purpose::PreGrasp, 0, "FP", now.t, &HOME, &pre, 2.0, Some(false));
+    put(&s, "aip/as1/robot/command", &good, Codec::Json).await;
+    assert_eq!(next_status(&status, 8).await.state, CommandState::Accepted);
+    loop {
+        let st = next_status(&status, 8).await;
+        if st.state == CommandState::Done {
+            break;
+        }
+        assert!(matches!(st.state, CommandState::Progress { .. }), "{:?}", st.state);
+    }
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let js: JointState = loop {
+        let j: JointState = aip_node::decode_sample(&joints.recv_async().await.unwrap()).unwrap();
+        if j.stamp > now.t + 2.0 {
+            break j;
+        }
+    };
+    for (a, b) in js.q[..7].iter().zip(&pre) {
+        assert!((a - b).abs() < 1e-9, "at the pre-grasp");
+    }
+    assert!(svc.running());
+    let status_code = svc.terminate(Duration::from_secs(10)).expect("exits on SIGTERM");
+    assert!(status_code.success(), "{status_code:?}\n{}", svc.log_text());
+    let log = svc.log_text();
+    assert!(log.contains("rejected=2"), "garbage counted:\n{log}");
+    s.close().await.unwrap();
+}
+
+async fn next_status(sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>, id: u64) -> RobotStatus {
+    loop {
+        let smp = tokio::time::timeout(Duration::from_secs(10), sub.recv_async()).await.expect("a status within 10 s").unwrap();
+        let st: RobotStatus = aip_node::decode_sample(&smp).unwrap();
+        if st.id == id {
+            return st;
+        }
+    }
+}
