@@ -143,26 +143,6 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
 
 /// The binary: parse, open the node, run until SIGINT / SIGTERM, close cleanly.
 pub fn main_entry() -> std::process::ExitCode {
-    aip_node::init_tracing();
     let cfg = Config::parse();
-    let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build() {
-        Ok(rt) => rt,
-        Err(e) => {
-            eprintln!("error: cannot start the runtime: {e}");
-            return std::process::ExitCode::FAILURE;
-        }
-    };
-    let r = rt.block_on(async {
-        let node = Node::open("arm-sim", &cfg.node).await?;
-        run(&node, &cfg, aip_node::shutdown_signal()).await?;
-        node.close().await
-    });
-    match r {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("{e:#}");
-            eprintln!("error: {e:#}");
-            std::process::ExitCode::FAILURE
-        }
-    }
+    aip_node::serve("arm-sim", &cfg.node, async |node| run(node, &cfg, aip_node::shutdown_signal()).await)
 }

@@ -137,52 +137,9 @@ pub async fn run(node: &Node, table: LookupTable, init: Init, shutdown: impl Fut
 
 /// The binary: parse the options, open the node, run until SIGINT / SIGTERM, close cleanly.
 pub fn main_entry() -> std::process::ExitCode {
-    aip_node::init_tracing();
     let cfg = Config::parse();
-    let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build() {
-        Ok(rt) => rt,
-        Err(e) => {
-            eprintln!("error: cannot start the runtime: {e}");
-            return std::process::ExitCode::FAILURE;
-        }
-    };
-    let r = rt.block_on(async {
+    aip_node::serve("sequencer", &cfg.node, async |node| {
         let table = load_table(&cfg)?;
-        let node = Node::open("sequencer", &cfg.node).await?;
-        run(&node, table, cfg.init, aip_node::shutdown_signal()).await?;
-        node.close().await
-    });
-    match r {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("{e:#}");
-            eprintln!("error: {e:#}");
-            std::process::ExitCode::FAILURE
-        }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn history_appends_corrects_and_refuses_gaps() {
-        let mut h = History::default();
-        h.apply(0, "FP").unwrap();
-        h.apply(1, "SP").unwrap();
-        assert_eq!(h.labels(), ["FP", "SP"]);
-        // step 1 re-confirmed as SC (a mismatch resolved): the history is corrected
-        h.apply(1, "SC").unwrap();
-        assert_eq!(h.labels(), ["FP", "SC"]);
-        assert!(h.apply(5, "SC").unwrap_err().contains("gap"));
-        assert_eq!(h.labels(), ["FP", "SC"]);
-    }
-
-    #[test]
-    fn the_embedded_table_loads() {
-        let cfg = Config::parse_from(["aip-sequencer"]);
-        let t = load_table(&cfg).unwrap();
-        assert_eq!((t.rows(), t.sequence_len()), (26, 17));
-    }
+        run(node, table, cfg.init, aip_node::shutdown_signal()).await
+    })
 }

@@ -99,6 +99,35 @@ pub async fn shutdown_signal() {
     }
 }
 
+/// The body of every service binary: logging from `RUST_LOG`, a two-thread runtime, the node
+/// opened (its liveliness token declared), `body` run until it returns (normally on SIGINT /
+/// SIGTERM, see [`shutdown_signal`]), the session closed cleanly. Errors are logged and printed,
+/// and give exit code 1.
+pub fn serve(service: &str, args: &NodeArgs, body: impl AsyncFnOnce(&Node) -> Result<()>) -> std::process::ExitCode {
+    init_tracing();
+    let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("error: cannot start the runtime: {e}");
+            return std::process::ExitCode::FAILURE;
+        }
+    };
+    let r = rt.block_on(async {
+        let node = Node::open(service, args).await?;
+        let r = body(&node).await;
+        node.close().await?;
+        r
+    });
+    match r {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e:#}");
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
 /// Counts of received payloads that could not be used.
 #[derive(Debug, Default)]
 pub struct RejectCounter {
