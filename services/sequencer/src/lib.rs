@@ -143,3 +143,28 @@ pub fn main_entry() -> std::process::ExitCode {
         run(node, table, cfg.init, aip_node::shutdown_signal()).await
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn history_appends_corrects_and_refuses_gaps() {
+        let mut h = History::default();
+        h.apply(0, "FP").unwrap();
+        h.apply(1, "SP").unwrap();
+        assert_eq!(h.labels(), ["FP", "SP"]);
+        // step 1 re-confirmed as SC (a mismatch resolved): the history is corrected
+        h.apply(1, "SC").unwrap();
+        assert_eq!(h.labels(), ["FP", "SC"]);
+        assert!(h.apply(5, "SC").unwrap_err().contains("gap"));
+        assert_eq!(h.labels(), ["FP", "SC"]);
+    }
+
+    #[test]
+    fn the_embedded_table_loads() {
+        let cfg = Config::parse_from(["aip-sequencer"]);
+        let t = load_table(&cfg).unwrap();
+        assert_eq!((t.rows(), t.sequence_len()), (26, 17));
+    }
+}
