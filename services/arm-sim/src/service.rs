@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use aip_core::LookupTable;
-use aip_msgs::{Clock, CommandState, JointState, RobotCommand, RobotStatus, Topic, WristSample};
+use aip_msgs::{Clock, CommandState, JointState, RobotCommand, RobotStatus, SimEvent, SimEventKind, Topic, WristSample};
 use aip_node::{Node, NodeArgs};
 use anyhow::{Result, anyhow, bail};
 use clap::Parser;
@@ -74,6 +74,8 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
     let wrist = node.publisher::<WristSample>(Topic::HumanWrist).await?;
     let joints = node.publisher::<JointState>(Topic::RobotJointState).await?;
     let status = node.publisher::<RobotStatus>(Topic::RobotStatus).await?;
+    let events = node.publisher::<SimEvent>(Topic::SimEvent).await?;
+    let mut event_seq = 0u64;
     let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<RobotCommand>();
     let reader = tokio::spawn(async move {
         while let Some(c) = commands.recv().await {
@@ -82,6 +84,7 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
             }
         }
     });
+    node.ready().await?;
     tracing::info!(fidelity = ?cfg.fidelity, time_scale = cfg.time_scale, "arm-sim running");
     let start = Instant::now();
     let state_every = ((1.0 / cfg.state_rate) / world.dt()).round().max(1.0) as u64;
@@ -113,6 +116,8 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
                 wrist.put(w).await?;
             }
             for e in &out.events {
+                event_seq += 1;
+                events.put(&sim_event(e, event_seq)).await?;
                 match e {
                     Event::ReachStarted { step, label, .. } => {
                         tracing::info!(step, %label, t = world.now(), "the human reaches for the next part")
@@ -139,6 +144,21 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
     reader.abort();
     tracing::info!(t = world.now(), rejected = node.rejected.get(), "arm-sim stopped");
     Ok(())
+}
+
+/// The wire form of a cell event (`sim/event`).
+pub fn sim_event(e: &Event, seq: u64) -> SimEvent {
+    let (stamp, event) = match e.clone() {
+        Event::ReachStarted { step, label, interaction, at } => (at, SimEventKind::ReachStarted { step: step as u32, label, interaction }),
+        Event::Grasped { label, at } => (at, SimEventKind::Grasped { label }),
+        Event::GraspMissed { label, at } => (at, SimEventKind::GraspMissed { label }),
+        Event::Delivered { step, label, wanted, requested_at, at } => {
+            (at, SimEventKind::Delivered { step: step as u32, label, wanted, requested_at })
+        }
+        Event::PutBack { label, at } => (at, SimEventKind::PutBack { label }),
+        Event::Finished { at } => (at, SimEventKind::Finished),
+    };
+    SimEvent { stamp, seq, event }
 }
 
 /// The binary: parse, open the node, run until SIGINT / SIGTERM, close cleanly.

@@ -82,6 +82,10 @@ pub struct ExecConfig {
     /// An offered part not taken within this many seconds after the approach ended was the
     /// wrong one (recognition erred): back off with it and bring the next most likely type.
     pub offer_timeout: f64,
+    /// While the robot approaches the human's hand, the handover trajectory is conditioned
+    /// again on the latest wrist position (eq. 7) and sent as a new revision of the same
+    /// command at most this often (cell seconds); 0 = on every wrist sample; infinite = never.
+    pub revision_period: f64,
 }
 
 impl Default for ExecConfig {
@@ -97,6 +101,7 @@ impl Default for ExecConfig {
             min_fraction: 0.25,
             duration_scales: (0..9).map(|i| 0.8 + 0.05 * i as f64).collect(),
             offer_timeout: 4.0,
+            revision_period: 0.05,
         }
     }
 }
@@ -129,8 +134,9 @@ enum Phase {
     /// Lifting to the start of the handover primitive.
     Lift { id: u64 },
     /// Reaching the human's hand and offering the part (done when it is taken); refused if
-    /// not taken by `until`.
-    Offer { id: u64, until: f64 },
+    /// not taken by `until`. `cmd` is the latest revision sent (re-conditioned as the wrist
+    /// moves), `revised_at` when it was sent.
+    Offer { id: u64, until: f64, cmd: Box<RobotCommand>, revised_at: f64 },
     /// Going home after the handover.
     Home { id: u64 },
 }
@@ -175,6 +181,8 @@ struct Current {
     pretriggered: Option<String>,
     requested_at: f64,
     confirmed_sent: bool,
+    /// When the approach to the human's hand started.
+    offer_start: Option<f64>,
 }
 
 impl Executive {
@@ -273,6 +281,7 @@ impl Executive {
                         pretriggered: Some(label),
                         requested_at: f64::NAN,
                         confirmed_sent: false,
+                        offer_start: None,
                     });
                 }
                 out
@@ -305,6 +314,9 @@ impl Executive {
         }
         let mut out = self.on_wrist_inner(w);
         recovery.append(&mut out);
+        if let Some(c) = self.revise_offer(w.stamp) {
+            recovery.push(Output::Command(c));
+        }
         recovery
     }
 
@@ -371,6 +383,7 @@ impl Executive {
                                 pretriggered: None,
                                 requested_at: onset,
                                 confirmed_sent: false,
+                                offer_start: None,
                             })
                         }
                     }
@@ -479,7 +492,7 @@ impl Executive {
             }
             Phase::Rest => match self.pregrasp(&label, &ty, now) {
                 Ok(o) => out.extend(o),
-                Err(e) => eprintln!("pre-grasp of {ty}: {e}"),
+                Err(e) => tracing::warn!(%ty, error = %e, "no pre-grasp"),
             },
             _ => {}
         }
@@ -500,12 +513,15 @@ impl Executive {
 
     /// Eq. (7): the robot's handover trajectory conditioned on where the human's hand is now
     /// (the paper: "conditioning the confirmed IP for the task on the current position of the
-    /// human hand"), i.e. the latest wrist position observed at the end of the movement
-    /// (phase 1), stretched over `duration` s and starting exactly where the arm is.
-    fn conditioned_approach(&self, ty: &str, duration: f64) -> Option<(Vec<f64>, Vec<Vec<f64>>)> {
+    /// human hand"), i.e. the mean of the latest wrist samples taken as the end of the movement
+    /// (phase 1). The primitive's phase 0..1 is stretched over `duration` s; the trajectory
+    /// returned covers what is left after `elapsed` s and starts exactly at `from` (the offset
+    /// to the posterior mean fades out by the end), so that a revision joins the motion the
+    /// arm is following without a jump.
+    fn conditioned_offer(&self, ty: &str, duration: f64, elapsed: f64, from: &[f64]) -> Option<(Vec<f64>, Vec<Vec<f64>>)> {
         let p = self.primitive(ty);
         let last: Vec<&(f64, Vector3<f64>)> = self.buffer.iter().rev().take(10).collect();
-        if last.is_empty() {
+        if last.is_empty() || from.len() < 7 {
             return None;
         }
         let hand = last.iter().map(|(_, w)| *w).sum::<Vector3<f64>>() / last.len() as f64;
@@ -514,13 +530,61 @@ impl Executive {
         let (_, post) = p.condition(&obs, Some(d)).ok()?;
         let k = ((duration * self.cfg.trajectory_rate).ceil() as usize).max(2);
         let traj = p.robot_trajectory(&post, d, k + 1);
-        let offset: Vec<f64> = (0..7).map(|j| self.q[j] - traj.mean[(0, j)]).collect();
-        let ts: Vec<f64> = (0..=k).map(|i| duration * i as f64 / k as f64).collect();
-        let qs = (0..=k).map(|i| {
-            let fade = 1.0 - i as f64 / k as f64;
-            (0..7).map(|j| traj.mean[(i, j)] + offset[j] * fade).collect()
-        });
-        Some((ts, qs.collect()))
+        let z0 = (elapsed / duration).clamp(0.0, 1.0);
+        let f = z0 * k as f64;
+        let (i0, w) = ((f.floor() as usize).min(k - 1), f - f.floor().min((k - 1) as f64));
+        let m0: Vec<f64> = (0..7).map(|j| traj.mean[(i0, j)] + (traj.mean[(i0 + 1, j)] - traj.mean[(i0, j)]) * w).collect();
+        let rest: Vec<usize> = (0..=k).filter(|&i| i as f64 / k as f64 > z0 + 1e-9).collect();
+        let remaining = duration - elapsed;
+        if rest.is_empty() || remaining <= 0.0 {
+            return None;
+        }
+        let mut ts = vec![0.0];
+        let mut qs = vec![from[..7].to_vec()];
+        for i in rest {
+            let t = duration * i as f64 / k as f64 - elapsed;
+            let fade = 1.0 - t / remaining;
+            ts.push(t);
+            qs.push((0..7).map(|j| traj.mean[(i, j)] + (from[j] - m0[j]) * fade).collect());
+        }
+        Some((ts, qs))
+    }
+
+    /// While approaching the human's hand: a new revision of the handover command, conditioned
+    /// on the latest wrist samples, when `revision_period` has passed and enough of the motion
+    /// is left to change.
+    fn revise_offer(&mut self, now: f64) -> Option<RobotCommand> {
+        let Phase::Offer { id, until, cmd, revised_at } = &self.phase else { return None };
+        let duration = cmd.trajectory.points.last()?.t + (cmd.start - self.offer_start()?);
+        let elapsed = now - self.offer_start()?;
+        if now - revised_at < self.cfg.revision_period || elapsed < 0.0 || duration - elapsed < 2.0 / self.cfg.trajectory_rate {
+            return None;
+        }
+        // where the arm is told to be now: the revision starts there
+        let idx: Vec<usize> = (0..7).collect();
+        let mut from = vec![0.0; 7];
+        aip_arm_sim::arm::sample(&cmd.trajectory, &idx, now - cmd.start, &mut from);
+        let ty = self.current.as_ref()?.ty.clone()?;
+        let (id, until, revision, part, step) = (*id, *until, cmd.revision + 1, cmd.part.clone(), cmd.step);
+        let (ts, qs) = self.conditioned_offer(&ty, duration, elapsed, &from)?;
+        let points = ts.iter().zip(qs).map(|(t, q)| TrajectoryPoint { t: *t, q, qdot: vec![] }).collect();
+        let c = RobotCommand {
+            id,
+            revision,
+            purpose: Purpose::Handover,
+            step,
+            part,
+            start: now,
+            trajectory: JointTrajectory { joints: self.layout.arm_joints(), points },
+            grasp: Some(false),
+        };
+        self.phase = Phase::Offer { id, until, cmd: Box::new(c.clone()), revised_at: now };
+        Some(c)
+    }
+
+    /// When the current offer's first revision started.
+    fn offer_start(&self) -> Option<f64> {
+        self.current.as_ref().and_then(|c| c.offer_start)
     }
 
     /// A command's status.
@@ -529,7 +593,7 @@ impl Executive {
         let mut out = vec![];
         match (&s.state, self.phase.clone()) {
             (CommandState::Rejected { reason }, _) => {
-                eprintln!("command {} rejected: {reason}", s.id);
+                tracing::warn!(id = s.id, revision = s.revision, %reason, "command rejected");
             }
             (CommandState::Aborted { .. }, Phase::Grasp { id }) if id == s.id => {
                 // no such part at the station: what was recognised cannot be what is wanted
@@ -577,7 +641,8 @@ impl Executive {
                 let ty = c.ty.clone().unwrap();
                 let label = c.label.clone().unwrap();
                 let d = self.cfg.timings.handover_of(&ty) * HANDOVER_SPLIT[2];
-                if let Some((ts, qs)) = self.conditioned_approach(&ty, d) {
+                let q = self.q.clone();
+                if let Some((ts, qs)) = self.conditioned_offer(&ty, d, 0.0, &q) {
                     let id = self.id();
                     let points = ts.iter().zip(qs).map(|(t, q)| TrajectoryPoint { t: *t, q, qdot: vec![] }).collect();
                     let cmd = RobotCommand {
@@ -590,7 +655,10 @@ impl Executive {
                         trajectory: JointTrajectory { joints: self.layout.arm_joints(), points },
                         grasp: Some(false),
                     };
-                    self.phase = Phase::Offer { id, until: now + d + self.cfg.offer_timeout };
+                    if let Some(c) = self.current.as_mut() {
+                        c.offer_start = Some(now);
+                    }
+                    self.phase = Phase::Offer { id, until: now + d + self.cfg.offer_timeout, cmd: Box::new(cmd.clone()), revised_at: now };
                     out.push(Output::Command(cmd));
                 }
             }

@@ -1,1 +1,423 @@
-//! Records aip/** into MCAP and replays it. Not built yet: see issue 4.
+//! The recorder: every sample on `aip/{cell}/**` into an MCAP file, and replay of such a file
+//! back onto zenoh.
+//!
+//! One MCAP channel per key (the channel's topic is the key). With `--format json` (the default)
+//! a message is the JSON form of the typed payload, the channel's message encoding is `json`
+//! and its schema is the type's JSON Schema (`jsonschema`), so that Foxglove and any MCAP reader
+//! can show it; with `--format raw` the payload is kept as it came (postcard or JSON), the
+//! message encoding is `postcard` or `json` (one channel per key and codec) and the schema name
+//! is in the channel's metadata.
+//! Either way the channel's metadata `aip.encoding` is the zenoh encoding the messages were
+//! published with (for replay). Log and publish times are cell time (the message's own stamp, or
+//! the latest `clock` when it has none), in nanoseconds.
+//!
+//! The file is chunked (zstd) and a chunk is closed at least every `--flush-every` wall seconds,
+//! so a killed recorder loses at most the last chunk; SIGINT / SIGTERM write the summary and
+//! close the file properly. Payloads that do not decode as the key's type are counted, logged
+//! and not recorded. Format details: `docs/formats.md`.
+
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::future::Future;
+use std::io::{BufWriter, Seek, Write};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use aip_msgs::{Codec, Topic, WireEncoding};
+use aip_node::{Node, NodeArgs};
+use anyhow::{Context, Result, anyhow, bail};
+use clap::Parser;
+
+/// The MCAP profile written in the header.
+pub const PROFILE: &str = "aip";
+/// The channel metadata key holding the zenoh encoding of the channel's messages.
+pub const ENCODING_KEY: &str = "aip.encoding";
+/// The recording format version, in the MCAP metadata record `aip` (key `format`).
+pub const FORMAT_VERSION: &str = "aip-recording/1";
+
+/// What a recording stores.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    /// JSON messages with JSON Schemas.
+    Json,
+    /// The payloads as received.
+    Raw,
+}
+
+impl std::str::FromStr for Format {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "json" => Ok(Format::Json),
+            "raw" => Ok(Format::Raw),
+            _ => Err(format!("unknown format {s:?}: use json or raw")),
+        }
+    }
+}
+
+/// `aip-recorder` options.
+#[derive(Parser, Debug, Clone)]
+#[command(name = "aip-recorder", version, about = "aip recorder: every aip/{cell}/** message into MCAP")]
+pub struct Config {
+    /// The MCAP file to write (replaced if it exists).
+    #[arg(short = 'o', long, env = "AIP_RECORD", default_value = "aip.mcap")]
+    pub output: PathBuf,
+    /// json (JSON messages with JSON Schemas, for Foxglove) or raw (payloads as received).
+    #[arg(long, default_value = "json")]
+    pub format: Format,
+    /// Target uncompressed size of a chunk (bytes).
+    #[arg(long, default_value_t = 256 * 1024)]
+    pub chunk_size: u64,
+    /// Close the current chunk at least this often (wall seconds).
+    #[arg(long, default_value_t = 1.0)]
+    pub flush_every: f64,
+    /// Zenoh and cell options.
+    #[command(flatten)]
+    pub node: NodeArgs,
+}
+
+/// What was recorded.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Counts {
+    /// Messages per key.
+    pub per_key: BTreeMap<String, u64>,
+    /// Samples not recorded (unknown key, wrong schema, garbage).
+    pub rejected: u64,
+}
+
+/// An MCAP file being written.
+pub struct Recorder<W: Write + Seek> {
+    writer: mcap::Writer<W>,
+    format: Format,
+    channels: HashMap<String, u16>,
+    schemas: HashMap<String, u16>,
+    sequence: HashMap<u16, u32>,
+    clock: f64,
+    counts: Counts,
+}
+
+impl Recorder<BufWriter<File>> {
+    /// Creates (or replaces) `path`.
+    pub fn create(path: &Path, format: Format, chunk_size: u64) -> Result<Self> {
+        let f = File::create(path).with_context(|| format!("{}: cannot create", path.display()))?;
+        Recorder::new(BufWriter::new(f), format, chunk_size).with_context(|| format!("{}: cannot start the recording", path.display()))
+    }
+}
+
+impl<W: Write + Seek> Recorder<W> {
+    /// A recording into `w`.
+    pub fn new(w: W, format: Format, chunk_size: u64) -> Result<Self> {
+        let mut writer = mcap::WriteOptions::new()
+            .profile(PROFILE)
+            .library(concat!("aip-recorder ", env!("CARGO_PKG_VERSION")))
+            .chunk_size(Some(chunk_size.max(1024)))
+            .compression(Some(mcap::Compression::Zstd))
+            .create(w)?;
+        let meta = BTreeMap::from([("format".to_string(), FORMAT_VERSION.to_string())]);
+        writer.write_metadata(&mcap::records::Metadata { name: "aip".into(), metadata: meta })?;
+        Ok(Recorder {
+            writer,
+            format,
+            channels: HashMap::new(),
+            schemas: HashMap::new(),
+            sequence: HashMap::new(),
+            clock: 0.0,
+            counts: Counts::default(),
+        })
+    }
+
+    /// What has been recorded so far.
+    pub fn counts(&self) -> &Counts {
+        &self.counts
+    }
+
+    /// Records one sample. A key that is no aip topic, a payload of another type than its key's,
+    /// or one that does not decode is not recorded: the reason is returned (and counted).
+    pub fn record(&mut self, key: &str, encoding: &str, bytes: &[u8]) -> Result<(), String> {
+        let r = self.try_record(key, encoding, bytes);
+        if r.is_err() {
+            self.counts.rejected += 1;
+        }
+        r
+    }
+
+    fn try_record(&mut self, key: &str, encoding: &str, bytes: &[u8]) -> Result<(), String> {
+        let (_, topic) = aip_msgs::keys::parse_key(key).ok_or_else(|| format!("{key}: not an aip topic"))?;
+        let enc = WireEncoding::parse(encoding).map_err(|e| format!("{key}: {e}"))?;
+        if enc.schema != topic.schema() || topic == Topic::SequencePredict {
+            return Err(format!("{key}: carries {} where {} is expected", enc.schema, topic.schema()));
+        }
+        let value = aip_msgs::decode_to_json(encoding, bytes).map_err(|e| format!("{key}: {e}"))?;
+        let stamp = value.get("stamp").or_else(|| value.get("t")).and_then(|v| v.as_f64());
+        if topic == Topic::Clock
+            && let Some(t) = stamp
+        {
+            self.clock = self.clock.max(t);
+        }
+        let t = stamp.filter(|t| t.is_finite() && *t >= 0.0).unwrap_or(self.clock);
+        let channel = self.channel(key, topic, &enc).map_err(|e| format!("{key}: cannot add the channel: {e}"))?;
+        let data = match self.format {
+            Format::Json => serde_json::to_vec(&value).expect("JSON values serialise"),
+            Format::Raw => bytes.to_vec(),
+        };
+        let seq = self.sequence.entry(channel).or_insert(0);
+        *seq += 1;
+        let ns = (t * 1e9).round() as u64;
+        let header = mcap::records::MessageHeader { channel_id: channel, sequence: *seq, log_time: ns, publish_time: ns };
+        self.writer.write_to_known_channel(&header, &data).map_err(|e| format!("{key}: cannot write: {e}"))?;
+        *self.counts.per_key.entry(key.to_string()).or_insert(0) += 1;
+        Ok(())
+    }
+
+    fn channel(&mut self, key: &str, topic: Topic, enc: &WireEncoding) -> Result<u16, mcap::McapError> {
+        // raw: one channel per key and wire codec (a key may carry both)
+        let id_key = match self.format {
+            Format::Json => key.to_string(),
+            Format::Raw => format!("{key} {}", enc.codec),
+        };
+        if let Some(c) = self.channels.get(&id_key) {
+            return Ok(*c);
+        }
+        let (schema_id, message_encoding, wire) = match self.format {
+            Format::Json => {
+                let name = topic.schema();
+                let id = match self.schemas.get(name) {
+                    Some(id) => *id,
+                    None => {
+                        let data = aip_msgs::json_schema(name).unwrap_or_default();
+                        let id = self.writer.add_schema(name, "jsonschema", data.as_bytes())?;
+                        self.schemas.insert(name.to_string(), id);
+                        id
+                    }
+                };
+                (id, "json", WireEncoding { codec: Codec::Json, schema: enc.schema.clone(), version: enc.version })
+            }
+            Format::Raw => (
+                0,
+                match enc.codec {
+                    Codec::Json => "json",
+                    Codec::Postcard => "postcard",
+                },
+                enc.clone(),
+            ),
+        };
+        let meta = BTreeMap::from([(ENCODING_KEY.to_string(), wire.to_string())]);
+        let id = self.writer.add_channel(schema_id, key, message_encoding, &meta)?;
+        self.channels.insert(id_key, id);
+        Ok(id)
+    }
+
+    /// Closes the current chunk and flushes it to the file.
+    pub fn flush(&mut self) -> Result<()> {
+        Ok(self.writer.flush()?)
+    }
+
+    /// Writes the summary and the footer.
+    pub fn finish(mut self) -> Result<Counts> {
+        self.writer.finish()?;
+        Ok(self.counts)
+    }
+}
+
+/// Records on an open node until `shutdown` resolves, then finishes the file.
+pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) -> Result<Counts> {
+    if !(cfg.flush_every > 0.0 && cfg.flush_every.is_finite()) {
+        bail!("--flush-every {}: must be a positive number of seconds", cfg.flush_every);
+    }
+    let mut rec = Recorder::create(&cfg.output, cfg.format, cfg.chunk_size)?;
+    let key = node.keys.all();
+    let sub = node.session.declare_subscriber(key.as_str()).await.map_err(|e| anyhow!("subscribe {key}: {e}"))?;
+    node.ready().await?;
+    tracing::info!(output = %cfg.output.display(), format = ?cfg.format, %key, "recording");
+    let mut flush = tokio::time::interval(Duration::from_secs_f64(cfg.flush_every));
+    tokio::pin!(shutdown);
+    loop {
+        tokio::select! {
+            _ = &mut shutdown => break,
+            _ = flush.tick() => rec.flush().with_context(|| format!("{}: cannot write", cfg.output.display()))?,
+            s = sub.recv_async() => {
+                let Ok(s) = s else { break };
+                let enc = s.encoding().to_string();
+                if let Err(e) = rec.record(s.key_expr().as_str(), &enc, &s.payload().to_bytes()) {
+                    tracing::warn!(error = %e, encoding = %enc, rejected = rec.counts().rejected, "not recorded");
+                }
+            }
+        }
+    }
+    // what arrived before the shutdown is still in the queue: keep it
+    while let Ok(Some(s)) = sub.try_recv() {
+        let _ = rec.record(s.key_expr().as_str(), &s.encoding().to_string(), &s.payload().to_bytes());
+    }
+    let counts = rec.finish().with_context(|| format!("{}: cannot finish the recording", cfg.output.display()))?;
+    let total: u64 = counts.per_key.values().sum();
+    tracing::info!(output = %cfg.output.display(), messages = total, channels = counts.per_key.len(), rejected = counts.rejected, "recording closed");
+    Ok(counts)
+}
+
+/// One message of a recording, as replay publishes it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recorded {
+    /// Cell time (s).
+    pub t: f64,
+    /// The key.
+    pub key: String,
+    /// The zenoh encoding to publish with.
+    pub encoding: String,
+    /// The payload.
+    pub payload: Vec<u8>,
+}
+
+/// Reads a recording written by [`Recorder`], in log-time order. A file cut short (a killed
+/// recorder) is read up to its last complete chunk. Channels without the `aip.encoding`
+/// metadata, or with an encoding this build does not know, are an error naming the channel.
+pub fn read(path: &Path) -> Result<Vec<Recorded>> {
+    let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
+    if bytes.len() < 8 || &bytes[..8] != b"\x89MCAP0\r\n" {
+        bail!("{}: not an MCAP file", path.display());
+    }
+    let mut out = vec![];
+    let opts = mcap::read::Options::IgnoreEndMagic.into();
+    for m in mcap::MessageStream::new_with_options(&bytes, opts).with_context(|| format!("{}: not a readable MCAP file", path.display()))? {
+        let m = match m {
+            Ok(m) => m,
+            Err(e) if out.is_empty() => return Err(anyhow!("{}: {e}", path.display())),
+            Err(e) => {
+                tracing::warn!(file = %path.display(), error = %e, read = out.len(), "the recording ends early (cut short?): replaying what was read");
+                break;
+            }
+        };
+        let enc = m.channel.metadata.get(ENCODING_KEY).ok_or_else(|| {
+            anyhow!("{}: channel {} has no {ENCODING_KEY} metadata: not an aip recording", path.display(), m.channel.topic)
+        })?;
+        let w = WireEncoding::parse(enc).map_err(|e| anyhow!("{}: channel {}: {e}", path.display(), m.channel.topic))?;
+        if aip_msgs::schema_version(&w.schema) != Some(w.version) {
+            bail!("{}: channel {} holds {}/{}, which this build does not know", path.display(), m.channel.topic, w.schema, w.version);
+        }
+        out.push(Recorded { t: m.log_time as f64 / 1e9, key: m.channel.topic.clone(), encoding: enc.clone(), payload: m.data.to_vec() });
+    }
+    out.sort_by(|a, b| a.t.total_cmp(&b.t));
+    Ok(out)
+}
+
+/// Publishes a recording on `session`, `speed` cell seconds per wall second (infinite: as fast
+/// as possible), calling `progress(done, total)` now and then. Returns how many were published.
+pub async fn replay(session: &zenoh::Session, messages: &[Recorded], speed: f64, mut progress: impl FnMut(usize, usize)) -> Result<usize> {
+    if !(speed > 0.0) {
+        bail!("--speed {speed}: must be a positive number (or inf)");
+    }
+    let t0 = messages.first().map(|m| m.t).unwrap_or(0.0);
+    let start = tokio::time::Instant::now();
+    let mut publishers: HashMap<&str, zenoh::pubsub::Publisher<'_>> = HashMap::new();
+    for (i, m) in messages.iter().enumerate() {
+        if speed.is_finite() {
+            let due = start + Duration::from_secs_f64(((m.t - t0) / speed).max(0.0));
+            tokio::time::sleep_until(due).await;
+        }
+        if !publishers.contains_key(m.key.as_str()) {
+            let p = session.declare_publisher(m.key.clone()).await.map_err(|e| anyhow!("declare publisher {}: {e}", m.key))?;
+            publishers.insert(m.key.as_str(), p);
+        }
+        let p = &publishers[m.key.as_str()];
+        p.put(m.payload.clone())
+            .encoding(zenoh::bytes::Encoding::from(m.encoding.as_str()))
+            .await
+            .map_err(|e| anyhow!("publish {}: {e}", m.key))?;
+        if i % 1000 == 0 || i + 1 == messages.len() {
+            progress(i + 1, messages.len());
+        }
+    }
+    Ok(messages.len())
+}
+
+/// The binary: parse, open the node, record until SIGINT / SIGTERM, close the file.
+pub fn main_entry() -> std::process::ExitCode {
+    let cfg = Config::parse();
+    aip_node::serve("recorder", &cfg.node, async |node| run(node, &cfg, aip_node::shutdown_signal()).await.map(|_| ()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use aip_msgs::{Clock, Handover, Keys, WristSample};
+
+    fn sample_set() -> Vec<(String, String, Vec<u8>)> {
+        let k = Keys::new("t").unwrap();
+        let mut v = vec![];
+        for i in 0..50u64 {
+            let c = Clock { t: i as f64 * 0.1, time_scale: 1.0, seq: i };
+            let (b, e) = aip_msgs::encode(&c, Codec::Postcard);
+            v.push((k.clock(), e, b));
+            let w = WristSample { stamp: i as f64 * 0.1 + 0.05, seq: i, position: [0.1, 0.2, i as f64] };
+            let (b, e) = aip_msgs::encode(&w, if i % 2 == 0 { Codec::Postcard } else { Codec::Json });
+            v.push((k.human_wrist(), e, b));
+        }
+        let h = Handover {
+            step: 0,
+            label: "FP".into(),
+            interaction: "plate".into(),
+            requested_at: 1.0,
+            delivered_at: 3.0,
+            wait_s: 2.0,
+            pretriggered: true,
+            correct: true,
+            true_label: None,
+        };
+        let (b, e) = aip_msgs::encode(&h, Codec::Postcard);
+        v.push((k.task_handover(), e, b));
+        v
+    }
+
+    #[test]
+    fn records_reads_back_and_rejects_what_does_not_fit_its_key() {
+        for format in [Format::Json, Format::Raw] {
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join("r.mcap");
+            let mut rec = Recorder::create(&path, format, 4096).unwrap();
+            for (k, e, b) in sample_set() {
+                rec.record(&k, &e, &b).unwrap();
+            }
+            // garbage, a wrong schema on a key, an unknown key, an unknown version: not recorded
+            assert!(rec.record("aip/t/clock", "application/octet-stream;aip.Clock/1", &[1, 2]).is_err());
+            let (b, e) = aip_msgs::encode(&Clock { t: 0.0, time_scale: 1.0, seq: 0 }, Codec::Postcard);
+            assert!(rec.record("aip/t/human/wrist", &e, &b).unwrap_err().contains("aip.WristSample"));
+            assert!(rec.record("aip/t/nothing", &e, &b).is_err());
+            assert!(rec.record("aip/t/clock", "application/octet-stream;aip.Clock/9", &b).is_err());
+            assert_eq!(rec.counts().rejected, 4);
+            let counts = rec.finish().unwrap();
+            assert_eq!(counts.per_key["aip/t/clock"], 50);
+            assert_eq!(counts.per_key["aip/t/human/wrist"], 50);
+            let back = read(&path).unwrap();
+            assert_eq!(back.len(), 101);
+            assert!(back.windows(2).all(|w| w[0].t <= w[1].t), "log-time order");
+            // every message decodes by its recorded encoding to what was sent
+            let wrist: Vec<WristSample> =
+                back.iter().filter(|m| m.key == "aip/t/human/wrist").map(|m| aip_msgs::decode(&m.encoding, &m.payload).unwrap()).collect();
+            assert_eq!(wrist.len(), 50);
+            assert_eq!(wrist[7].position, [0.1, 0.2, 7.0]);
+            // a message without a stamp is logged at the latest clock
+            assert!((back.iter().find(|m| m.key == "aip/t/task/handover").unwrap().t - 4.9).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn a_cut_recording_keeps_its_closed_chunks_and_bad_files_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("cut.mcap");
+        let mut rec = Recorder::create(&path, Format::Json, 1024).unwrap();
+        let set = sample_set();
+        for (k, e, b) in &set[..60] {
+            rec.record(k, e, b).unwrap();
+        }
+        rec.flush().unwrap();
+        for (k, e, b) in &set[60..] {
+            rec.record(k, e, b).unwrap();
+        }
+        // killed: never finished; what was flushed is on disk
+        std::mem::forget(rec);
+        let back = read(&path).unwrap();
+        assert!(back.len() >= 60, "read {} of the 60 flushed", back.len());
+        std::fs::write(dir.path().join("x.mcap"), b"not mcap at all").unwrap();
+        let e = read(&dir.path().join("x.mcap")).unwrap_err().to_string();
+        assert!(e.contains("x.mcap") && e.contains("not an MCAP"), "{e}");
+    }
+}

@@ -97,6 +97,7 @@ pub async fn run(node: &Node, table: LookupTable, init: Init, shutdown: impl Fut
     let queryable = node.session.declare_queryable(node.keys.sequence_predict()).await.map_err(|e| anyhow!("declare queryable: {e}"))?;
     let (reply_enc_str, reply_enc) = aip_node::encoding_of::<PredictReply>(node.codec);
     tracing::info!(table = table.source(), rows = table.rows(), distinct = table.distinct(), steps = table.sequence_len(), %init, "sequencer ready");
+    node.ready().await?;
     let mut history = History::default();
     publish(&table, init, &history, 0.0, &out).await?;
     tokio::pin!(shutdown);

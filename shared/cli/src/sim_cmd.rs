@@ -7,7 +7,6 @@ use std::path::PathBuf;
 use aip_arm_sim::cell::CellLayout;
 use aip_arm_sim::world::{Fidelity, World, WorldConfig};
 use aip_core::LookupTable;
-use aip_core::ipromp::{InteractionPrimitive, TrainOptions};
 use aip_core::lookup::Init;
 use aip_core::model::Model;
 use aip_primitives::executive::{ExecConfig, Executive, Mode};
@@ -17,9 +16,6 @@ use clap::Args;
 
 /// The shipped users' table, the default for `--user`.
 pub const SHIPPED_TABLE: &str = include_str!("../../../data/sequences.txt");
-
-/// The shipped demonstrations, embedded: the default model is trained from them at start.
-const DEMOS: &[(&str, &str)] = &include!(concat!(env!("OUT_DIR"), "/demos.rs"));
 
 #[derive(Args)]
 pub struct SimArgs {
@@ -50,25 +46,8 @@ pub struct SimArgs {
     time_scale: Option<f64>,
 }
 
-/// The default model: trained from the embedded demonstrations.
-pub fn default_model() -> Result<Model> {
-    let human: Vec<String> = aip_arm_sim::demos::HUMAN_DOFS.iter().map(|s| s.to_string()).collect();
-    let robot: Vec<String> = CellLayout::default_cell().arm_joints();
-    let mut by_kind: Vec<(String, Vec<aip_core::demos::Trajectory>)> = vec![];
-    for (path, text) in DEMOS {
-        let kind = path.split('/').next().unwrap_or("").to_string();
-        let t = aip_core::demos::Trajectory::parse_csv(text, &format!("data/demos/{path}"))?;
-        match by_kind.iter_mut().find(|(k, _)| *k == kind) {
-            Some((_, v)) => v.push(t),
-            None => by_kind.push((kind, vec![t])),
-        }
-    }
-    let prims = by_kind
-        .iter()
-        .map(|(k, d)| InteractionPrimitive::train(k, &human, &robot, d, &TrainOptions::default()))
-        .collect::<Result<Vec<_>, _>>()?;
-    Model::new(prims).map_err(anyhow::Error::msg)
-}
+/// The default model: trained at start from the shipped demonstrations.
+pub use aip_primitives::default_model;
 
 fn once(mode: Mode, a: &SimArgs, labels: &[String], table: &LookupTable, model: &Model) -> Result<RunResult> {
     let cfg = WorldConfig { fidelity: a.fidelity, seed: a.seed, ..WorldConfig::default() };

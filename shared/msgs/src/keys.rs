@@ -34,11 +34,13 @@ pub enum Topic {
     PrimitivesRecognition,
     /// `task/handover`: per step timing, the waiting-time metric, primitives → anyone. Payload [`crate::Handover`].
     TaskHandover,
+    /// `sim/event`: the simulated cell's ground truth (what the human wanted, what they got), arm-sim → recorder, `aip cell`. Payload [`crate::SimEvent`]. A real cell has none.
+    SimEvent,
 }
 
 impl Topic {
     /// Every topic.
-    pub const ALL: [Topic; 10] = [
+    pub const ALL: [Topic; 11] = [
         Topic::Clock,
         Topic::HumanWrist,
         Topic::RobotJointState,
@@ -49,6 +51,7 @@ impl Topic {
         Topic::SequencePredict,
         Topic::PrimitivesRecognition,
         Topic::TaskHandover,
+        Topic::SimEvent,
     ];
 
     /// The key suffix after `aip/{cell}/`.
@@ -64,6 +67,7 @@ impl Topic {
             Topic::SequencePredict => "sequence/predict",
             Topic::PrimitivesRecognition => "primitives/recognition",
             Topic::TaskHandover => "task/handover",
+            Topic::SimEvent => "sim/event",
         }
     }
 
@@ -81,6 +85,7 @@ impl Topic {
             Topic::SequencePredict => crate::PredictReply::SCHEMA,
             Topic::PrimitivesRecognition => crate::Recognition::SCHEMA,
             Topic::TaskHandover => crate::Handover::SCHEMA,
+            Topic::SimEvent => crate::SimEvent::SCHEMA,
         }
     }
 }
@@ -154,6 +159,10 @@ impl Keys {
     pub fn task_handover(&self) -> String {
         self.key(Topic::TaskHandover)
     }
+    /// `aip/{cell}/sim/event`: [`crate::SimEvent`].
+    pub fn sim_event(&self) -> String {
+        self.key(Topic::SimEvent)
+    }
     /// `aip/{cell}/alive/{service}`: liveliness token of a service (no payload).
     pub fn alive(&self, service: &str) -> String {
         format!("{ROOT}/{}/alive/{service}", self.cell)
@@ -198,6 +207,7 @@ mod tests {
         assert_eq!(k.sequence_predict(), "aip/cell-1/sequence/predict");
         assert_eq!(k.primitives_recognition(), "aip/cell-1/primitives/recognition");
         assert_eq!(k.task_handover(), "aip/cell-1/task/handover");
+        assert_eq!(k.sim_event(), "aip/cell-1/sim/event");
         assert_eq!(k.alive("sequencer"), "aip/cell-1/alive/sequencer");
         assert_eq!(k.all(), "aip/cell-1/**");
     }

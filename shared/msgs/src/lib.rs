@@ -37,7 +37,40 @@ macro_rules! for_each_message {
             $crate::PredictRequest,
             $crate::PredictReply,
             $crate::Recognition,
-            $crate::Handover
+            $crate::Handover,
+            $crate::SimEvent
         )
     };
+}
+
+/// The JSON Schema (draft 2020-12, as JSON text) of the message type named `schema` (e.g.
+/// `aip.Prediction`), for MCAP channels with `jsonschema` schemas (Foxglove reads them).
+pub fn json_schema(schema: &str) -> Option<String> {
+    macro_rules! find {
+        ($($t:ty),*) => {
+            $(
+                if schema == <$t as Message>::SCHEMA {
+                    let s = schemars::schema_for!($t);
+                    return Some(serde_json::to_string(&s).expect("a schema is JSON"));
+                }
+            )*
+        };
+    }
+    for_each_message!(find);
+    None
+}
+
+/// The version of the message type named `schema`.
+pub fn schema_version(schema: &str) -> Option<u32> {
+    macro_rules! find {
+        ($($t:ty),*) => {
+            $(
+                if schema == <$t as Message>::SCHEMA {
+                    return Some(<$t as Message>::VERSION);
+                }
+            )*
+        };
+    }
+    for_each_message!(find);
+    None
 }

@@ -18,7 +18,7 @@ macro_rules! message {
 }
 
 /// `clock`: the cell's time.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Clock {
     /// Cell time, seconds since the cell started.
     pub t: f64,
@@ -30,7 +30,7 @@ pub struct Clock {
 message!(Clock, "aip.Clock", 1);
 
 /// `human/wrist`: one wrist marker sample, as a mocap system gives it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct WristSample {
     /// Cell time of the sample.
     pub stamp: f64,
@@ -42,7 +42,7 @@ pub struct WristSample {
 message!(WristSample, "aip.WristSample", 1);
 
 /// `robot/joint_state`: the robot's joints.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct JointState {
     /// Cell time.
     pub stamp: f64,
@@ -58,7 +58,7 @@ pub struct JointState {
 message!(JointState, "aip.JointState", 1);
 
 /// What a robot command is for.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Purpose {
     /// From rest to the pre-grasp of a part (pre-triggered or reactive).
@@ -72,7 +72,7 @@ pub enum Purpose {
 }
 
 /// One point of a joint trajectory.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct TrajectoryPoint {
     /// Seconds from the trajectory's start.
     pub t: f64,
@@ -83,7 +83,7 @@ pub struct TrajectoryPoint {
 }
 
 /// A joint-space trajectory.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct JointTrajectory {
     /// Joint names of the columns.
     pub joints: Vec<String>,
@@ -92,7 +92,7 @@ pub struct JointTrajectory {
 }
 
 /// `robot/command`: a trajectory to execute.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct RobotCommand {
     /// Command id; a newer revision of the same id replaces the rest of the running trajectory.
     pub id: u64,
@@ -114,7 +114,7 @@ pub struct RobotCommand {
 message!(RobotCommand, "aip.RobotCommand", 1);
 
 /// State of a command.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum CommandState {
     /// Accepted and started.
@@ -130,7 +130,7 @@ pub enum CommandState {
 }
 
 /// `robot/status`: what happened to a command.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct RobotStatus {
     /// Cell time.
     pub stamp: f64,
@@ -144,7 +144,7 @@ pub struct RobotStatus {
 message!(RobotStatus, "aip.RobotStatus", 1);
 
 /// `task/action`: the human's action as confirmed by recognition.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct TaskAction {
     /// Cell time of the confirmation.
     pub stamp: f64,
@@ -160,7 +160,7 @@ pub struct TaskAction {
 message!(TaskAction, "aip.TaskAction", 1);
 
 /// `sequence/prediction`: eq. (1) on the confirmed history.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Prediction {
     /// Cell time.
     pub stamp: f64,
@@ -180,7 +180,7 @@ pub struct Prediction {
 message!(Prediction, "aip.Prediction", 1);
 
 /// `sequence/predict` request.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct PredictRequest {
     /// Confirmed labels so far.
     pub history: Vec<String>,
@@ -188,7 +188,7 @@ pub struct PredictRequest {
 message!(PredictRequest, "aip.PredictRequest", 1);
 
 /// `sequence/predict` reply.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum PredictReply {
     /// The prediction.
@@ -199,7 +199,7 @@ pub enum PredictReply {
 message!(PredictReply, "aip.PredictReply", 1);
 
 /// One interaction's score in a recognition.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct InteractionScore {
     /// Interaction name.
     pub name: String,
@@ -210,7 +210,7 @@ pub struct InteractionScore {
 }
 
 /// `primitives/recognition`: eq. (4)–(6) as samples arrive.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Recognition {
     /// Cell time.
     pub stamp: f64,
@@ -226,7 +226,7 @@ pub struct Recognition {
 message!(Recognition, "aip.Recognition", 1);
 
 /// `task/handover`: one handover, the waiting-time metric.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Handover {
     /// Task step (0-based).
     pub step: u32,
@@ -248,3 +248,60 @@ pub struct Handover {
     pub true_label: Option<String>,
 }
 message!(Handover, "aip.Handover", 1);
+
+/// What happened in the simulated cell (the simulation's ground truth).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum SimEventKind {
+    /// The human started reaching for the next part: the request.
+    ReachStarted {
+        /// Task step (0-based).
+        step: u32,
+        /// The part the human wants.
+        label: String,
+        /// Its interaction type.
+        interaction: String,
+    },
+    /// The hand closed on a part at its station.
+    Grasped {
+        /// The part's label.
+        label: String,
+    },
+    /// The hand closed with no matching part within reach.
+    GraspMissed {
+        /// The label the command asked for.
+        label: String,
+    },
+    /// A part is in the human's hand.
+    Delivered {
+        /// Task step.
+        step: u32,
+        /// The part handed over.
+        label: String,
+        /// The part the human wanted (a part of the right type but another label is taken,
+        /// and counted as wrong by whoever reads this).
+        wanted: String,
+        /// When the reach started.
+        requested_at: f64,
+    },
+    /// A `return` command put the part in the hand back in its fixture.
+    PutBack {
+        /// The part's label.
+        label: String,
+    },
+    /// The human has every part of the scenario.
+    Finished,
+}
+
+/// `sim/event`: one event of the simulated cell, so that recordings and `aip cell` can score
+/// the executive against the truth. A real cell has no such topic.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct SimEvent {
+    /// Cell time.
+    pub stamp: f64,
+    /// Increases by one per event.
+    pub seq: u64,
+    /// What happened.
+    pub event: SimEventKind,
+}
+message!(SimEvent, "aip.SimEvent", 1);

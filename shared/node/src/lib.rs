@@ -152,21 +152,36 @@ pub struct Node {
     /// Payloads received and rejected (wrong schema, unknown version, garbage).
     pub rejected: Arc<RejectCounter>,
     name: String,
-    _token: LivelinessToken,
+    token: tokio::sync::Mutex<Option<LivelinessToken>>,
 }
 
 impl Node {
-    /// Opens the session and declares `aip/{cell}/alive/{service}`.
+    /// Opens the session. The service announces itself with [`Node::ready`] once its
+    /// subscribers and queryables are declared.
     pub async fn open(service: &str, args: &NodeArgs) -> Result<Self> {
         let keys = Keys::new(&args.cell)?;
         let session = zenoh::open(args.zenoh_config()?).await.map_err(|e| anyhow!("cannot open the zenoh session: {e}"))?;
-        let token = session
-            .liveliness()
-            .declare_token(keys.alive(service))
-            .await
-            .map_err(|e| anyhow!("cannot declare the liveliness token: {e}"))?;
         tracing::info!(service, cell = keys.cell(), zid = %session.zid(), wire = %args.wire, "node up");
-        Ok(Node { session, keys, codec: args.wire, rejected: Arc::new(RejectCounter::default()), name: service.to_string(), _token: token })
+        Ok(Node {
+            session,
+            keys,
+            codec: args.wire,
+            rejected: Arc::new(RejectCounter::default()),
+            name: service.to_string(),
+            token: tokio::sync::Mutex::new(None),
+        })
+    }
+
+    /// Declares the liveliness token `aip/{cell}/alive/{service}`: the service is ready (its
+    /// subscribers exist, so whoever sees the token can talk to it). Idempotent.
+    pub async fn ready(&self) -> Result<()> {
+        let mut t = self.token.lock().await;
+        if t.is_none() {
+            let key = self.keys.alive(&self.name);
+            *t = Some(self.session.liveliness().declare_token(key.clone()).await.map_err(|e| anyhow!("declare the token {key}: {e}"))?);
+            tracing::info!(token = %key, "ready");
+        }
+        Ok(())
     }
 
     /// A typed publisher on a topic of the cell.

@@ -1,0 +1,5 @@
+//! `aip-primitives`: see the library.
+
+fn main() -> std::process::ExitCode {
+    aip_primitives::service::main_entry()
+}

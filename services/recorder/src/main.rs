@@ -1,0 +1,5 @@
+//! `aip-recorder`: see the library.
+
+fn main() -> std::process::ExitCode {
+    aip_recorder::main_entry()
+}
