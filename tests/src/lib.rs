@@ -125,3 +125,101 @@ pub async fn put<M: Message>(s: &zenoh::Session, key: &str, msg: &M, codec: Code
     let (bytes, enc) = aip_msgs::encode(msg, codec);
     s.put(key, bytes).encoding(zenoh::bytes::Encoding::from(enc.as_str())).await.unwrap();
 }
+
+/// A session listening on `endpoint` (peer, no scouting): the one every service of a test cell
+/// connects to, as `aip cell`'s own session is.
+pub async fn hub(endpoint: &str) -> zenoh::Session {
+    let mut c = zenoh::Config::default();
+    c.insert_json5("mode", "\"peer\"").unwrap();
+    c.insert_json5("listen/endpoints", &serde_json::to_string(&[endpoint]).unwrap()).unwrap();
+    c.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    zenoh::open(c).await.unwrap()
+}
+
+/// The options that put a service binary in a test cell: peer, connected to the hub, listening
+/// on its own loopback port, no multicast scouting.
+pub fn cell_args(hub: &str, cell: &str) -> Vec<String> {
+    let own = format!("tcp/127.0.0.1:{}", free_port());
+    ["-m", "peer", "-e", hub, "-l", &own, "--no-multicast-scouting", "--cell", cell].iter().map(|s| s.to_string()).collect()
+}
+
+/// Everything a test cell published, decoded, as it arrives.
+#[derive(Default, Clone)]
+pub struct Seen {
+    /// `task/handover`.
+    pub handovers: Vec<aip_msgs::Handover>,
+    /// `sim/event`.
+    pub events: Vec<aip_msgs::SimEvent>,
+    /// `robot/command` (first revision of each id only).
+    pub commands: Vec<aip_msgs::RobotCommand>,
+    /// `task/action`.
+    pub actions: Vec<aip_msgs::TaskAction>,
+    /// `sequence/prediction`.
+    pub predictions: Vec<aip_msgs::Prediction>,
+}
+
+impl Seen {
+    /// The simulation says the human has every part.
+    pub fn finished(&self) -> bool {
+        self.events.iter().any(|e| e.event == aip_msgs::SimEventKind::Finished)
+    }
+    /// Delivered events: (step, label, wanted).
+    pub fn delivered(&self) -> Vec<(u32, String, String)> {
+        self.events
+            .iter()
+            .filter_map(|e| match &e.event {
+                aip_msgs::SimEventKind::Delivered { step, label, wanted, .. } => Some((*step, label.clone(), wanted.clone())),
+                _ => None,
+            })
+            .collect()
+    }
+}
+
+/// Collects what cell `cell` publishes into a shared [`Seen`] until the session closes.
+pub async fn watch_cell(s: &zenoh::Session, cell: &str) -> std::sync::Arc<std::sync::Mutex<Seen>> {
+    let seen = std::sync::Arc::new(std::sync::Mutex::new(Seen::default()));
+    let sub = s.declare_subscriber(format!("aip/{cell}/**")).await.unwrap();
+    let out = seen.clone();
+    tokio::spawn(async move {
+        while let Ok(smp) = sub.recv_async().await {
+            let key = smp.key_expr().as_str().to_string();
+            let mut g = out.lock().unwrap();
+            if key.ends_with("/task/handover") {
+                if let Ok(h) = aip_node::decode_sample(&smp) {
+                    g.handovers.push(h);
+                }
+            } else if key.ends_with("/sim/event") {
+                if let Ok(e) = aip_node::decode_sample(&smp) {
+                    g.events.push(e);
+                }
+            } else if key.ends_with("/robot/command") {
+                if let Ok(c) = aip_node::decode_sample::<aip_msgs::RobotCommand>(&smp)
+                    && c.revision == 0
+                {
+                    g.commands.push(c);
+                }
+            } else if key.ends_with("/task/action") {
+                if let Ok(a) = aip_node::decode_sample(&smp) {
+                    g.actions.push(a);
+                }
+            } else if key.ends_with("/sequence/prediction")
+                && let Ok(p) = aip_node::decode_sample(&smp)
+            {
+                g.predictions.push(p);
+            }
+        }
+    });
+    seen
+}
+
+/// Waits until `done(seen)` or `timeout`; true when done.
+pub async fn wait_for(seen: &std::sync::Arc<std::sync::Mutex<Seen>>, timeout: Duration, done: impl Fn(&Seen) -> bool) -> bool {
+    let t0 = Instant::now();
+    while t0.elapsed() < timeout {
+        if done(&seen.lock().unwrap()) {
+            return true;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    false
+}

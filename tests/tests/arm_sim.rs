@@ -9,7 +9,7 @@ use aip_integration_tests::*;
 use aip_msgs::{Clock, Codec, CommandState, JointState, Purpose, RobotStatus, WristSample};
 use zenoh::bytes::Encoding;
 
-const BIN: &str = env!("CARGO_BIN_EXE_aip-arm-sim");
+const BIN: &str = env!("CARGO_BIN_EXE_it-arm-sim");
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn arm_sim_streams_executes_rejects_and_stops_cleanly() {

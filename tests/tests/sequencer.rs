@@ -6,7 +6,7 @@ use aip_integration_tests::*;
 use aip_msgs::{Codec, PredictReply, PredictRequest, Prediction, TaskAction};
 use zenoh::bytes::Encoding;
 
-const BIN: &str = env!("CARGO_BIN_EXE_aip-sequencer");
+const BIN: &str = env!("CARGO_BIN_EXE_it-sequencer");
 
 fn action(step: u32, label: &str) -> TaskAction {
     TaskAction {

@@ -116,17 +116,28 @@ pub enum Progress {
 #[derive(Default)]
 pub struct Tracker {
     active: Option<(RobotCommand, Vec<usize>, f64)>,
+    /// Cell time of the last step.
+    now: f64,
 }
 
 impl Tracker {
-    /// Validates `cmd` against `joints` and the current positions `q` (its first point must be
-    /// within 0.05 rad of where the arm is), and makes it the running command.
+    /// Validates `cmd` against `joints` and the current positions `q`, and makes it the running
+    /// command. Trajectories are stamped in cell time: where the command says the arm should
+    /// be now (its first point if it starts later, a later point if it was sent a little late,
+    /// as a revision of a running command is) must be within 0.05 rad of where the arm is.
     pub fn accept(&mut self, joints: &[ArmJoint], q: &[f64], cmd: RobotCommand) -> Result<(), String> {
         let idx = validate(joints, &cmd.trajectory)?;
-        for (c, &i) in idx.iter().enumerate() {
-            let d = (cmd.trajectory.points[0].q[c] - q[i]).abs();
+        let mut want = q.to_vec();
+        sample(&cmd.trajectory, &idx, (self.now - cmd.start).max(0.0), &mut want);
+        for &i in &idx {
+            let d = (want[i] - q[i]).abs();
             if d > 0.05 {
-                return Err(format!("starts {d:.3} rad away from the current position of {}", joints[i].name));
+                return Err(format!(
+                    "starts {d:.3} rad away from the current position of {} (at cell time {:.3}, {:.3} s into it)",
+                    joints[i].name,
+                    self.now,
+                    (self.now - cmd.start).max(0.0)
+                ));
             }
         }
         let duration = cmd.trajectory.points.last().unwrap().t;
@@ -148,6 +159,7 @@ impl Tracker {
     /// not name keep their value) and says how far the command is; a finished command is
     /// dropped after reporting `Done` once.
     pub fn desired(&mut self, now: f64, target: &mut [f64]) -> Progress {
+        self.now = now;
         let Some((cmd, idx, duration)) = &self.active else {
             return Progress::Idle;
         };

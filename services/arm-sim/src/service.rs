@@ -92,21 +92,24 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
     let mut clock_seq = 0u64;
     tokio::pin!(shutdown);
     loop {
-        // commands that arrived
-        while let Ok(c) = rx.try_recv() {
-            let (id, purpose) = (c.id, c.purpose);
-            let st = world.command(c);
-            match &st.state {
-                CommandState::Rejected { reason } => tracing::warn!(id, ?purpose, %reason, "command rejected"),
-                _ => tracing::debug!(id, ?purpose, "command accepted"),
-            }
-            status.put(&st).await?;
-        }
-        // step up to where the wall clock says cell time is
+        // step up to where the wall clock says cell time is, taking the commands that arrived
+        // before every step (so that a late batch of steps does not delay them), for at most
+        // ~20 ms of wall time per round
         let due = start.elapsed().as_secs_f64() * cfg.time_scale;
-        let mut budget = 2000;
-        while world.now() + world.dt() <= due && budget > 0 {
-            budget -= 1;
+        let round = Instant::now();
+        loop {
+            while let Ok(c) = rx.try_recv() {
+                let (id, purpose) = (c.id, c.purpose);
+                let st = world.command(c);
+                match &st.state {
+                    CommandState::Rejected { reason } => tracing::warn!(id, ?purpose, %reason, "command rejected"),
+                    _ => tracing::debug!(id, ?purpose, "command accepted"),
+                }
+                status.put(&st).await?;
+            }
+            if world.now() + world.dt() > due || round.elapsed() > Duration::from_millis(20) {
+                break;
+            }
             let out = world.step();
             ticks += 1;
             for s in &out.status {

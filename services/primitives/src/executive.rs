@@ -135,8 +135,9 @@ enum Phase {
     Lift { id: u64 },
     /// Reaching the human's hand and offering the part (done when it is taken); refused if
     /// not taken by `until`. `cmd` is the latest revision sent (re-conditioned as the wrist
-    /// moves), `revised_at` when it was sent.
-    Offer { id: u64, until: f64, cmd: Box<RobotCommand>, revised_at: f64 },
+    /// moves), `revised_at` when it was sent, `base` the latest the arm accepted (what it
+    /// follows if a newer one is rejected).
+    Offer { id: u64, until: f64, cmd: Box<RobotCommand>, revised_at: f64, base: Box<RobotCommand> },
     /// Going home after the handover.
     Home { id: u64 },
 }
@@ -171,6 +172,8 @@ pub struct Executive {
     /// The step being served: label confirmed, type, pre-triggered label, onset.
     current: Option<Current>,
     q: Vec<f64>,
+    /// The newest motion commanded and how often it was re-sent after a rejection.
+    active: Option<(RobotCommand, u32)>,
 }
 
 #[derive(Debug, Clone)]
@@ -217,7 +220,39 @@ impl Executive {
             recog: None,
             current: None,
             q: HOME.to_vec(),
+            active: None,
         })
+    }
+
+    /// A new prediction from the sequencer. Pre-triggers when the robot is free.
+    pub fn on_prediction(&mut self, p: &Prediction, now: f64) -> Vec<Output> {
+        let out = self.prediction_impl(p, now);
+        self.track(out)
+    }
+
+    /// A wrist marker sample.
+    pub fn on_wrist(&mut self, w: &WristSample) -> Vec<Output> {
+        let out = self.wrist_impl(w);
+        self.track(out)
+    }
+
+    /// A command's status.
+    pub fn on_status(&mut self, s: &RobotStatus) -> Vec<Output> {
+        let out = self.status_impl(s);
+        self.track(out)
+    }
+
+    /// Remembers the newest command of each new motion (a rejected one is re-stamped and sent
+    /// again, see `status_impl`).
+    fn track(&mut self, out: Vec<Output>) -> Vec<Output> {
+        for o in &out {
+            if let Output::Command(c) = o
+                && self.active.as_ref().is_none_or(|(a, _)| a.id != c.id)
+            {
+                self.active = Some((c.clone(), 0));
+            }
+        }
+        out
     }
 
     /// The confirmed history.
@@ -249,8 +284,8 @@ impl Executive {
         self.current.as_ref().map(|c| c.step).unwrap_or(self.history.len() as u32)
     }
 
-    /// A new prediction from the sequencer. Pre-triggers when the robot is free.
-    pub fn on_prediction(&mut self, p: &Prediction, now: f64) -> Vec<Output> {
+    /// See [`Executive::on_prediction`].
+    fn prediction_impl(&mut self, p: &Prediction, now: f64) -> Vec<Output> {
         if p.history_len as usize != self.history.len() {
             return vec![]; // about another history (stale or ahead): ignore
         }
@@ -304,8 +339,8 @@ impl Executive {
         self.q = q_arm.to_vec();
     }
 
-    /// A wrist marker sample.
-    pub fn on_wrist(&mut self, w: &WristSample) -> Vec<Output> {
+    /// See [`Executive::on_wrist`].
+    fn wrist_impl(&mut self, w: &WristSample) -> Vec<Output> {
         let mut recovery = vec![];
         if let Phase::Offer { until, .. } = self.phase
             && w.stamp > until
@@ -529,11 +564,11 @@ impl Executive {
         let obs = HumanObservation { t: vec![d], values: DMatrix::from_fn(1, 3, |_, j| hand[j]) };
         let (_, post) = p.condition(&obs, Some(d)).ok()?;
         let k = ((duration * self.cfg.trajectory_rate).ceil() as usize).max(2);
-        let traj = p.robot_trajectory(&post, d, k + 1);
+        let mean = p.robot_mean(&post, k + 1);
         let z0 = (elapsed / duration).clamp(0.0, 1.0);
         let f = z0 * k as f64;
         let (i0, w) = ((f.floor() as usize).min(k - 1), f - f.floor().min((k - 1) as f64));
-        let m0: Vec<f64> = (0..7).map(|j| traj.mean[(i0, j)] + (traj.mean[(i0 + 1, j)] - traj.mean[(i0, j)]) * w).collect();
+        let m0: Vec<f64> = (0..7).map(|j| mean[(i0, j)] + (mean[(i0 + 1, j)] - mean[(i0, j)]) * w).collect();
         let rest: Vec<usize> = (0..=k).filter(|&i| i as f64 / k as f64 > z0 + 1e-9).collect();
         let remaining = duration - elapsed;
         if rest.is_empty() || remaining <= 0.0 {
@@ -545,7 +580,7 @@ impl Executive {
             let t = duration * i as f64 / k as f64 - elapsed;
             let fade = 1.0 - t / remaining;
             ts.push(t);
-            qs.push((0..7).map(|j| traj.mean[(i, j)] + (from[j] - m0[j]) * fade).collect());
+            qs.push((0..7).map(|j| mean[(i, j)] + (from[j] - m0[j]) * fade).collect());
         }
         Some((ts, qs))
     }
@@ -554,7 +589,8 @@ impl Executive {
     /// on the latest wrist samples, when `revision_period` has passed and enough of the motion
     /// is left to change.
     fn revise_offer(&mut self, now: f64) -> Option<RobotCommand> {
-        let Phase::Offer { id, until, cmd, revised_at } = &self.phase else { return None };
+        let Phase::Offer { id, until, cmd, revised_at, base } = &self.phase else { return None };
+        let base = base.clone();
         let duration = cmd.trajectory.points.last()?.t + (cmd.start - self.offer_start()?);
         let elapsed = now - self.offer_start()?;
         if now - revised_at < self.cfg.revision_period || elapsed < 0.0 || duration - elapsed < 2.0 / self.cfg.trajectory_rate {
@@ -578,7 +614,7 @@ impl Executive {
             trajectory: JointTrajectory { joints: self.layout.arm_joints(), points },
             grasp: Some(false),
         };
-        self.phase = Phase::Offer { id, until, cmd: Box::new(c.clone()), revised_at: now };
+        self.phase = Phase::Offer { id, until, cmd: Box::new(c.clone()), revised_at: now, base };
         Some(c)
     }
 
@@ -587,13 +623,38 @@ impl Executive {
         self.current.as_ref().and_then(|c| c.offer_start)
     }
 
-    /// A command's status.
-    pub fn on_status(&mut self, s: &RobotStatus) -> Vec<Output> {
+    /// See [`Executive::on_status`].
+    fn status_impl(&mut self, s: &RobotStatus) -> Vec<Output> {
         let now = s.stamp;
         let mut out = vec![];
+        match (&s.state, &mut self.phase) {
+            // a revision of the handover: the arm follows the newest it accepted
+            (CommandState::Accepted, Phase::Offer { id, cmd, base, .. }) if *id == s.id && cmd.revision == s.revision => {
+                *base = cmd.clone();
+                return out;
+            }
+            (CommandState::Rejected { .. }, Phase::Offer { id, cmd, base, .. }) if *id == s.id && s.revision > 0 => {
+                tracing::debug!(id = s.id, revision = s.revision, "revision rejected; the arm keeps the previous one");
+                *cmd = base.clone();
+                return out;
+            }
+            _ => {}
+        }
         match (&s.state, self.phase.clone()) {
             (CommandState::Rejected { reason }, _) => {
                 tracing::warn!(id = s.id, revision = s.revision, %reason, "command rejected");
+                // the arm has not moved since (it holds on a rejection): the same motion,
+                // stamped from now, starts where it is; a few tries, then give up loudly
+                if let Some((c, tries)) = self.active.as_mut()
+                    && c.id == s.id
+                    && *tries < 3
+                {
+                    *tries += 1;
+                    c.revision = c.revision.max(s.revision) + 1;
+                    c.start = now;
+                    out.push(Output::Command(c.clone()));
+                    return out;
+                }
             }
             (CommandState::Aborted { .. }, Phase::Grasp { id }) if id == s.id => {
                 // no such part at the station: what was recognised cannot be what is wanted
@@ -629,8 +690,8 @@ impl Executive {
                 let label = c.label.clone().unwrap();
                 let p = self.primitive(&ty);
                 // lift to where the handover primitive starts: its prior mean at phase 0
-                let z0 = p.robot_trajectory(&p.prior.prior_latent(), p.duration.mean, 2);
-                let target: Vec<f64> = (0..7).map(|j| z0.mean[(0, j)]).collect();
+                let z0 = p.robot_mean(&p.prior.prior_latent(), 2);
+                let target: Vec<f64> = (0..7).map(|j| z0[(0, j)]).collect();
                 let id = self.id();
                 let d = self.cfg.timings.handover_of(&ty) * HANDOVER_SPLIT[1];
                 self.phase = Phase::Lift { id };
@@ -658,7 +719,13 @@ impl Executive {
                     if let Some(c) = self.current.as_mut() {
                         c.offer_start = Some(now);
                     }
-                    self.phase = Phase::Offer { id, until: now + d + self.cfg.offer_timeout, cmd: Box::new(cmd.clone()), revised_at: now };
+                    self.phase = Phase::Offer {
+                        id,
+                        until: now + d + self.cfg.offer_timeout,
+                        cmd: Box::new(cmd.clone()),
+                        revised_at: now,
+                        base: Box::new(cmd.clone()),
+                    };
                     out.push(Output::Command(cmd));
                 }
             }

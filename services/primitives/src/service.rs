@@ -127,6 +127,10 @@ pub async fn run(node: &Node, mut exec: Executive, shutdown: impl Future<Output 
     let (ptx, mut prx) = tokio::sync::mpsc::unbounded_channel::<Prediction>();
     exec.set_mode(Mode::Reactive); // until the sequencer is seen
     let mut now = 0.0;
+    // no command before the robot is known to be there (its first joint state): a prediction
+    // that arrives earlier waits
+    let mut robot_seen = false;
+    let mut held: Option<Prediction> = None;
     node.ready().await?;
     tracing::info!(mode = ?configured, "primitives running; reactive until the sequencer is seen");
     tokio::pin!(shutdown);
@@ -158,18 +162,32 @@ pub async fn run(node: &Node, mut exec: Executive, shutdown: impl Future<Output 
                 let (_, idx) = arm_idx.as_ref().expect("set above");
                 if idx.iter().all(|&i| i < j.q.len()) {
                     exec.on_joints(&idx.iter().map(|&i| j.q[i]).collect::<Vec<_>>());
+                    if !robot_seen {
+                        robot_seen = true;
+                        now = now.max(j.stamp);
+                        tracing::info!(t = j.stamp, "the robot is there");
+                        if let Some(p) = held.take() && exec.mode() == Mode::Anticipative {
+                            out.send(exec.on_prediction(&p, now)).await?;
+                        }
+                    }
                 }
             }
             p = predictions.recv() => {
                 let Some(p) = p else { break };
                 tracing::debug!(k = p.history_len, next = ?p.next, "prediction");
-                if exec.mode() == Mode::Anticipative {
+                if !robot_seen {
+                    held = Some(p);
+                } else if exec.mode() == Mode::Anticipative {
                     out.send(exec.on_prediction(&p, now)).await?;
                 }
             }
             p = prx.recv() => {
-                if let Some(p) = p && exec.mode() == Mode::Anticipative {
-                    out.send(exec.on_prediction(&p, now)).await?;
+                if let Some(p) = p {
+                    if !robot_seen {
+                        held = Some(p);
+                    } else if exec.mode() == Mode::Anticipative {
+                        out.send(exec.on_prediction(&p, now)).await?;
+                    }
                 }
             }
             t = sequencer.recv_async() => {

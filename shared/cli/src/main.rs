@@ -6,9 +6,11 @@ use std::process::ExitCode;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 
+mod cell_cmd;
 mod data_cmd;
 mod ipromp_cmd;
 mod predict_cmd;
+mod replay_cmd;
 mod robot_cmd;
 mod sim_cmd;
 mod watch_cmd;
@@ -34,8 +36,12 @@ enum Cmd {
     /// Generate the seeded data: users' sequences, handover demonstrations.
     #[command(subcommand)]
     Data(data_cmd::DataCmd),
-    /// Run one simulated user's assembly in the simulated cell with a purely reactive robot.
+    /// The whole cell over zenoh on this computer: one simulated user, anticipation on, Table 1.
+    Cell(cell_cmd::CellArgs),
+    /// One simulated user's assembly with the executive in one process (no zenoh), fast.
     Sim(sim_cmd::SimArgs),
+    /// Put a recording (MCAP from the recorder or `aip cell`) back onto zenoh.
+    Replay(replay_cmd::ReplayArgs),
     /// Print every sample on a key expression as a JSON line, decoded by its encoding.
     Watch(watch_cmd::WatchArgs),
     /// Robot kinematics from a URDF.
@@ -53,6 +59,8 @@ fn main() -> ExitCode {
         Cmd::Robot(c) => robot_cmd::run(c),
         Cmd::Data(c) => data_cmd::run(c),
         Cmd::Sim(a) => sim_cmd::run(a),
+        Cmd::Cell(a) => cell_cmd::run(a),
+        Cmd::Replay(a) => replay_cmd::run(a),
         Cmd::Watch(a) => watch_cmd::run(a),
     };
     match r {

@@ -268,6 +268,16 @@ impl InteractionPrimitive {
     }
 }
 
+impl InteractionPrimitive {
+    /// Eq. (3) under a posterior, the mean only: the robot's mean trajectory at `n` evenly
+    /// spaced phases over 0..1 (one row per phase), without the per-step covariances of
+    /// [`InteractionPrimitive::robot_trajectory`] (what an online executive needs, cheaply).
+    pub fn robot_mean(&self, post: &LatentPosterior, n: usize) -> DMatrix<f64> {
+        let z: Vec<f64> = if n == 1 { vec![0.0] } else { (0..n).map(|i| i as f64 / (n - 1) as f64).collect() };
+        self.prior.mean_trajectory(&self.basis, post, &self.robot_indices(), &z)
+    }
+}
+
 /// A robot trajectory from eq. (3) under the conditioned weights.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ConditionedTrajectory {

@@ -151,3 +151,20 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn every_topic_has_a_json_schema_and_a_known_version() {
+    for t in Topic::ALL {
+        let text = aip_msgs::json_schema(t.schema()).unwrap_or_else(|| panic!("no JSON Schema for {}", t.schema()));
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(v["$schema"], "https://json-schema.org/draft/2020-12/schema", "{}", t.schema());
+        assert!(v["properties"].is_object() || v["oneOf"].is_array(), "{}: {v}", t.schema());
+        assert_eq!(aip_msgs::schema_version(t.schema()), Some(1));
+    }
+    assert_eq!(aip_msgs::json_schema("aip.Nothing"), None);
+    // a schema names the fields of its type
+    let h: serde_json::Value = serde_json::from_str(&aip_msgs::json_schema("aip.Handover").unwrap()).unwrap();
+    for f in ["step", "label", "requested_at", "delivered_at", "wait_s", "pretriggered", "correct"] {
+        assert!(h["properties"][f].is_object(), "{f}");
+    }
+}

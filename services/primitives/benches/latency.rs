@@ -1,0 +1,159 @@
+//! Latency from a wrist sample published on `human/wrist` to the handover trajectory
+//! re-conditioned on it (eq. 7) received on `robot/command`, over zenoh on loopback: the
+//! primitives service (its `run`, its own session) and the sequencer (likewise) against a
+//! driver that plays the arm-sim's part (a kinematic [`World`], stepped in real time while the
+//! robot approaches the human's hand, faster otherwise) and timestamps both ends.
+//!
+//! `cargo bench -p aip-primitives --bench latency [-- --handovers N]`
+
+use std::collections::HashMap;
+use std::time::{Duration, Instant};
+
+use aip_arm_sim::world::{Fidelity, World, WorldConfig};
+use aip_msgs::{Codec, JointState, Purpose, RobotCommand, RobotStatus, Topic, WristSample};
+use aip_node::{Node, NodeArgs};
+use aip_primitives::executive::{ExecConfig, Executive, Mode};
+
+fn args(hub: &[String], listen: String) -> NodeArgs {
+    NodeArgs {
+        config: None,
+        mode: Some("peer".into()),
+        connect: hub.to_vec(),
+        listen: vec![listen],
+        no_multicast_scouting: true,
+        cell: "lat".into(),
+        wire: Codec::Postcard,
+    }
+}
+
+fn loopback() -> String {
+    format!("tcp/127.0.0.1:{}", std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port())
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
+}
+
+fn main() {
+    let mut handovers = 3usize;
+    let mut it = std::env::args().skip(1);
+    while let Some(a) = it.next() {
+        if a == "--handovers" {
+            handovers = it.next().and_then(|v| v.parse().ok()).unwrap_or(handovers);
+        }
+    }
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap();
+    rt.block_on(async move {
+        let hub_ep = loopback();
+        let driver = Node::open("arm-sim", &args(&[], hub_ep.clone())).await.unwrap();
+        let hub = vec![hub_ep];
+        let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+        let stop = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
+            let _ = rx.wait_for(|v| *v).await;
+        };
+        let table = aip_sequencer::load_table(&clap::Parser::parse_from(["aip-sequencer"])).unwrap();
+        let seq_node = Node::open("sequencer", &args(&hub, loopback())).await.unwrap();
+        let (t2, s2) = (table.clone(), stop(stop_rx.clone()));
+        let seq = tokio::spawn(async move {
+            aip_sequencer::run(&seq_node, t2, aip_core::lookup::Init::MostFrequent, s2).await.unwrap();
+            seq_node.close().await.unwrap();
+        });
+        let model = aip_primitives::default_model().unwrap();
+        // a revision on every wrist sample: every sample is a measurement
+        let cfg = ExecConfig { mode: Mode::Anticipative, revision_period: 0.0, ..ExecConfig::default() };
+        let exec = Executive::new(cfg, aip_arm_sim::cell::CellLayout::default_cell(), model, table.clone()).unwrap();
+        let prim_node = Node::open("primitives", &args(&hub, loopback())).await.unwrap();
+        let s3 = stop(stop_rx.clone());
+        let prim = tokio::spawn(async move {
+            aip_primitives::service::run(&prim_node, exec, s3).await.unwrap();
+            prim_node.close().await.unwrap();
+        });
+        let commands = driver.subscriber::<RobotCommand>(Topic::RobotCommand).await.unwrap();
+        let wrist = driver.publisher::<WristSample>(Topic::HumanWrist).await.unwrap();
+        let joints = driver.publisher::<JointState>(Topic::RobotJointState).await.unwrap();
+        let status = driver.publisher::<RobotStatus>(Topic::RobotStatus).await.unwrap();
+        for s in ["sequencer", "primitives"] {
+            loop {
+                let r = driver.session.liveliness().get(driver.keys.alive(s)).await.unwrap();
+                if r.recv_async().await.is_ok() {
+                    break;
+                }
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(500)).await; // the sequencer's first prediction
+
+        let scenario = table.row(19).unwrap()[..handovers].to_vec();
+        let mut world = World::new(WorldConfig { fidelity: Fidelity::Kinematic, seed: 1, ..WorldConfig::default() }, scenario).unwrap();
+        let (ctx, mut crx) = tokio::sync::mpsc::unbounded_channel::<(RobotCommand, Instant)>();
+        tokio::spawn(async move {
+            while let Some(c) = commands.recv().await {
+                let _ = ctx.send((c, Instant::now()));
+            }
+        });
+        let mut sent: HashMap<u64, Instant> = HashMap::new(); // wrist stamp (ns) -> when published
+        let mut latencies: Vec<f64> = vec![];
+        let mut offering = false;
+        let wall = Instant::now();
+        let mut next = Instant::now();
+        let mut ticks = 0u64;
+        while !world.finished() && wall.elapsed() < Duration::from_secs(600) {
+            while let Ok((c, at)) = crx.try_recv() {
+                if c.purpose == Purpose::Handover && c.grasp == Some(false) {
+                    offering = true;
+                    if c.revision > 0
+                        && let Some(t0) = sent.remove(&((c.start * 1e9).round() as u64))
+                    {
+                        latencies.push(at.duration_since(t0).as_secs_f64() * 1e3);
+                    }
+                } else {
+                    offering = false;
+                }
+                let st = world.command(c);
+                status.put(&st).await.unwrap();
+            }
+            let out = world.step();
+            ticks += 1;
+            for s in &out.status {
+                if s.state == aip_msgs::CommandState::Done {
+                    offering = false;
+                }
+                status.put(s).await.unwrap();
+            }
+            if ticks % 10 == 0 {
+                joints.put(&world.joint_state()).await.unwrap();
+            }
+            if let Some(w) = &out.wrist {
+                if offering {
+                    sent.insert((w.stamp * 1e9).round() as u64, Instant::now());
+                }
+                wrist.put(w).await.unwrap();
+                // real time while the robot approaches the hand (a fair load), 20x otherwise
+                let scale = if offering { 1.0 } else { 20.0 };
+                next = next.max(Instant::now() - Duration::from_millis(20)) + Duration::from_secs_f64(0.01 / scale);
+                tokio::time::sleep_until(next.into()).await;
+            }
+        }
+        let _ = stop_tx.send(true);
+        let _ = tokio::time::timeout(Duration::from_secs(10), async {
+            let _ = seq.await;
+            let _ = prim.await;
+        })
+        .await;
+        driver.close().await.unwrap();
+        latencies.sort_by(f64::total_cmp);
+        if latencies.is_empty() {
+            eprintln!("no revision was received: nothing measured");
+            std::process::exit(1);
+        }
+        println!(
+            "wrist sample -> re-conditioned handover trajectory at the arm, zenoh loopback, {} samples over {} handovers: p50 {:.3} ms, p90 {:.3} ms, p99 {:.3} ms, max {:.3} ms",
+            latencies.len(),
+            handovers,
+            percentile(&latencies, 0.5),
+            percentile(&latencies, 0.9),
+            percentile(&latencies, 0.99),
+            latencies[latencies.len() - 1]
+        );
+    });
+}

@@ -1,0 +1,40 @@
+"""Reads an aip MCAP recording with the `mcap` package from PyPI (an independent reader) and
+prints, as JSON: messages per channel, the schema and message encodings used, the steps of the
+task/handover messages, and the file's summary statistics."""
+
+import json
+import sys
+
+from mcap.reader import make_reader
+
+
+def main(path):
+    counts = {}
+    schema_encodings = set()
+    message_encodings = set()
+    steps = []
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        for schema, channel, message in reader.iter_messages(log_time_order=True):
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            if schema is not None:
+                schema_encodings.add(schema.encoding)
+                json.loads(schema.data)  # every schema is JSON
+            message_encodings.add(channel.message_encoding)
+            value = json.loads(message.data)  # every message is JSON
+            if channel.topic.endswith("/task/handover"):
+                steps.append(value["step"])
+    stats = summary.statistics if summary else None
+    print(json.dumps({
+        "counts": counts,
+        "schema_encodings": sorted(schema_encodings),
+        "message_encodings": sorted(message_encodings),
+        "handover_steps": sorted(steps),
+        "message_count": stats.message_count if stats else None,
+        "channel_count": stats.channel_count if stats else None,
+    }))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1])

@@ -1,0 +1,3 @@
+fn main() -> std::process::ExitCode {
+    aip_primitives::service::main_entry()
+}

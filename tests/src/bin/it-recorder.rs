@@ -1,0 +1,3 @@
+fn main() -> std::process::ExitCode {
+    aip_recorder::main_entry()
+}
