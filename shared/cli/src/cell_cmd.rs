@@ -567,7 +567,8 @@ fn baseline_path(p: &Path) -> PathBuf {
 }
 
 pub fn run(a: CellArgs) -> Result<()> {
-    aip_node::init_tracing_default("warn");
+    // zenoh's own start-up notices (scouting delay) are not the user's concern here
+    aip_node::init_tracing_default("warn,zenoh=error");
     if !(a.time_scale > 0.0 && a.time_scale.is_finite()) {
         bail!("--time-scale {}: must be a positive number", a.time_scale);
     }
