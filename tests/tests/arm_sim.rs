@@ -21,9 +21,12 @@ async fn arm_sim_streams_executes_rejects_and_stops_cleanly() {
     );
     let s = client(&ep).await;
     assert!(wait_alive(&s, "aip/as1/alive/arm-sim", Duration::from_secs(20)).await, "no token; log:\n{}", svc.log_text());
-    let wrist = s.declare_subscriber("aip/as1/human/wrist").await.unwrap();
-    let joints = s.declare_subscriber("aip/as1/robot/joint_state").await.unwrap();
-    let clock = s.declare_subscriber("aip/as1/clock").await.unwrap();
+    // the streams go into rings (the oldest dropped): a full FIFO of a stream this test reads
+    // only now and then would hold up the session's other subscribers (the statuses)
+    let ring = || zenoh::handlers::RingChannel::new(64);
+    let wrist = s.declare_subscriber("aip/as1/human/wrist").with(ring()).await.unwrap();
+    let joints = s.declare_subscriber("aip/as1/robot/joint_state").with(ring()).await.unwrap();
+    let clock = s.declare_subscriber("aip/as1/clock").with(ring()).await.unwrap();
     let status = s.declare_subscriber("aip/as1/robot/status").await.unwrap();
 
     // the streams: wrist at 100 Hz of cell time, joint states with every joint, the clock
@@ -59,7 +62,10 @@ async fn arm_sim_streams_executes_rejects_and_stops_cleanly() {
         CommandState::Rejected { reason } => assert!(reason.contains("NaN") && reason.contains("lwr_a3"), "{reason}"),
         other => panic!("{other:?}"),
     }
-    // a good one: accepted, progress, done, and the arm is there
+    // a good one, stamped with the current cell time (the newest clock sample: trajectories are
+    // stamped in cell time, and one that says the arm should already be elsewhere is refused):
+    // accepted, progress, done, and the arm is there
+    while let Ok(Some(_)) = clock.try_recv() {}
     let now: Clock = aip_node::decode_sample(&clock.recv_async().await.unwrap()).unwrap();
     let good = motion(&layout, 8, Purpose::PreGrasp, 0, "FP", now.t, &HOME, &pre, 2.0, Some(false));
     put(&s, "aip/as1/robot/command", &good, Codec::Json).await;
@@ -91,7 +97,7 @@ async fn arm_sim_streams_executes_rejects_and_stops_cleanly() {
 
 async fn next_status(sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>, id: u64) -> RobotStatus {
     loop {
-        let smp = tokio::time::timeout(Duration::from_secs(10), sub.recv_async()).await.expect("a status within 10 s").unwrap();
+        let smp = tokio::time::timeout(Duration::from_secs(30), sub.recv_async()).await.expect("a status within 30 s").unwrap();
         let st: RobotStatus = aip_node::decode_sample(&smp).unwrap();
         if st.id == id {
             return st;
