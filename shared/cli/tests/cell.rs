@@ -12,7 +12,7 @@ fn aip_cell_runs_a_short_assembly_reports_table_1_and_serves_outside_clients() {
     let ep = format!("tcp/127.0.0.1:{port}");
     let summary = dir.path().join("summary.json");
     let record = dir.path().join("run.mcap");
-    let mut cell = Command::new(env!("CARGO_BIN_EXE_aip"))
+    let cell = Command::new(env!("CARGO_BIN_EXE_aip"))
         .args(["cell", "--sequence", "FP SP SC", "--fidelity", "kinematic", "--time-scale", "10", "--wire", "json", "-l", &ep])
         .args(["--cell", "clitest", "--summary", summary.to_str().unwrap(), "--record", record.to_str().unwrap()])
         .stdout(Stdio::piped())
