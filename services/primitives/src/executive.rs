@@ -591,8 +591,9 @@ impl Executive {
     fn revise_offer(&mut self, now: f64) -> Option<RobotCommand> {
         let Phase::Offer { id, until, cmd, revised_at, base } = &self.phase else { return None };
         let base = base.clone();
-        let duration = cmd.trajectory.points.last()?.t + (cmd.start - self.offer_start()?);
-        let elapsed = now - self.offer_start()?;
+        let offer_start = self.offer_start()?;
+        let duration = cmd.trajectory.points.last()?.t + (cmd.start - offer_start);
+        let elapsed = now - offer_start;
         if now - revised_at < self.cfg.revision_period || elapsed < 0.0 || duration - elapsed < 2.0 / self.cfg.trajectory_rate {
             return None;
         }

@@ -572,18 +572,7 @@ pub fn run(a: CellArgs) -> Result<()> {
     if !(a.time_scale > 0.0 && a.time_scale.is_finite()) {
         bail!("--time-scale {}: must be a positive number", a.time_scale);
     }
-    let (text, name) = match &a.table {
-        Some(p) => (std::fs::read_to_string(p).map_err(|e| anyhow!("{}: cannot read: {e}", p.display()))?, p.display().to_string()),
-        None => (crate::sim_cmd::SHIPPED_TABLE.to_string(), "data/sequences.txt (embedded)".to_string()),
-    };
-    let table = LookupTable::parse(&text, &name, None)?;
-    let labels: Vec<String> = match (&a.sequence, a.user) {
-        (Some(s), _) => s.split_whitespace().map(String::from).collect(),
-        (None, u) => {
-            let u = u.unwrap_or(0);
-            table.row(u).ok_or_else(|| anyhow!("--user {u}: {name} has users 0..{}", table.rows() - 1))?
-        }
-    };
+    let (table, labels) = crate::sim_cmd::scenario(a.table.as_deref(), a.sequence.as_deref(), a.user)?;
     let layout = CellLayout::default_cell();
     layout.toolbox.check_prefix(&labels).map_err(|e| anyhow!("scenario: {e}"))?;
     let model = match &a.model {

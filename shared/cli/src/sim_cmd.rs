@@ -89,22 +89,26 @@ fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len().max(1) as f64
 }
 
-pub fn run(a: SimArgs) -> Result<()> {
-    let (text, name) = match &a.table {
+/// The lookup table (`--table`, or the shipped one) and the sequence to assemble: `--sequence`,
+/// or row `--user` (default 0) of the table. Shared by `aip sim` and `aip cell`.
+pub fn scenario(table: Option<&std::path::Path>, sequence: Option<&str>, user: Option<usize>) -> Result<(LookupTable, Vec<String>)> {
+    let (text, name) = match table {
         Some(p) => (std::fs::read_to_string(p).map_err(|e| anyhow::anyhow!("{}: cannot read: {e}", p.display()))?, p.display().to_string()),
         None => (SHIPPED_TABLE.to_string(), "data/sequences.txt (embedded)".to_string()),
     };
     let table = LookupTable::parse(&text, &name, None)?;
-    let labels: Vec<String> = match (&a.sequence, a.user) {
+    let labels: Vec<String> = match (sequence, user) {
         (Some(s), _) => s.split_whitespace().map(String::from).collect(),
         (None, u) => {
             let u = u.unwrap_or(0);
-            if u >= table.rows() {
-                bail!("--user {u}: {name} has users 0..{}", table.rows() - 1);
-            }
-            table.row(u).expect("row exists")
+            table.row(u).ok_or_else(|| anyhow::anyhow!("--user {u}: {name} has users 0..{}", table.rows() - 1))?
         }
     };
+    Ok((table, labels))
+}
+
+pub fn run(a: SimArgs) -> Result<()> {
+    let (table, labels) = scenario(a.table.as_deref(), a.sequence.as_deref(), a.user)?;
     if let Some(s) = a.time_scale
         && !(s > 0.0 && s.is_finite())
     {
