@@ -86,21 +86,7 @@ pub async fn client(endpoint: &str) -> zenoh::Session {
     zenoh::open(c).await.unwrap()
 }
 
-/// Waits until a liveliness token matching `key` is alive (true) or `timeout` passes (false).
-pub async fn wait_alive(s: &zenoh::Session, key: &str, timeout: Duration) -> bool {
-    let t0 = Instant::now();
-    while t0.elapsed() < timeout {
-        if let Ok(replies) = s.liveliness().get(key).timeout(Duration::from_millis(500)).await {
-            while let Ok(r) = replies.recv_async().await {
-                if r.result().is_ok() {
-                    return true;
-                }
-            }
-        }
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-    false
-}
+pub use aip_node::wait_alive;
 
 /// Waits until no liveliness token matches `key` (true) or `timeout` passes (false).
 pub async fn wait_gone(s: &zenoh::Session, key: &str, timeout: Duration) -> bool {

@@ -29,10 +29,10 @@ pub struct Config {
     #[arg(long, env = "AIP_TIME_SCALE", default_value_t = 1.0)]
     pub time_scale: f64,
     /// The human's sequence (labels separated by white space).
-    #[arg(long, conflicts_with = "user")]
+    #[arg(long, env = "AIP_SIM_SEQUENCE", conflicts_with = "user")]
     pub sequence: Option<String>,
     /// The human is this user of --table (0-based).
-    #[arg(long)]
+    #[arg(long, env = "AIP_SIM_USER")]
     pub user: Option<usize>,
     /// Lookup table for --user (default: the shipped data/sequences.txt, embedded).
     #[arg(long)]
@@ -43,9 +43,54 @@ pub struct Config {
     /// Rate of `robot/joint_state` and `clock` (Hz).
     #[arg(long, default_value_t = 100.0)]
     pub state_rate: f64,
+    /// Re-announce the state of the newest command this often (wall seconds), so that a
+    /// status lost on the way (a router restart, a cut link) is not waited for forever.
+    #[arg(long, default_value_t = 0.5)]
+    pub status_every: f64,
     /// Zenoh and cell options.
     #[command(flatten)]
     pub node: NodeArgs,
+}
+
+/// The state of the newest command the arm took (rejections aside), re-announced periodically
+/// with a fresh stamp: `robot/status` is a state, and a late reader gets it.
+#[derive(Debug)]
+pub struct Latched {
+    every: Duration,
+    last: Instant,
+    status: Option<RobotStatus>,
+}
+
+impl Latched {
+    /// Re-announces every `every`.
+    pub fn new(every: Duration) -> Self {
+        Latched { every, last: Instant::now(), status: None }
+    }
+
+    /// A status that went out: remembered if it is about the newest command.
+    pub fn see(&mut self, s: &RobotStatus) {
+        if matches!(s.state, CommandState::Rejected { .. }) {
+            return;
+        }
+        if self.status.as_ref().is_none_or(|l| s.id >= l.id) {
+            self.status = Some(s.clone());
+        }
+    }
+
+    /// Time to re-announce (true at most once per period).
+    pub fn due(&mut self) -> bool {
+        if self.last.elapsed() >= self.every {
+            self.last = Instant::now();
+            true
+        } else {
+            false
+        }
+    }
+
+    /// The remembered status, stamped `now`.
+    pub fn again(&self, now: f64) -> Option<RobotStatus> {
+        self.status.clone().map(|s| RobotStatus { stamp: now, ..s })
+    }
 }
 
 /// The scenario of `cfg`.
@@ -76,6 +121,7 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
     let status = node.publisher::<RobotStatus>(Topic::RobotStatus).await?;
     let events = node.publisher::<SimEvent>(Topic::SimEvent).await?;
     let mut event_seq = 0u64;
+    let mut latched = Latched::new(Duration::from_secs_f64(cfg.status_every));
     let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<RobotCommand>();
     let reader = tokio::spawn(async move {
         while let Some(c) = commands.recv().await {
@@ -106,6 +152,12 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
                     _ => tracing::debug!(id, ?purpose, "command accepted"),
                 }
                 status.put(&st).await?;
+                latched.see(&st);
+            }
+            if latched.due() {
+                if let Some(l) = latched.again(world.now()) {
+                    status.put(&l).await?;
+                }
             }
             if world.now() + world.dt() > due || round.elapsed() > Duration::from_millis(20) {
                 break;
@@ -114,6 +166,7 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
             ticks += 1;
             for s in &out.status {
                 status.put(s).await?;
+                latched.see(s);
             }
             if let Some(w) = &out.wrist {
                 wrist.put(w).await?;
@@ -168,4 +221,30 @@ pub fn sim_event(e: &Event, seq: u64) -> SimEvent {
 pub fn main_entry() -> std::process::ExitCode {
     let cfg = Config::parse();
     aip_node::serve("arm-sim", &cfg.node, async |node| run(node, &cfg, aip_node::shutdown_signal()).await)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn st(id: u64, state: CommandState) -> RobotStatus {
+        RobotStatus { stamp: id as f64, id, revision: 0, state }
+    }
+
+    #[test]
+    fn the_newest_command_s_state_is_announced_again_with_a_fresh_stamp() {
+        let mut l = Latched::new(Duration::from_millis(0));
+        assert_eq!(l.again(1.0), None);
+        l.see(&st(3, CommandState::Accepted));
+        l.see(&st(3, CommandState::Done));
+        // an older command's news, and a rejection, do not replace it
+        l.see(&st(2, CommandState::Aborted { reason: "replaced".into() }));
+        l.see(&st(4, CommandState::Rejected { reason: "limit".into() }));
+        assert_eq!(l.again(9.5), Some(RobotStatus { stamp: 9.5, id: 3, revision: 0, state: CommandState::Done }));
+        l.see(&st(5, CommandState::Progress { fraction: 0.5 }));
+        assert_eq!(l.again(10.0).unwrap().id, 5);
+        assert!(l.due());
+        let mut slow = Latched::new(Duration::from_secs(3600));
+        assert!(!slow.due());
+    }
 }

@@ -118,3 +118,48 @@ fn a_refused_part_is_taken_back_and_the_other_type_brought() {
         assert_eq!(world_type(&s.wanted), world_type(&s.delivered), "step {}: the right type in the end", s.report.step);
     }
 }
+
+#[test]
+fn a_command_the_arm_never_reports_on_is_sent_again_re_stamped() {
+    use aip_msgs::{CommandState, Prediction, RobotStatus};
+    use aip_primitives::executive::{Output, RESEND_AFTER};
+    let t = table();
+    let mut exec = Executive::new(ExecConfig::default(), CellLayout::default_cell(), model(), t).unwrap();
+    let p = Prediction {
+        stamp: 0.0,
+        history_len: 0,
+        next: Some("FP".into()),
+        sequence: vec!["FP".into()],
+        row: Some(0),
+        distance: Some(0),
+        confidence: Some(1.0),
+    };
+    let first =
+        exec.on_prediction(&p, 0.0).into_iter().find_map(|o| if let Output::Command(c) = o { Some(c) } else { None }).expect("a pre-grasp");
+    let about = |id: u64, stamp: f64, state: CommandState| RobotStatus { stamp, id, revision: 0, state };
+    let resent = |out: Vec<Output>| out.into_iter().find_map(|o| if let Output::Command(c) = o { Some(c) } else { None });
+    // the arm still reports on an older command: too soon to call the new one lost
+    assert!(resent(exec.on_status(&about(first.id - 1, first.start + RESEND_AFTER * 0.5, CommandState::Done))).is_none());
+    // long enough: the same motion again, stamped from now, a newer revision
+    let now = first.start + RESEND_AFTER + 0.1;
+    let again = resent(exec.on_status(&about(first.id - 1, now, CommandState::Done))).expect("sent again");
+    assert_eq!(again.id, first.id);
+    assert_eq!(again.revision, first.revision + 1);
+    assert_eq!(again.start, now);
+    assert_eq!(again.purpose, first.purpose);
+    assert_eq!(again.trajectory, first.trajectory);
+    // a rejection of the older one is not news of the newest; nor does it count as lost
+    assert!(resent(exec.on_status(&about(first.id - 1, now + 5.0, CommandState::Rejected { reason: "x".into() }))).is_none());
+    // three tries, then it stops (and says so in the log)
+    let mut tries = 1;
+    for k in 0..10 {
+        if resent(exec.on_status(&about(first.id - 1, now + 10.0 * (k + 1) as f64, CommandState::Done))).is_some() {
+            tries += 1;
+        }
+    }
+    assert_eq!(tries, 3);
+    // once the arm reports on it, nothing is re-sent
+    let mut exec2 = Executive::new(ExecConfig::default(), CellLayout::default_cell(), model(), table()).unwrap();
+    let c = resent(exec2.on_prediction(&p, 0.0)).unwrap();
+    assert!(resent(exec2.on_status(&about(c.id, c.start + 10.0, CommandState::Progress { fraction: 0.5 }))).is_none());
+}

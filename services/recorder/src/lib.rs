@@ -59,9 +59,13 @@ impl std::str::FromStr for Format {
 #[derive(Parser, Debug, Clone)]
 #[command(name = "aip-recorder", version, about = "aip recorder: every aip/{cell}/** message into MCAP")]
 pub struct Config {
-    /// The MCAP file to write (replaced if it exists).
+    /// The MCAP file to write (replaced if it exists, unless --keep-existing).
     #[arg(short = 'o', long, env = "AIP_RECORD", default_value = "aip.mcap")]
     pub output: PathBuf,
+    /// Never replace a file: when the output exists, write NAME-1.mcap, NAME-2.mcap, ... instead
+    /// (a restarted recorder container keeps the earlier recording).
+    #[arg(long, env = "AIP_RECORD_KEEP")]
+    pub keep_existing: bool,
     /// json (JSON messages with JSON Schemas, for Foxglove) or raw (payloads as received).
     #[arg(long, default_value = "json")]
     pub format: Format,
@@ -74,6 +78,16 @@ pub struct Config {
     /// Zenoh and cell options.
     #[command(flatten)]
     pub node: NodeArgs,
+}
+
+/// `path` if nothing is there, else the first free `STEM-N.EXT` beside it (N = 1, 2, ...).
+pub fn free_path(path: &Path) -> PathBuf {
+    if !path.exists() {
+        return path.to_path_buf();
+    }
+    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let ext = path.extension().map(|e| format!(".{}", e.to_string_lossy())).unwrap_or_default();
+    (1u32..).map(|n| path.with_file_name(format!("{stem}-{n}{ext}"))).find(|p| !p.exists()).expect("some name is free")
 }
 
 /// What was recorded.
@@ -224,17 +238,18 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
     if !(cfg.flush_every > 0.0 && cfg.flush_every.is_finite()) {
         bail!("--flush-every {}: must be a positive number of seconds", cfg.flush_every);
     }
-    let mut rec = Recorder::create(&cfg.output, cfg.format, cfg.chunk_size)?;
+    let output = if cfg.keep_existing { free_path(&cfg.output) } else { cfg.output.clone() };
+    let mut rec = Recorder::create(&output, cfg.format, cfg.chunk_size)?;
     let key = node.keys.all();
     let sub = node.session.declare_subscriber(key.as_str()).await.map_err(|e| anyhow!("subscribe {key}: {e}"))?;
     node.ready().await?;
-    tracing::info!(output = %cfg.output.display(), format = ?cfg.format, %key, "recording");
+    tracing::info!(output = %output.display(), format = ?cfg.format, %key, "recording");
     let mut flush = tokio::time::interval(Duration::from_secs_f64(cfg.flush_every));
     tokio::pin!(shutdown);
     loop {
         tokio::select! {
             _ = &mut shutdown => break,
-            _ = flush.tick() => rec.flush().with_context(|| format!("{}: cannot write", cfg.output.display()))?,
+            _ = flush.tick() => rec.flush().with_context(|| format!("{}: cannot write", output.display()))?,
             s = sub.recv_async() => {
                 let Ok(s) = s else { break };
                 let enc = s.encoding().to_string();
@@ -248,9 +263,9 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
     while let Ok(Some(s)) = sub.try_recv() {
         let _ = rec.record(s.key_expr().as_str(), &s.encoding().to_string(), &s.payload().to_bytes());
     }
-    let counts = rec.finish().with_context(|| format!("{}: cannot finish the recording", cfg.output.display()))?;
+    let counts = rec.finish().with_context(|| format!("{}: cannot finish the recording", output.display()))?;
     let total: u64 = counts.per_key.values().sum();
-    tracing::info!(output = %cfg.output.display(), messages = total, channels = counts.per_key.len(), rejected = counts.rejected, "recording closed");
+    tracing::info!(output = %output.display(), messages = total, channels = counts.per_key.len(), rejected = counts.rejected, "recording closed");
     Ok(counts)
 }
 
@@ -338,6 +353,20 @@ pub fn main_entry() -> std::process::ExitCode {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn free_path_never_names_an_existing_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("aip.mcap");
+        assert_eq!(free_path(&p), p);
+        std::fs::write(&p, b"x").unwrap();
+        assert_eq!(free_path(&p), dir.path().join("aip-1.mcap"));
+        std::fs::write(dir.path().join("aip-1.mcap"), b"x").unwrap();
+        assert_eq!(free_path(&p), dir.path().join("aip-2.mcap"));
+        let bare = dir.path().join("rec");
+        std::fs::write(&bare, b"x").unwrap();
+        assert_eq!(free_path(&bare), dir.path().join("rec-1"));
+    }
     use aip_msgs::{Clock, Handover, Keys, WristSample};
 
     fn sample_set() -> Vec<(String, String, Vec<u8>)> {

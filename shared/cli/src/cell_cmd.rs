@@ -327,21 +327,6 @@ where
     })
 }
 
-async fn alive(monitor: &Node, service: &str, timeout: Duration) -> bool {
-    let t0 = Instant::now();
-    while t0.elapsed() < timeout {
-        if let Ok(replies) = monitor.session.liveliness().get(monitor.keys.alive(service)).timeout(Duration::from_millis(300)).await {
-            while let Ok(r) = replies.recv_async().await {
-                if r.result().is_ok() {
-                    return true;
-                }
-            }
-        }
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
-    false
-}
-
 struct Inputs<'a> {
     a: &'a CellArgs,
     labels: &'a [String],
@@ -394,6 +379,7 @@ async fn one_run(mode: Mode, inp: &Inputs<'_>, monitor: &Node, record: Option<Pa
     if let Some(path) = record.clone() {
         let cfg = aip_recorder::Config {
             output: path,
+            keep_existing: false,
             format: aip_recorder::Format::Json,
             chunk_size: 256 * 1024,
             flush_every: 1.0,
@@ -420,7 +406,7 @@ async fn one_run(mode: Mode, inp: &Inputs<'_>, monitor: &Node, record: Option<Pa
         spawn_service("primitives", args("primitives"), move |node| async move { aip_primitives::service::run(&node, exec, stop).await }),
     ));
     for (s, _) in &tasks {
-        if !alive(monitor, s, Duration::from_secs(20)).await {
+        if !monitor.wait_alive(s, Duration::from_secs(20)).await {
             let _ = tx.send(true);
             bail!("the {s} service did not come up within 20 s");
         }
@@ -433,6 +419,7 @@ async fn one_run(mode: Mode, inp: &Inputs<'_>, monitor: &Node, record: Option<Pa
         table: None,
         seed: a.seed,
         state_rate: 100.0,
+        status_every: 0.5,
         node: args("arm-sim"),
     };
     let stop = stopped(rx.clone());

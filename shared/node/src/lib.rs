@@ -133,6 +133,27 @@ pub fn serve(service: &str, args: &NodeArgs, body: impl AsyncFnOnce(&Node) -> Re
     }
 }
 
+/// Waits up to `timeout` for a liveliness token on `key` (asking every 50 ms); true when one
+/// answers.
+pub async fn wait_alive(session: &zenoh::Session, key: &str, timeout: std::time::Duration) -> bool {
+    let t0 = std::time::Instant::now();
+    loop {
+        let left = timeout.saturating_sub(t0.elapsed());
+        let ask = left.min(std::time::Duration::from_millis(300)).max(std::time::Duration::from_millis(10));
+        if let Ok(replies) = session.liveliness().get(key).timeout(ask).await {
+            while let Ok(r) = replies.recv_async().await {
+                if r.result().is_ok() {
+                    return true;
+                }
+            }
+        }
+        if t0.elapsed() >= timeout {
+            return false;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+    }
+}
+
 /// Counts of received payloads that could not be used.
 #[derive(Debug, Default)]
 pub struct RejectCounter {
@@ -187,6 +208,12 @@ impl Node {
             tracing::info!(token = %key, "ready");
         }
         Ok(())
+    }
+
+    /// Waits up to `timeout` for the liveliness token of `service` in this node's cell
+    /// (`aip/{cell}/alive/{service}`); true when it is there.
+    pub async fn wait_alive(&self, service: &str, timeout: std::time::Duration) -> bool {
+        wait_alive(&self.session, &self.keys.alive(service), timeout).await
     }
 
     /// A typed publisher on a topic of the cell.

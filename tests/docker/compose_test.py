@@ -1,0 +1,340 @@
+#!/usr/bin/env python3
+"""The cell in docker compose, tested across hosts: each service is a container with its own
+address on the project network, and the test is an independent zenoh client (eclipse-zenoh from
+PyPI) on the host, reading through the router's port published on the host's loopback.
+
+One full assembly (user 19, 17 handovers), during which:
+  1. every container is healthy, and the host sees task/handover (also through `aip watch` and
+     the PyPI zenoh CLI `zenoh subscribe`);
+  2. the sequencer's container is stopped: the executive goes reactive (steps not pre-triggered)
+     and no step is lost; it is started again: anticipation resumes;
+  3. the sequencer is cut off the network (docker network disconnect): the same, and it rejoins;
+  4. the router is restarted: every service reconnects by itself and the assembly finishes;
+  5. after `docker compose down` the recorder's MCAP on the host is complete (the PyPI mcap
+     package reads it, summary included).
+Everything is torn down at the end, on failure too (the services' logs are printed then).
+
+usage: compose_test.py [--aip target/debug/aip] [--image aip:latest] [--time-scale 4]
+"""
+import argparse
+import json
+import os
+import re
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+import zenoh
+from mcap.reader import make_reader
+
+ROOT = os.path.normpath(os.path.join(os.path.dirname(__file__), "..", ".."))
+SERVICES = ["sequencer", "primitives", "recorder", "arm-sim"]
+STEPS = 17
+
+
+def log(msg):
+    print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+
+def free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def compose_command():
+    """`docker compose` (v2) when the plugin is there, else `docker-compose` (v1)."""
+    if subprocess.run(["docker", "compose", "version"], capture_output=True).returncode == 0:
+        return ["docker", "compose"]
+    if shutil.which("docker-compose"):
+        return ["docker-compose"]
+    sys.exit("neither `docker compose` nor `docker-compose` is installed")
+
+
+class Failure(Exception):
+    pass
+
+
+def check(cond, what):
+    if not cond:
+        raise Failure(what)
+    log(f"ok: {what}")
+
+
+class Cell:
+    """One compose project of the top-level docker-compose.yml."""
+
+    def __init__(self, project, env):
+        self.project = project
+        self.env = dict(os.environ, **env)
+        self.base = compose_command() + ["-f", os.path.join(ROOT, "docker-compose.yml"), "-p", project]
+
+    def compose(self, *args, timeout=180):
+        r = subprocess.run(self.base + list(args), env=self.env, cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+        if r.returncode != 0:
+            raise Failure(f"compose {' '.join(args)} failed ({r.returncode}):\n{r.stdout}\n{r.stderr}")
+        return r.stdout
+
+    def container(self, service):
+        cid = self.compose("ps", "-q", service).strip()
+        if not cid:
+            raise Failure(f"no container for {service}")
+        return cid
+
+    def health(self, service):
+        r = subprocess.run(["docker", "inspect", "-f", "{{.State.Health.Status}}", self.container(service)], capture_output=True, text=True)
+        return r.stdout.strip()
+
+    def network(self):
+        return f"{self.project}_cell"
+
+    def logs(self, service=None):
+        args = ["logs", "--no-color"] + ([service] if service else [])
+        try:
+            return self.compose(*args, timeout=60)
+        except Failure as e:
+            return str(e)
+
+
+class Watcher:
+    """The host's view: handovers, cell events and the services' liveliness tokens."""
+
+    def __init__(self, endpoint, cell):
+        conf = zenoh.Config.from_file(os.path.join(ROOT, "deploy", "zenoh", "client.json5"))
+        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+        self.lock = threading.Condition()
+        self.handovers = {}  # step -> payload (the last one seen)
+        self.handover_count = 0
+        self.events = []
+        self.alive = set()
+        self.session = zenoh.open(conf)
+        self.subs = [
+            self.session.declare_subscriber(f"aip/{cell}/task/handover", self._handover),
+            self.session.declare_subscriber(f"aip/{cell}/sim/event", self._event),
+            self.session.liveliness().declare_subscriber(f"aip/{cell}/alive/**", self._token, history=True),
+        ]
+
+    def _handover(self, s):
+        h = json.loads(s.payload.to_bytes())
+        with self.lock:
+            self.handovers[h["step"]] = h
+            self.handover_count += 1
+            self.lock.notify_all()
+
+    def _event(self, s):
+        e = json.loads(s.payload.to_bytes())
+        with self.lock:
+            self.events.append(e)
+            self.lock.notify_all()
+
+    def _token(self, s):
+        name = str(s.key_expr).rsplit("/", 1)[-1]
+        with self.lock:
+            if s.kind == zenoh.SampleKind.PUT:
+                self.alive.add(name)
+            else:
+                self.alive.discard(name)
+            self.lock.notify_all()
+
+    def wait(self, pred, timeout, what):
+        t0 = time.time()
+        with self.lock:
+            while not pred():
+                left = timeout - (time.time() - t0)
+                if left <= 0:
+                    raise Failure(f"timed out after {timeout:.0f} s waiting for {what}")
+                self.lock.wait(min(left, 0.5))
+        log(f"ok: {what} ({time.time() - t0:.1f} s)")
+
+    def last_step(self):
+        with self.lock:
+            return max(self.handovers, default=-1)
+
+    def finished(self):
+        return any("finished" in json.dumps(e["event"]) for e in self.events)
+
+    def close(self):
+        for s in self.subs:
+            s.undeclare()
+        self.session.close()
+
+
+def cli_sees_handover(argv, timeout):
+    """Runs a host CLI subscriber until it prints a handover line (or times out)."""
+    p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    seen = []
+
+    def read():
+        for line in p.stdout:
+            seen.append(line)
+            if '"wait_s"' in line and '"pretriggered"' in line:
+                return
+
+    t = threading.Thread(target=read, daemon=True)
+    t.start()
+    t.join(timeout)
+    p.kill()
+    p.wait()
+    return any('"wait_s"' in l for l in seen), "".join(seen[-5:])
+
+
+def steps_in_log(text, pattern):
+    return [int(m.group(1)) for m in re.finditer(pattern, text)]
+
+
+def run(args):
+    cell_id = "dock"
+    port = free_port()
+    rec_dir = tempfile.mkdtemp(prefix="aip-compose-rec-")
+    project = f"aiptest{os.getpid()}"
+    cell = Cell(project, {
+        "AIP_IMAGE": args.image,
+        "AIP_CELL": cell_id,
+        "AIP_PORT": str(port),
+        "AIP_RECORDINGS": rec_dir,
+        "AIP_WIRE": "json",
+        "AIP_FIDELITY": "kinematic",
+        "AIP_TIME_SCALE": str(args.time_scale),
+        "AIP_SIM_USER": "19",
+        "RUST_LOG": "info,zenoh=warn",
+    })
+    endpoint = f"tcp/127.0.0.1:{port}"
+    watcher = None
+    ok = False
+    t_start = time.time()
+    try:
+        log(f"compose up (project {project}, router on {endpoint}, recordings in {rec_dir})")
+        cell.compose("up", "-d")
+        t_up = time.time()
+        # -- 1. healthy, and the host reads the cell
+        deadline = time.time() + 120
+        while True:
+            states = {s: cell.health(s) for s in ["router"] + SERVICES}
+            if all(v == "healthy" for v in states.values()):
+                break
+            if time.time() > deadline:
+                raise Failure(f"not all containers healthy after 120 s: {states}")
+            time.sleep(1)
+        log(f"ok: all 5 containers healthy ({time.time() - t_up:.1f} s after up): {states}")
+        watcher = Watcher(endpoint, cell_id)
+        watcher.wait(lambda: set(SERVICES) <= watcher.alive, 30, "the host sees every service's token through the router's port")
+        if args.aip:
+            seen, tail = cli_sees_handover([args.aip, "watch", "-m", "client", "-e", endpoint, f"aip/{cell_id}/task/handover"], 90)
+            check(seen, f"`aip watch` on the host shows task/handover (last lines: {tail!r})")
+        if shutil.which("zenoh"):
+            seen, tail = cli_sees_handover(["zenoh", "--mode", "client", "--connect", endpoint, "subscribe", "-k", f"aip/{cell_id}/task/handover", "--decoder", "text"], 90)
+            check(seen, f"`zenoh subscribe` (PyPI zenoh-cli) on the host shows task/handover (last lines: {tail!r})")
+        elif os.environ.get("CI"):
+            raise Failure("the zenoh CLI (PyPI zenoh-cli) is not installed")
+        else:
+            log("SKIPPED the zenoh CLI check: pip install zenoh-cli (CI installs it)")
+        watcher.wait(lambda: watcher.last_step() >= 1, 120, "handovers 0 and 1")
+        check(watcher.handovers[0]["pretriggered"], "with the sequencer up, step 0 is pre-triggered")
+
+        def outage(name, cut, heal):
+            cut()
+            watcher.wait(lambda: "sequencer" not in watcher.alive, 30, f"{name}: the sequencer's token is gone")
+            gone = watcher.last_step()
+            check(gone + 2 < STEPS, f"{name}: steps left to observe (sequencer gone after step {gone})")
+            watcher.wait(lambda: watcher.last_step() >= gone + 2, 150, f"{name}: handovers up to step {gone + 2} without the sequencer")
+            reactive = watcher.handovers[gone + 2]
+            check(not reactive["pretriggered"], f"{name}: step {gone + 2} served reactively (not pre-triggered)")
+            heal()
+            watcher.wait(lambda: "sequencer" in watcher.alive, 60, f"{name}: the sequencer's token is back")
+            back = watcher.last_step()
+            check(back + 2 < STEPS, f"{name}: steps left to observe (sequencer back after step {back})")
+            watcher.wait(lambda: watcher.last_step() >= back + 2, 150, f"{name}: handovers up to step {back + 2} with the sequencer back")
+            check(any(watcher.handovers[s]["pretriggered"] for s in (back + 1, back + 2)), f"{name}: anticipation resumed (step {back + 1} or {back + 2} pre-triggered)")
+            missing = [s for s in range(watcher.last_step() + 1) if s not in watcher.handovers]
+            check(not missing, f"{name}: no step lost so far (steps 0..{watcher.last_step()} all handed over)")
+
+        # -- 2. the sequencer's container stopped, then started
+        outage("stop", lambda: cell.compose("stop", "sequencer"), lambda: cell.compose("start", "sequencer"))
+        # -- 3. the sequencer cut off the network, then reconnected
+        seq = cell.container("sequencer")
+        net = cell.network()
+
+        def disconnect():
+            subprocess.run(["docker", "network", "disconnect", net, seq], check=True)
+
+        def reconnect():
+            subprocess.run(["docker", "network", "connect", net, seq], check=True)
+
+        outage("network disconnect", disconnect, reconnect)
+        # -- 4. the router restarted, right after a handover (the human is busy then)
+        before = watcher.handover_count
+        watcher.wait(lambda: watcher.handover_count > before, 120, "a handover, to restart the router after")
+        restart_step = watcher.last_step()
+        t0 = time.time()
+        cell.compose("restart", "router")
+        log(f"router restarted after step {restart_step} ({time.time() - t0:.1f} s)")
+        watcher.wait(lambda: set(SERVICES) <= watcher.alive, 60, "every service reconnected to the restarted router (tokens back)")
+        watcher.wait(watcher.finished, 300, "the assembly finished after the router restart")
+        sim_log = cell.logs("arm-sim")
+        delivered = steps_in_log(sim_log, r"part delivered step=(\d+)")
+        check(sorted(delivered) == list(range(STEPS)), f"the arm-sim delivered every step once: {sorted(delivered)}")
+        served = set(steps_in_log(cell.logs("primitives"), r"handover step=(\d+)"))
+        check(served == set(range(STEPS)), f"the primitives service reported every step: {sorted(served)}")
+        for s in ["router"] + SERVICES:
+            state = subprocess.run(["docker", "inspect", "-f", "{{.RestartCount}} {{.State.Status}}", cell.container(s)], capture_output=True, text=True).stdout.split()
+            check(state[1] == "running" and (state[0] == "0"), f"{s} ran the whole assembly in one process (restarts {state[0]}, {state[1]})")
+        # -- 5. down; the recording is complete on the host
+        watcher.close()
+        watcher = None
+        t0 = time.time()
+        cell.compose("down")
+        log(f"compose down ({time.time() - t0:.1f} s)")
+        path = os.path.join(rec_dir, f"aip-{cell_id}.mcap")
+        check(os.path.exists(path), f"the recording {path} is on the host")
+        with open(path, "rb") as f:
+            reader = make_reader(f)
+            summary = reader.get_summary()
+            check(summary is not None and summary.statistics is not None, "the MCAP has its summary and statistics (the file was finished)")
+            topics = {c.topic for c in summary.channels.values()}
+            for k in ["task/handover", "robot/command", "robot/status", "human/wrist", "sequence/prediction", "sim/event"]:
+                check(f"aip/{cell_id}/{k}" in topics, f"the recording has aip/{cell_id}/{k}")
+            steps = set()
+            for _, channel, message in reader.iter_messages(topics=[f"aip/{cell_id}/task/handover"]):
+                steps.add(json.loads(message.data)["step"])
+            check(set(range(restart_step + 1)) <= steps, f"the recording has the handovers of steps 0..{restart_step} (before the router restart): {sorted(steps)}")
+            check(summary.statistics.message_count > 10000, f"{summary.statistics.message_count} messages recorded")
+        ok = True
+        log(f"PASSED: the cell in docker compose ({time.time() - t_start:.0f} s)")
+    finally:
+        if watcher is not None:
+            try:
+                watcher.close()
+            except Exception:
+                pass
+        if not ok:
+            print("---- the services' logs (last 60 lines each)", flush=True)
+            for s in ["router"] + SERVICES:
+                print("\n".join(cell.logs(s).splitlines()[-60:]), flush=True)
+        try:
+            cell.compose("down", "-v", "--remove-orphans", "-t", "5")
+        except Exception as e:
+            print(f"teardown: {e}", flush=True)
+        shutil.rmtree(rec_dir, ignore_errors=True)
+    return ok
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--aip", help="the aip CLI on the host (for the `aip watch` check)")
+    ap.add_argument("--image", default=os.environ.get("AIP_IMAGE", "aip:latest"))
+    ap.add_argument("--time-scale", type=float, default=4.0)
+    args = ap.parse_args()
+    try:
+        ok = run(args)
+    except Failure as e:
+        print(f"FAILED: {e}", flush=True)
+        ok = False
+    sys.exit(0 if ok else 1)
+
+
+if __name__ == "__main__":
+    main()
