@@ -61,35 +61,62 @@ pub fn run(world: &mut World, exec: &mut Executive, sequencer: Option<(&LookupTa
     run_with(world, exec, sequencer, max_time, |_| {})
 }
 
-/// [`run`], calling `after_step(cell_time)` after every step (to pace the cell against the wall
-/// clock, or to show progress).
+/// [`run`], calling `after_step(cell time)` after every simulation step (e.g. to pace the run
+/// against the wall clock).
 pub fn run_with(
     world: &mut World,
     exec: &mut Executive,
     sequencer: Option<(&LookupTable, Init)>,
     max_time: f64,
+    after_step: impl FnMut(f64),
+) -> RunResult {
+    let predict = |h: &[String]| sequencer.and_then(|(t, init)| t.predict(h, init).ok());
+    run_observed(world, exec, predict, max_time, after_step, |_, _| {})
+}
+
+/// What a run passes between the executive and the cell, for whoever wants to see it (a
+/// timeline, durations): a command sent, a status, a cell event.
+#[derive(Debug, Clone, Copy)]
+pub enum Seen<'a> {
+    /// The executive commanded the arm.
+    Command(&'a aip_msgs::RobotCommand),
+    /// The arm's answer or progress.
+    Status(&'a aip_msgs::RobotStatus),
+    /// The simulation's ground truth.
+    Event(&'a Event),
+}
+
+/// The general loop: `predict(confirmed history)` plays the sequencer (eq. 1, an oracle, or
+/// nothing: `None`), asked at the start and after every confirmed action; `observe(cell time,
+/// what)` sees every command, status and cell event.
+pub fn run_observed(
+    world: &mut World,
+    exec: &mut Executive,
+    mut predict: impl FnMut(&[String]) -> Option<aip_core::Prediction>,
+    max_time: f64,
     mut after_step: impl FnMut(f64),
+    mut observe: impl FnMut(f64, Seen),
 ) -> RunResult {
     let mut res = RunResult::default();
     let mut history: Vec<String> = vec![];
     let mut pending_reports: Vec<Handover> = vec![];
     let mut truth: Vec<(String, String, f64, f64)> = vec![];
     let mut queue: Vec<Output> = vec![];
-    if let Some((t, init)) = sequencer
-        && let Ok(p) = t.predict::<String>(&[], init)
-    {
+    if let Some(p) = predict(&[]) {
         queue.extend(exec.on_prediction(&wire(&p, 0), 0.0));
     }
     while world.now() < max_time && !world.finished() {
         let out = world.step();
         exec.on_joints(&world.arm_q());
         for s in &out.status {
+            observe(world.now(), Seen::Status(s));
             queue.extend(exec.on_status(s));
         }
         if let Some(w) = &out.wrist {
             queue.extend(exec.on_wrist(w));
         }
         for e in &out.events {
+            observe(world.now(), Seen::Event(e));
             if let Event::Delivered { label, wanted, requested_at, at, .. } = e {
                 truth.push((label.clone(), wanted.clone(), *requested_at, *at));
             }
@@ -97,7 +124,9 @@ pub fn run_with(
         while let Some(o) = (!queue.is_empty()).then(|| queue.remove(0)) {
             match o {
                 Output::Command(c) => {
+                    observe(world.now(), Seen::Command(&c));
                     let st = world.command(c);
+                    observe(world.now(), Seen::Status(&st));
                     if let CommandState::Rejected { reason } = &st.state {
                         res.rejected.push(reason.clone());
                     }
@@ -108,9 +137,7 @@ pub fn run_with(
                     }
                     history.truncate(a.step as usize);
                     history.push(a.label.clone());
-                    if let Some((t, init)) = sequencer
-                        && let Ok(p) = t.predict(&history, init)
-                    {
+                    if let Some(p) = predict(&history) {
                         queue.extend(exec.on_prediction(&wire(&p, history.len()), a.stamp));
                     }
                 }

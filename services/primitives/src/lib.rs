@@ -14,23 +14,32 @@ use aip_core::model::Model;
 /// The shipped demonstrations (`data/demos/<interaction>/*.csv`), embedded at build time.
 pub const DEMOS: &[(&str, &str)] = &include!(concat!(env!("OUT_DIR"), "/demos.rs"));
 
-/// The default model: Interaction ProMPs trained (default options) from the embedded
-/// demonstrations, human DoFs the wrist marker, robot DoFs the arm's joints.
-pub fn default_model() -> anyhow::Result<Model> {
-    let human: Vec<String> = aip_arm_sim::demos::HUMAN_DOFS.iter().map(|s| s.to_string()).collect();
-    let robot: Vec<String> = CellLayout::default_cell().arm_joints();
-    let mut by_kind: Vec<(String, Vec<aip_core::demos::Trajectory>)> = vec![];
+/// The shipped demonstrations, parsed: one set per interaction, in name order.
+pub fn default_demos() -> anyhow::Result<Vec<aip_core::demos::InteractionDemos>> {
+    let mut sets: Vec<aip_core::demos::InteractionDemos> = vec![];
     for (path, text) in DEMOS {
         let kind = path.split('/').next().unwrap_or("").to_string();
         let t = aip_core::demos::Trajectory::parse_csv(text, &format!("data/demos/{path}"))?;
-        match by_kind.iter_mut().find(|(k, _)| *k == kind) {
-            Some((_, v)) => v.push(t),
-            None => by_kind.push((kind, vec![t])),
+        match sets.iter_mut().find(|s| s.name == kind) {
+            Some(s) => s.demos.push(t),
+            None => sets.push(aip_core::demos::InteractionDemos { dir: format!("data/demos/{kind}").into(), name: kind, demos: vec![t] }),
         }
     }
-    let prims = by_kind
+    Ok(sets)
+}
+
+/// The human DoFs (the wrist marker) and robot DoFs (the arm's joints) of the default model.
+pub fn default_dofs() -> (Vec<String>, Vec<String>) {
+    (aip_arm_sim::demos::HUMAN_DOFS.iter().map(|s| s.to_string()).collect(), CellLayout::default_cell().arm_joints())
+}
+
+/// The default model: Interaction ProMPs trained (default options) from the embedded
+/// demonstrations, human DoFs the wrist marker, robot DoFs the arm's joints.
+pub fn default_model() -> anyhow::Result<Model> {
+    let (human, robot) = default_dofs();
+    let prims = default_demos()?
         .iter()
-        .map(|(k, d)| InteractionPrimitive::train(k, &human, &robot, d, &TrainOptions::default()))
+        .map(|s| InteractionPrimitive::train(&s.name, &human, &robot, &s.demos, &TrainOptions::default()))
         .collect::<Result<Vec<_>, _>>()?;
     Model::new(prims).map_err(anyhow::Error::msg)
 }

@@ -8,9 +8,12 @@ use clap::{Parser, Subcommand};
 
 mod cell_cmd;
 mod data_cmd;
+mod eval_cmd;
 mod ipromp_cmd;
+mod plots;
 mod predict_cmd;
 mod replay_cmd;
+mod report;
 mod robot_cmd;
 mod sim_cmd;
 mod watch_cmd;
@@ -40,6 +43,8 @@ enum Cmd {
     Cell(cell_cmd::CellArgs),
     /// One simulated user's assembly with the executive in one process (no zenoh), fast.
     Sim(sim_cmd::SimArgs),
+    /// Reproduce Table 1 and measure every part of the method: JSON, figures, report.
+    Eval(eval_cmd::EvalArgs),
     /// Put a recording (MCAP from the recorder or `aip cell`) back onto zenoh.
     Replay(replay_cmd::ReplayArgs),
     /// Print every sample on a key expression as a JSON line, decoded by its encoding.
@@ -59,6 +64,7 @@ fn main() -> ExitCode {
         Cmd::Robot(c) => robot_cmd::run(c),
         Cmd::Data(c) => data_cmd::run(c),
         Cmd::Sim(a) => sim_cmd::run(a),
+        Cmd::Eval(a) => eval_cmd::run(a),
         Cmd::Cell(a) => cell_cmd::run(a),
         Cmd::Replay(a) => replay_cmd::run(a),
         Cmd::Watch(a) => watch_cmd::run(a),

@@ -12,6 +12,7 @@
 
 pub mod basis;
 pub mod demos;
+pub mod eval;
 pub mod human;
 pub mod ipromp;
 pub mod kinematics;

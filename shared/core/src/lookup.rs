@@ -303,6 +303,13 @@ impl LookupTable {
             .collect()
     }
 
+    /// The table without row `i` (0-based): for leave-one-user-out evaluation, so that a user's
+    /// own sequence is never among the rows eq. (1) searches. Keeps the alphabet.
+    pub fn without_row(&self, i: usize) -> Result<LookupTable, TableError> {
+        let text: String = (0..self.rows).filter(|r| *r != i).filter_map(|r| self.row(r)).map(|row| row.join(" ") + "\n").collect();
+        LookupTable::parse(&text, &format!("{} without row {i}", self.source), Some(&self.alphabet))
+    }
+
     /// Eq. (1): the nearest row to `history` over its `K = history.len()` steps, with the
     /// paper's initialisation for `K = 0`.
     ///

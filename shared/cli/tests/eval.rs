@@ -1,0 +1,135 @@
+//! `aip eval` on a small setting: every part runs, the JSON has what the report and figures are
+//! made of, the figures are real PNG and SVG files, the report's links resolve, and bad options
+//! are named.
+
+use std::path::Path;
+use std::process::Command;
+
+fn aip() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_aip"))
+}
+
+#[test]
+fn eval_on_a_small_setting_writes_results_figures_and_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("results");
+    let report = dir.path().join("results.md");
+    let o = aip()
+        .args(["eval", "--users", "1", "--folds", "2", "--fractions", "0.3,1.0", "--speed-reps", "5", "--timeline-user", "0", "--out"])
+        .arg(&out)
+        .arg("--report")
+        .arg(&report)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "aip eval failed:\n{stdout}\n{stderr}");
+    // progress on stderr, the headline on stdout
+    for l in ["[sequence]", "[recognition] 2/2 folds", "[table 1] 1/1 user 0", "[figures]"] {
+        assert!(stderr.contains(l), "no {l:?} in:\n{stderr}");
+    }
+    assert!(stdout.contains("Table 1 (nearest neighbour, leave-one-user-out): plate"), "{stdout}");
+
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("results.json")).unwrap()).unwrap();
+    assert_eq!(r["format"], "aip-eval/1");
+    assert_eq!(r["setting"]["users"], 1);
+    for key in ["table1_oracle", "table1_nearest_neighbour"] {
+        let t = &r[key];
+        assert_eq!(t["users"], 1, "{key}");
+        assert_eq!(t["unfinished"], 0, "{key}: every assembly finished");
+        for ty in ["plate", "screw"] {
+            let s = &t["per_type"][ty];
+            assert!(s["count"].as_u64().unwrap() > 0, "{key} {ty}");
+            let red = s["reduction"].as_f64().unwrap();
+            assert!(red > 0.2 && red < 0.5, "{key} {ty}: reduction {red}");
+            assert!(s["pregrasp_s"].as_f64().unwrap() > 5.0 && s["handover_s"].as_f64().unwrap() > 10.0, "{key} {ty}: {s}");
+        }
+    }
+    // the oracle pre-grasps every part right: it saves at least what the nearest neighbour saves
+    let saved = |k: &str| r[k]["saved_per_toolbox_s"].as_f64().unwrap();
+    assert!(saved("table1_oracle") >= saved("table1_nearest_neighbour") - 1e-9);
+    assert_eq!(r["table1_oracle"]["mismatches_per_assembly"], 0.0);
+    // eq. (1) by step, both initialisations, all 26 users held out in turn
+    let seq = r["sequence"].as_array().unwrap();
+    assert_eq!(seq.len(), 2);
+    for s in seq {
+        let by = s["by_step"].as_array().unwrap();
+        assert_eq!(by.len(), 17);
+        assert!(by.iter().all(|p| p["total"] == 26));
+        assert!(by.iter().all(|p| (0.0..=1.0).contains(&p["accuracy"].as_f64().unwrap())));
+    }
+    assert_eq!(seq[1]["init"], "wait");
+    assert_eq!(seq[1]["by_step"][0]["predicted"], 0, "wait predicts nothing at K = 0");
+    // recognition and coordination at the asked fractions, on all 40 held-out demonstrations
+    let rec = r["recognition"].as_array().unwrap();
+    assert_eq!(rec.iter().map(|f| f["fraction"].as_f64().unwrap()).collect::<Vec<_>>(), vec![0.3, 1.0]);
+    assert!(rec.iter().all(|f| f["n"] == 40));
+    let full = &rec[1];
+    assert!(full["accuracy"].as_f64().unwrap() > 0.8, "{full}");
+    assert!(
+        full["posterior_error_m"].as_f64().unwrap() < full["prior_error_m"].as_f64().unwrap(),
+        "conditioning on the whole movement helps: {full}"
+    );
+    assert!(r["speed"]["median_us"].as_f64().unwrap() > 0.0);
+    // the timeline: both runs of user 0, human and robot lanes
+    let tl = r["timeline"].as_array().unwrap();
+    assert_eq!(tl.len(), 2);
+    for run in tl {
+        let segs = run["segments"].as_array().unwrap();
+        assert_eq!(segs.iter().filter(|s| s["kind"] == "waiting").count(), 17, "{}", run["mode"]);
+        assert!(segs.iter().any(|s| s["lane"] == "robot" && s["kind"] == "handover"));
+    }
+
+    // figures: PNG and SVG of each
+    for name in ["ip_plate", "ip_screw", "recognition", "next_action", "timeline"] {
+        let png = std::fs::read(out.join(format!("{name}.png"))).unwrap();
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{name}.png");
+        assert!(png.len() > 10_000, "{name}.png is {} bytes", png.len());
+        let svg = std::fs::read_to_string(out.join(format!("{name}.svg"))).unwrap();
+        assert!(svg.contains("<svg") && svg.contains("</svg>"), "{name}.svg");
+    }
+    // the report: tables with numbers from the JSON, links that resolve
+    let md = std::fs::read_to_string(&report).unwrap();
+    for l in [
+        "## Table 1",
+        "**Oracle predictor**",
+        "| plate |",
+        "## Sequence prediction (eq. 1)",
+        "## Recognition (eq. 4-6)",
+        "## Speed",
+        "## Figures",
+    ] {
+        assert!(md.contains(l), "no {l:?} in the report");
+    }
+    let plate = r["table1_nearest_neighbour"]["per_type"]["plate"]["reduction"].as_f64().unwrap();
+    assert!(md.contains(&format!("{:.1} %", plate * 100.0)), "the report has the plate reduction of the JSON");
+    assert!(!md.contains("NaN"), "no NaN in the report");
+    let base = report.parent().unwrap();
+    let mut links = 0;
+    for part in md.split("](").skip(1) {
+        let target = &part[..part.find(')').unwrap()];
+        assert!(base.join(target).exists(), "the report links {target}, which is not there");
+        links += 1;
+    }
+    assert!(links >= 11, "{links} links");
+    assert!(Path::new(&base.join("results/timeline.png")).exists());
+}
+
+#[test]
+fn eval_names_bad_options() {
+    let dir = tempfile::tempdir().unwrap();
+    for (args, needle) in [
+        (vec!["--fractions", "0,0.5"], "--fractions"),
+        (vec!["--fractions", "0.5,x"], "--fractions"),
+        (vec!["--folds", "1"], "--folds"),
+        (vec!["--timeline-user", "99"], "--timeline-user 99"),
+    ] {
+        let o = aip().arg("eval").arg("--out").arg(dir.path().join("o")).args(&args).output().unwrap();
+        assert!(!o.status.success(), "{args:?} should fail");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(needle), "{args:?}: {err}");
+    }
+    let o = aip().args(["eval", "--demos"]).arg(dir.path().join("nope")).arg("--out").arg(dir.path().join("o")).output().unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nope"), "the missing demos folder is named");
+}

@@ -1,0 +1,255 @@
+//! Evaluation of the method's parts on held-out data: leave-one-user-out next-action accuracy
+//! of eq. (1), cross-validated recognition (eq. 4-6) and coordination (eq. 7) versus the
+//! observed fraction of the human's movement. Pure functions; `aip eval` runs them and plots.
+
+use nalgebra::DMatrix;
+
+use crate::demos::{InteractionDemos, Trajectory};
+use crate::ipromp::{HumanObservation, InteractionPrimitive, TrainOptions, recognize};
+use crate::lookup::{Init, LookupTable};
+use crate::model::Model;
+
+/// Eq. (1) at one step `K` (the history's length) over all held-out users.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct StepAccuracy {
+    /// History length `K` (0-based step of the predicted action).
+    pub k: usize,
+    /// Users for whom the predicted label was the one they took.
+    pub correct: usize,
+    /// ... whose predicted label had the right interaction type (what decides a pre-trigger).
+    pub type_correct: usize,
+    /// Users for whom a label was predicted at all (`wait` predicts nothing at `K = 0`).
+    pub predicted: usize,
+    /// Users.
+    pub total: usize,
+}
+
+/// Leave-one-user-out next-action accuracy of eq. (1): for every user `u`, the table without
+/// row `u` predicts `S_u[K]` from the true history `S_u[..K]`, for `K = 0 .. N-1`. Also the
+/// mismatches per user's assembly: predicted steps whose interaction type was wrong (each costs
+/// a back-off and switch). `type_of` maps a label to its interaction type.
+pub fn next_action_loo(
+    table: &LookupTable,
+    init: Init,
+    type_of: impl Fn(&str) -> Option<String>,
+) -> Result<(Vec<StepAccuracy>, Vec<usize>), String> {
+    if table.rows() < 2 {
+        return Err(format!("{}: leave-one-out needs at least 2 rows, it has {}", table.source(), table.rows()));
+    }
+    let n = table.sequence_len();
+    let mut steps: Vec<StepAccuracy> = (0..n).map(|k| StepAccuracy { k, correct: 0, type_correct: 0, predicted: 0, total: 0 }).collect();
+    let mut mismatches = Vec::with_capacity(table.rows());
+    for u in 0..table.rows() {
+        let truth = table.row(u).expect("row in range");
+        let rest = table.without_row(u).map_err(|e| e.to_string())?;
+        let mut m = 0;
+        for (k, acc) in steps.iter_mut().enumerate() {
+            acc.total += 1;
+            let p = rest.predict(&truth[..k], init).map_err(|e| e.to_string())?;
+            let Some(next) = p.next else { continue };
+            acc.predicted += 1;
+            if next == truth[k] {
+                acc.correct += 1;
+            }
+            if type_of(&next) == type_of(&truth[k]) {
+                acc.type_correct += 1;
+            } else {
+                m += 1;
+            }
+        }
+        mismatches.push(m);
+    }
+    Ok((steps, mismatches))
+}
+
+/// Folds of `n` items for `k`-fold cross-validation: item `i` is held out in fold `i % k`.
+pub fn folds(n: usize, k: usize) -> Vec<Vec<usize>> {
+    let k = k.clamp(1, n.max(1));
+    (0..k).map(|f| (0..n).filter(|i| i % k == f).collect()).collect()
+}
+
+/// The first `fraction` of a demonstration (by time; at least 2 samples), its human DoFs.
+pub fn observed_prefix(demo: &Trajectory, human: &[String], fraction: f64) -> Result<HumanObservation, String> {
+    let full = HumanObservation::from_trajectory(demo, human).map_err(|e| e.to_string())?;
+    let t0 = demo.t[0];
+    let end = t0 + fraction.clamp(0.0, 1.0) * demo.duration();
+    let n = demo.t.iter().take_while(|t| **t <= end + 1e-9).count().max(2).min(demo.t.len());
+    Ok(HumanObservation { t: full.t[..n].iter().map(|t| t - t0).collect(), values: full.values.rows(0, n).into_owned() })
+}
+
+/// One held-out demonstration observed up to one fraction.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct HeldOut {
+    /// Its interaction (the truth).
+    pub interaction: String,
+    /// Its index among that interaction's demonstrations.
+    pub demo: usize,
+    /// Observed fraction of the movement.
+    pub fraction: f64,
+    /// Seconds observed.
+    pub observed_s: f64,
+    /// Eq. (6): the interaction recognised.
+    pub recognised: String,
+    /// Eq. (4): the posterior of the true interaction.
+    pub posterior_true: f64,
+    /// Eq. (7): the robot's final posture under the posterior mean (true interaction's
+    /// primitive), one value per robot DoF.
+    pub robot_final_posterior: Vec<f64>,
+    /// The same under the prior mean (nothing observed).
+    pub robot_final_prior: Vec<f64>,
+    /// The same conditioned on the latest wrist sample alone, taken as the movement's end
+    /// (phase 1): what the executive streams while it approaches the hand.
+    pub robot_final_latest: Vec<f64>,
+    /// The human DoFs at the demonstration's end (where the hand really went).
+    pub human_final: Vec<f64>,
+}
+
+/// `k`-fold cross-validated recognition and conditioning: for every fold, the primitives are
+/// trained on the other folds' demonstrations (eq. 2-3), then every held-out demonstration is
+/// observed up to each of `fractions` and recognised (eq. 4-6, uniform prior, the movement's
+/// duration taken as the demonstrated mean, as online) and the true interaction's primitive is
+/// conditioned on it (eq. 7). Demonstrations are folded per interaction. `progress(done,
+/// total)` after each fold.
+pub fn cross_validate(
+    sets: &[InteractionDemos],
+    human: &[String],
+    robot: &[String],
+    opts: &TrainOptions,
+    k: usize,
+    fractions: &[f64],
+    mut progress: impl FnMut(usize, usize),
+) -> Result<Vec<HeldOut>, String> {
+    let per_set: Vec<Vec<Vec<usize>>> = sets.iter().map(|s| folds(s.demos.len(), k)).collect();
+    let k = per_set.iter().map(|f| f.len()).min().unwrap_or(0);
+    if k < 2 {
+        return Err("cross-validation needs at least 2 demonstrations per interaction".into());
+    }
+    let mut out = vec![];
+    for fold in 0..k {
+        let train: Vec<InteractionDemos> = sets
+            .iter()
+            .zip(&per_set)
+            .map(|(s, f)| InteractionDemos {
+                name: s.name.clone(),
+                dir: s.dir.clone(),
+                demos: s.demos.iter().enumerate().filter(|(i, _)| !f[fold].contains(i)).map(|(_, d)| d.clone()).collect(),
+            })
+            .collect();
+        let model = Model::train(&train, human, robot, opts)?;
+        for (s, f) in sets.iter().zip(&per_set) {
+            let prim = model.get(&s.name).ok_or_else(|| format!("no primitive {}", s.name))?;
+            let prior_final = final_row(&prim.robot_mean(&prim.prior.prior_latent(), 2));
+            for &i in &f[fold] {
+                let demo = &s.demos[i];
+                let full = HumanObservation::from_trajectory(demo, human).map_err(|e| e.to_string())?;
+                let human_final: Vec<f64> = full.values.row(full.values.nrows() - 1).iter().copied().collect();
+                for &fr in fractions {
+                    let obs = observed_prefix(demo, human, fr)?;
+                    let r = recognize(&model.interactions, &obs, None, None).map_err(|e| e.to_string())?;
+                    let last = obs.values.nrows() - 1;
+                    let end = HumanObservation { t: vec![prim.duration.mean], values: obs.values.rows(last, 1).into_owned() };
+                    let (_, at_end) = prim.condition(&end, None).map_err(|e| e.to_string())?;
+                    let true_idx = model.interactions.iter().position(|p| p.name == s.name).expect("trained");
+                    out.push(HeldOut {
+                        interaction: s.name.clone(),
+                        demo: i,
+                        fraction: fr,
+                        observed_s: *obs.t.last().unwrap_or(&0.0),
+                        recognised: r.names[r.best].clone(),
+                        posterior_true: r.posterior[true_idx],
+                        robot_final_posterior: final_row(&prim.robot_mean(&r.conditioned[true_idx], 2)),
+                        robot_final_prior: prior_final.clone(),
+                        robot_final_latest: final_row(&prim.robot_mean(&at_end, 2)),
+                        human_final: human_final.clone(),
+                    });
+                }
+            }
+        }
+        progress(fold + 1, k);
+    }
+    Ok(out)
+}
+
+fn final_row(m: &DMatrix<f64>) -> Vec<f64> {
+    m.row(m.nrows() - 1).iter().copied().collect()
+}
+
+/// The primitives' prior (mean and std per phase) of one DoF, for plots: eq. (3) with `Σ_w`.
+pub fn dof_band(p: &InteractionPrimitive, post: &crate::promp::LatentPosterior, dof: usize, n: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let z: Vec<f64> = (0..n).map(|i| i as f64 / (n - 1).max(1) as f64).collect();
+    let mean = p.prior.mean_trajectory(&p.basis, post, &[dof], &z);
+    let cov = p.prior.step_covariances(&p.basis, post, &[dof], &z);
+    let std = cov.iter().map(|c| c[(0, 0)].max(0.0).sqrt()).collect();
+    (z, mean.column(0).iter().copied().collect(), std)
+}
+
+/// Median of a sample (`None` when empty).
+pub fn median(v: &[f64]) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(|a, b| a.total_cmp(b));
+    let m = s.len() / 2;
+    Some(if s.len() % 2 == 1 { s[m] } else { 0.5 * (s[m - 1] + s[m]) })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn table(text: &str) -> LookupTable {
+        LookupTable::parse(text, "t", None).unwrap()
+    }
+
+    #[test]
+    fn folds_partition_the_items() {
+        let f = folds(7, 3);
+        assert_eq!(f, vec![vec![0, 3, 6], vec![1, 4], vec![2, 5]]);
+        let mut all: Vec<usize> = f.concat();
+        all.sort();
+        assert_eq!(all, (0..7).collect::<Vec<_>>());
+        assert_eq!(folds(2, 5).len(), 2);
+    }
+
+    #[test]
+    fn leave_one_out_never_sees_the_held_out_row() {
+        // two identical users and one different: each identical user is predicted perfectly
+        // by the other; the odd one is predicted from the others only
+        let t = table("A B C\nA B C\nC B A\n");
+        let ty = |l: &str| Some(if l == "B" { "b".to_string() } else { "ac".to_string() });
+        let (acc, mism) = next_action_loo(&t, Init::MostFrequent, ty).unwrap();
+        assert_eq!(acc.len(), 3);
+        assert!(acc.iter().all(|a| a.total == 3 && a.predicted == 3));
+        // K = 0: most frequent of the other rows: users 0, 1 get A (right), user 2 gets A (wrong)
+        assert_eq!(acc[0].correct, 2);
+        // K = 1: user 2's history [C] is nearest to A B C at distance 1 for both other rows -> B right
+        assert_eq!(acc[1].correct, 3);
+        // K = 2: user 2 gets C (from A B C), wrong; users 0, 1 right
+        assert_eq!(acc[2].correct, 2);
+        // user 2's wrong labels A (for C) and C (for A) are of the same type: no mismatch
+        assert_eq!(mism, vec![0, 0, 0]);
+        // with wait, nothing is predicted at K = 0
+        let (acc, _) = next_action_loo(&t, Init::Wait, |_| None).unwrap();
+        assert_eq!(acc[0].predicted, 0);
+        assert_eq!(acc[0].correct, 0);
+        assert!(next_action_loo(&table("A B\n"), Init::Wait, |_| None).is_err());
+    }
+
+    #[test]
+    fn without_row_drops_exactly_that_row() {
+        let t = table("A B\nB A\nA A\n");
+        let r = t.without_row(1).unwrap();
+        assert_eq!(r.rows(), 2);
+        assert_eq!(r.row(0).unwrap(), vec!["A", "B"]);
+        assert_eq!(r.row(1).unwrap(), vec!["A", "A"]);
+        assert_eq!(r.alphabet(), t.alphabet());
+    }
+
+    #[test]
+    fn the_median_of_even_and_odd_samples() {
+        assert_eq!(median(&[3.0, 1.0, 2.0]), Some(2.0));
+        assert_eq!(median(&[4.0, 1.0, 2.0, 3.0]), Some(2.5));
+        assert_eq!(median(&[]), None);
+    }
+}
