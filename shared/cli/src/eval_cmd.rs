@@ -158,7 +158,7 @@ pub struct Speed {
     /// Human samples observed.
     pub samples: usize,
     /// criterion's median of the same work (`cargo bench -p aip-core --bench ipromp`), if its
-    /// results are in target/criterion.
+    /// results are in target/criterion (or $CARGO_TARGET_DIR/criterion).
     pub criterion_median_us: Option<f64>,
     /// The paper: "usually less than 0.5 seconds".
     pub paper_s: f64,
@@ -471,7 +471,8 @@ fn speed(model: &Model, sets: &[aip_core::demos::InteractionDemos], human: &[Str
         times.push(t0.elapsed().as_secs_f64() * 1e6);
     }
     times.sort_by(|a, b| a.total_cmp(b));
-    let criterion = std::fs::read_to_string("target/criterion/recognize_2_and_condition_mean_30obs/new/estimates.json")
+    let target = std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| PathBuf::from("target"));
+    let criterion = std::fs::read_to_string(target.join("criterion/recognize_2_and_condition_mean_30obs/new/estimates.json"))
         .ok()
         .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
         .and_then(|v| v["median"]["point_estimate"].as_f64())

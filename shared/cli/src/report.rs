@@ -108,6 +108,15 @@ pub fn markdown(r: &Results, figures: &[Figure], path: &Path, a: &EvalArgs) -> R
         nn.saved_per_toolbox_s.map(|v| format!("{v:.0}")).unwrap_or_else(|| "-".into()),
         or.saved_per_toolbox_s.map(|v| format!("{v:.0}")).unwrap_or_else(|| "-".into()),
     );
+    if let Some(mf) = r.sequence.iter().find(|s| s.init == "most-frequent") {
+        let _ = writeln!(
+            o,
+            "The cell makes {:.2} wrong-type pre-grasps per assembly where eq. (1) on the users' true histories makes {:.2} (next section): \
+             the simulated human takes any part of the wanted type, so a delivery of another part of that type ({} here) makes the confirmed \
+             history, which the sequencer sees, depart from the user's own sequence.\n",
+            nn.mismatches_per_assembly, mf.mismatches_per_assembly, nn.wrong_parts
+        );
+    }
 
     let _ = writeln!(o, "## Sequence prediction (eq. 1)\n");
     let _ = writeln!(o, "Next-action accuracy at step K over the users, each predicted from the table without its own row.\n");
@@ -172,7 +181,7 @@ pub fn markdown(r: &Results, figures: &[Figure], path: &Path, a: &EvalArgs) -> R
     let _ = writeln!(
         o,
         "\nA confident decision (posterior of the true interaction > {}) comes after a median {} of the movement ({} s); {} of {} held-out demonstrations never got one, \
-         and {} observations gave a wrong interaction more than that.\n",
+         and in {} observations a wrong interaction had a posterior above it.\n",
         r.setting["confident"],
         d.median_fraction.map(|v| format!("{:.0} %", v * 100.0)).unwrap_or_else(|| "-".into()),
         secs(d.median_s),
