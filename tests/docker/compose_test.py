@@ -11,7 +11,11 @@ One full assembly (user 19, 17 handovers), during which:
   3. the sequencer is cut off the network (docker network disconnect): the same, and it rejoins;
   4. the router is restarted: every service reconnects by itself and the assembly finishes;
   5. after `docker compose down` the recorder's MCAP on the host is complete (the PyPI mcap
-     package reads it, summary included).
+     package reads it, summary included);
+  6. then the sequencer on another host (deploy/README.md's recipe): the cell without its
+     sequencer, and `aip-sequencer -e tcp/HOST:PORT` in a network namespace with its own address
+     (ip netns + veth), reaching the cell only through the router's published port: it is seen,
+     and the cell anticipates with it.
 Everything is torn down at the end, on failure too (the services' logs are printed then).
 
 usage: compose_test.py [--aip target/debug/aip] [--image aip:latest] [--time-scale 4]
@@ -322,6 +326,105 @@ def run(args):
     return ok
 
 
+def sh(*argv):
+    r = subprocess.run(list(argv), capture_output=True, text=True)
+    if r.returncode != 0:
+        raise Failure(f"{' '.join(argv)}: {r.stderr.strip()}")
+    return r.stdout
+
+
+def run_remote(args):
+    """The sequencer on another host, as deploy/README.md tells: the cell without its sequencer,
+    the router's port published on an address of the cell's host, and `aip-sequencer -c
+    deploy/zenoh/client.json5 -e tcp/HOST:PORT` on another host: a network namespace with its
+    own address behind a veth pair (ip netns), reaching the cell only through that port."""
+    if not args.aip:
+        log("SKIPPED the remote-sequencer check: give --aip (the sequencer binary is taken beside it)")
+        return True
+    seq_bin = os.path.join(os.path.dirname(args.aip), "aip-sequencer")
+    cell_id = "remote"
+    port = free_port()
+    pid = os.getpid()
+    ns, vh, vn = f"aipns{pid}", f"aiph{pid % 100000}", f"aipn{pid % 100000}"
+    net = f"10.213.{pid % 250}"
+    host_ip, other_ip = f"{net}.1", f"{net}.2"
+    tag = f"aipremote{pid}"
+    rec_dir = tempfile.mkdtemp(prefix="aip-remote-rec-")
+    cell = Cell(tag, {
+        "AIP_IMAGE": args.image,
+        "AIP_CELL": cell_id,
+        "AIP_PORT": str(port),
+        "AIP_BIND": host_ip,
+        "AIP_RECORDINGS": rec_dir,
+        "AIP_WIRE": "json",
+        "AIP_FIDELITY": "kinematic",
+        "AIP_TIME_SCALE": str(args.time_scale),
+    })
+    ok = False
+    watcher = None
+    seq = None
+    seq_log = tempfile.TemporaryFile(mode="w+")
+    try:
+        try:
+            sh("ip", "netns", "add", ns)
+        except Failure as e:
+            if os.environ.get("CI"):
+                raise
+            log(f"SKIPPED the remote-sequencer check: cannot make a network namespace ({e})")
+            return True
+        sh("ip", "link", "add", vh, "type", "veth", "peer", "name", vn)
+        sh("ip", "link", "set", vn, "netns", ns)
+        sh("ip", "addr", "add", f"{host_ip}/24", "dev", vh)
+        sh("ip", "link", "set", vh, "up")
+        for cmd in (["ip", "addr", "add", f"{other_ip}/24", "dev", vn], ["ip", "link", "set", vn, "up"], ["ip", "link", "set", "lo", "up"]):
+            sh("ip", "netns", "exec", ns, *cmd)
+        endpoint = f"tcp/{host_ip}:{port}"
+        log(f"the cell without its sequencer, its router on {endpoint}; the other host is {other_ip} (netns {ns})")
+        cell.compose("up", "-d", "router", "primitives", "recorder", "arm-sim")
+        watcher = Watcher(endpoint, cell_id)
+        watcher.wait(lambda: {"primitives", "arm-sim", "recorder"} <= watcher.alive, 90, "the cell is up without a sequencer")
+        check("sequencer" not in watcher.alive, "no sequencer in the cell")
+        seq = subprocess.Popen(
+            ["ip", "netns", "exec", ns, seq_bin, "-c", os.path.join(ROOT, "deploy", "zenoh", "client.json5"), "-e", endpoint, "--cell", cell_id],
+            stdout=seq_log,
+            stderr=seq_log,
+        )
+        watcher.wait(lambda: "sequencer" in watcher.alive, 60, f"the sequencer on {other_ip} is seen through {endpoint}")
+        seen = watcher.last_step()
+        watcher.wait(
+            lambda: any(h["pretriggered"] for s, h in watcher.handovers.items() if s > seen + 1),
+            150,
+            "a handover pre-triggered with the remote sequencer's prediction",
+        )
+        check("the sequencer is up: anticipation on" in cell.logs("primitives"), "the primitives service anticipates with the remote sequencer")
+        ok = True
+        log("PASSED: the sequencer on another host")
+    finally:
+        if watcher is not None:
+            try:
+                watcher.close()
+            except Exception:
+                pass
+        if seq is not None:
+            seq.terminate()
+            try:
+                seq.wait(10)
+            except subprocess.TimeoutExpired:
+                seq.kill()
+        if not ok:
+            seq_log.seek(0)
+            print("---- the remote sequencer's log\n" + seq_log.read()[-3000:], flush=True)
+            print("\n".join(cell.logs("primitives").splitlines()[-40:]), flush=True)
+        try:
+            cell.compose("down", "-v", "--remove-orphans", "-t", "5")
+        except Exception as e:
+            print(f"teardown: {e}", flush=True)
+        subprocess.run(["ip", "netns", "del", ns], capture_output=True)
+        subprocess.run(["ip", "link", "del", vh], capture_output=True)
+        shutil.rmtree(rec_dir, ignore_errors=True)
+    return ok
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--aip", help="the aip CLI on the host (for the `aip watch` check)")
@@ -329,7 +432,7 @@ def main():
     ap.add_argument("--time-scale", type=float, default=4.0)
     args = ap.parse_args()
     try:
-        ok = run(args)
+        ok = run(args) and run_remote(args)
     except Failure as e:
         print(f"FAILED: {e}", flush=True)
         ok = False

@@ -156,9 +156,6 @@ struct Recog {
     refused: Vec<usize>,
 }
 
-/// Cell seconds after which a command the arm has not reported on counts as lost.
-pub const RESEND_AFTER: f64 = 2.0;
-
 /// The executive.
 pub struct Executive {
     cfg: ExecConfig,
@@ -241,36 +238,27 @@ impl Executive {
 
     /// A command's status.
     pub fn on_status(&mut self, s: &RobotStatus) -> Vec<Output> {
-        let mut out = self.status_impl(s);
-        if out.is_empty()
-            && let Some(c) = self.lost_command(s)
-        {
-            out.push(Output::Command(c));
-        }
+        let out = self.status_impl(s);
         self.track(out)
     }
 
-    /// The newest command again, re-stamped from now, when the arm keeps reporting on an older
-    /// one [`RESEND_AFTER`] cell seconds after it was sent: the command was lost on the way (a
-    /// router restart, a cut link). The arm re-announces its newest command's state
-    /// periodically, so such a status does come. A few tries, like a rejection.
-    fn lost_command(&mut self, s: &RobotStatus) -> Option<RobotCommand> {
-        if matches!(s.state, CommandState::Rejected { .. }) {
-            return None;
-        }
+    /// The id of the newest motion commanded.
+    pub fn newest_command(&self) -> Option<u64> {
+        self.active.as_ref().map(|(c, _)| c.id)
+    }
+
+    /// The newest command again, re-stamped from `now` with the next revision, for a caller
+    /// that found it lost on the way (the arm keeps reporting on an older one: a router
+    /// restart, a cut link). At most three times per command, like a rejected one.
+    pub fn resend_newest(&mut self, now: f64) -> Option<RobotCommand> {
         let (c, tries) = self.active.as_mut()?;
-        if s.id >= c.id || s.stamp - c.start < RESEND_AFTER || *tries >= 3 {
+        if *tries >= 3 {
             return None;
         }
         *tries += 1;
-        tracing::warn!(
-            id = c.id,
-            revision = c.revision,
-            waited = s.stamp - c.start,
-            "no word of the newest command from the arm: sending it again"
-        );
+        tracing::warn!(id = c.id, revision = c.revision, "no word of the newest command from the arm: sending it again");
         c.revision += 1;
-        c.start = s.stamp;
+        c.start = now;
         Some(c.clone())
     }
 

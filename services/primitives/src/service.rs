@@ -7,13 +7,14 @@
 
 use std::future::Future;
 use std::path::PathBuf;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use aip_arm_sim::cell::CellLayout;
 use aip_core::LookupTable;
 use aip_core::model::Model;
 use aip_msgs::{
-    Handover, JointState, PredictReply, PredictRequest, Prediction, Recognition, RobotCommand, RobotStatus, TaskAction, Topic, WristSample,
+    CommandState, Handover, JointState, PredictReply, PredictRequest, Prediction, Recognition, RobotCommand, RobotStatus, TaskAction,
+    Topic, WristSample,
 };
 use aip_node::{Node, NodeArgs, TypedPublisher};
 use anyhow::{Result, anyhow};
@@ -101,6 +102,46 @@ impl Outputs {
     }
 }
 
+/// Wall time after which a command the arm has not reported on counts as lost.
+pub const LOST_AFTER: Duration = Duration::from_millis(1500);
+
+/// Notices a command lost on the way to the arm: the arm re-announces its newest command's
+/// state periodically, so when it keeps reporting on an older command [`LOST_AFTER`] (wall
+/// time, immune to the cell clock's backlog) after the newest was sent, that one never arrived.
+#[derive(Debug, Default)]
+struct LostCommand {
+    /// The newest command id sent, when, and whether the arm has reported on it.
+    sent: Option<(u64, Instant, bool)>,
+}
+
+impl LostCommand {
+    /// A status from the arm: true when it shows the newest command lost.
+    fn lost(&mut self, s: &RobotStatus) -> bool {
+        match self.sent.as_mut() {
+            Some((id, _, acked)) if s.id >= *id => {
+                *acked = true;
+                false
+            }
+            Some((_, at, false)) => !matches!(s.state, CommandState::Rejected { .. }) && at.elapsed() >= LOST_AFTER,
+            _ => false,
+        }
+    }
+
+    /// Remembers the newest command among `out`.
+    fn note(&mut self, exec: &Executive, out: &[Output]) {
+        for o in out {
+            if let Output::Command(c) = o
+                && exec.newest_command() == Some(c.id)
+            {
+                match self.sent {
+                    Some((id, _, acked)) if id == c.id && acked => {}
+                    _ => self.sent = Some((c.id, Instant::now(), false)),
+                }
+            }
+        }
+    }
+}
+
 /// Runs the executive on an open node until `shutdown` resolves.
 pub async fn run(node: &Node, mut exec: Executive, shutdown: impl Future<Output = ()>) -> Result<()> {
     let wrist = node.subscriber::<WristSample>(Topic::HumanWrist).await?;
@@ -131,6 +172,7 @@ pub async fn run(node: &Node, mut exec: Executive, shutdown: impl Future<Output 
     // that arrives earlier waits
     let mut robot_seen = false;
     let mut held: Option<Prediction> = None;
+    let mut lost = LostCommand::default();
     node.ready().await?;
     tracing::info!(mode = ?configured, "primitives running; reactive until the sequencer is seen");
     tokio::pin!(shutdown);
@@ -140,12 +182,17 @@ pub async fn run(node: &Node, mut exec: Executive, shutdown: impl Future<Output 
             w = wrist.recv() => {
                 let Some(w) = w else { break };
                 now = w.stamp;
-                out.send(exec.on_wrist(&w)).await?;
+                { let o = exec.on_wrist(&w); lost.note(&exec, &o); out.send(o).await?; }
             }
             s = status.recv() => {
                 let Some(s) = s else { break };
                 now = s.stamp;
-                out.send(exec.on_status(&s)).await?;
+                let mut o = exec.on_status(&s);
+                if o.is_empty() && lost.lost(&s) && let Some(c) = exec.resend_newest(now) {
+                    o.push(Output::Command(c));
+                }
+                lost.note(&exec, &o);
+                out.send(o).await?;
             }
             j = joints.recv() => {
                 let Some(j) = j else { break };
@@ -167,7 +214,7 @@ pub async fn run(node: &Node, mut exec: Executive, shutdown: impl Future<Output 
                         now = now.max(j.stamp);
                         tracing::info!(t = j.stamp, "the robot is there");
                         if let Some(p) = held.take() && exec.mode() == Mode::Anticipative {
-                            out.send(exec.on_prediction(&p, now)).await?;
+                            { let o = exec.on_prediction(&p, now); lost.note(&exec, &o); out.send(o).await?; }
                         }
                     }
                 }
@@ -178,7 +225,7 @@ pub async fn run(node: &Node, mut exec: Executive, shutdown: impl Future<Output 
                 if !robot_seen {
                     held = Some(p);
                 } else if exec.mode() == Mode::Anticipative {
-                    out.send(exec.on_prediction(&p, now)).await?;
+                    { let o = exec.on_prediction(&p, now); lost.note(&exec, &o); out.send(o).await?; }
                 }
             }
             p = prx.recv() => {
@@ -186,7 +233,7 @@ pub async fn run(node: &Node, mut exec: Executive, shutdown: impl Future<Output 
                     if !robot_seen {
                         held = Some(p);
                     } else if exec.mode() == Mode::Anticipative {
-                        out.send(exec.on_prediction(&p, now)).await?;
+                        { let o = exec.on_prediction(&p, now); lost.note(&exec, &o); out.send(o).await?; }
                     }
                 }
             }
@@ -263,4 +310,30 @@ pub fn main_entry() -> std::process::ExitCode {
         let exec = executive(&cfg)?;
         run(node, exec, aip_node::shutdown_signal()).await
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn st(id: u64, state: CommandState) -> RobotStatus {
+        RobotStatus { stamp: 0.0, id, revision: 0, state }
+    }
+
+    #[test]
+    fn a_command_is_lost_when_the_arm_keeps_reporting_an_older_one_for_long_enough() {
+        let mut l = LostCommand::default();
+        assert!(!l.lost(&st(1, CommandState::Done)), "nothing sent");
+        // sent just now: news of an older command is not yet a loss
+        l.sent = Some((5, Instant::now(), false));
+        assert!(!l.lost(&st(4, CommandState::Done)));
+        // long enough ago, and the arm still reports on an older one (not a rejection)
+        l.sent = Some((5, Instant::now() - LOST_AFTER - Duration::from_millis(10), false));
+        assert!(!l.lost(&st(4, CommandState::Rejected { reason: "x".into() })));
+        assert!(l.lost(&st(4, CommandState::Done)));
+        assert!(l.lost(&st(3, CommandState::Progress { fraction: 0.5 })));
+        // once the arm reports on it, it is not lost, whatever comes later
+        assert!(!l.lost(&st(5, CommandState::Accepted)));
+        assert!(!l.lost(&st(4, CommandState::Done)));
+    }
 }

@@ -120,11 +120,12 @@ fn a_refused_part_is_taken_back_and_the_other_type_brought() {
 }
 
 #[test]
-fn a_command_the_arm_never_reports_on_is_sent_again_re_stamped() {
-    use aip_msgs::{CommandState, Prediction, RobotStatus};
-    use aip_primitives::executive::{Output, RESEND_AFTER};
-    let t = table();
-    let mut exec = Executive::new(ExecConfig::default(), CellLayout::default_cell(), model(), t).unwrap();
+fn the_newest_command_can_be_sent_again_re_stamped_three_times() {
+    use aip_msgs::Prediction;
+    use aip_primitives::executive::Output;
+    let mut exec = Executive::new(ExecConfig::default(), CellLayout::default_cell(), model(), table()).unwrap();
+    assert_eq!(exec.newest_command(), None);
+    assert!(exec.resend_newest(1.0).is_none(), "nothing sent, nothing to send again");
     let p = Prediction {
         stamp: 0.0,
         history_len: 0,
@@ -136,30 +137,14 @@ fn a_command_the_arm_never_reports_on_is_sent_again_re_stamped() {
     };
     let first =
         exec.on_prediction(&p, 0.0).into_iter().find_map(|o| if let Output::Command(c) = o { Some(c) } else { None }).expect("a pre-grasp");
-    let about = |id: u64, stamp: f64, state: CommandState| RobotStatus { stamp, id, revision: 0, state };
-    let resent = |out: Vec<Output>| out.into_iter().find_map(|o| if let Output::Command(c) = o { Some(c) } else { None });
-    // the arm still reports on an older command: too soon to call the new one lost
-    assert!(resent(exec.on_status(&about(first.id - 1, first.start + RESEND_AFTER * 0.5, CommandState::Done))).is_none());
-    // long enough: the same motion again, stamped from now, a newer revision
-    let now = first.start + RESEND_AFTER + 0.1;
-    let again = resent(exec.on_status(&about(first.id - 1, now, CommandState::Done))).expect("sent again");
-    assert_eq!(again.id, first.id);
-    assert_eq!(again.revision, first.revision + 1);
-    assert_eq!(again.start, now);
-    assert_eq!(again.purpose, first.purpose);
-    assert_eq!(again.trajectory, first.trajectory);
-    // a rejection of the older one is not news of the newest; nor does it count as lost
-    assert!(resent(exec.on_status(&about(first.id - 1, now + 5.0, CommandState::Rejected { reason: "x".into() }))).is_none());
-    // three tries, then it stops (and says so in the log)
-    let mut tries = 1;
-    for k in 0..10 {
-        if resent(exec.on_status(&about(first.id - 1, now + 10.0 * (k + 1) as f64, CommandState::Done))).is_some() {
-            tries += 1;
-        }
+    assert_eq!(exec.newest_command(), Some(first.id));
+    for k in 1..=3u32 {
+        let again = exec.resend_newest(2.0 * k as f64).expect("sent again");
+        assert_eq!(again.id, first.id);
+        assert_eq!(again.revision, first.revision + k);
+        assert_eq!(again.start, 2.0 * k as f64);
+        assert_eq!(again.purpose, first.purpose);
+        assert_eq!(again.trajectory, first.trajectory);
     }
-    assert_eq!(tries, 3);
-    // once the arm reports on it, nothing is re-sent
-    let mut exec2 = Executive::new(ExecConfig::default(), CellLayout::default_cell(), model(), table()).unwrap();
-    let c = resent(exec2.on_prediction(&p, 0.0)).unwrap();
-    assert!(resent(exec2.on_status(&about(c.id, c.start + 10.0, CommandState::Progress { fraction: 0.5 }))).is_none());
+    assert!(exec.resend_newest(10.0).is_none(), "three tries, then it gives up");
 }

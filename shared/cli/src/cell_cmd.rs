@@ -433,6 +433,7 @@ async fn one_run(mode: Mode, inp: &Inputs<'_>, monitor: &Node, record: Option<Pa
     let deadline = Duration::from_secs_f64(200.0 * n as f64 / a.time_scale + 60.0);
     let mut cmds: BTreeMap<u64, RobotCommand> = BTreeMap::new();
     let mut grasp_start: BTreeMap<u32, f64> = BTreeMap::new();
+    let mut done: std::collections::BTreeSet<u64> = std::collections::BTreeSet::new();
     let mut printed: std::collections::BTreeSet<u32> = Default::default();
     let mut latest_prediction: Option<Prediction> = None;
     let mut finished_at: Option<Instant> = None;
@@ -509,7 +510,8 @@ async fn one_run(mode: Mode, inp: &Inputs<'_>, monitor: &Node, record: Option<Pa
                 let start = cmds.get(&c.id).map(|o| o.start.min(c.start)).unwrap_or(c.start);
                 cmds.insert(c.id, RobotCommand { start, ..c });
             },
-            st = statuses.recv() => if let Some(st) = st && st.state == CommandState::Done && let Some(c) = cmds.get(&st.id) {
+            // the first `done` of a command: the arm re-announces its newest command's state
+            st = statuses.recv() => if let Some(st) = st && st.state == CommandState::Done && done.insert(st.id) && let Some(c) = cmds.get(&st.id) {
                 match (c.purpose, c.grasp) {
                     (Purpose::PreGrasp, _) => out.pregrasp.push((ty(&c.part), st.stamp - c.start)),
                     (Purpose::Handover, Some(true)) => { grasp_start.insert(c.step, c.start); }

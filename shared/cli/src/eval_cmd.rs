@@ -248,8 +248,9 @@ fn assemble(
                 cmds.insert(c.id, aip_msgs::RobotCommand { start, ..c.clone() });
             }
             Seen::Status(s) => match &s.state {
-                CommandState::Done | CommandState::Aborted { .. } => {
-                    ends.entry(s.id).or_insert(s.stamp);
+                // the first word of the end of a command counts
+                CommandState::Done | CommandState::Aborted { .. } if !ends.contains_key(&s.id) => {
+                    ends.insert(s.id, s.stamp);
                     if s.state == CommandState::Done
                         && let Some(c) = cmds.get(&s.id)
                     {
