@@ -190,6 +190,22 @@ def steps_in_log(text, pattern):
     return [int(m.group(1)) for m in re.finditer(pattern, text)]
 
 
+def close_quietly(watcher):
+    if watcher is not None:
+        try:
+            watcher.close()
+        except Exception:
+            pass
+
+
+def tear_down(cell):
+    """`compose down -v`, whatever happened before."""
+    try:
+        cell.compose("down", "-v", "--remove-orphans", "-t", "5")
+    except Exception as e:
+        print(f"teardown: {e}", flush=True)
+
+
 def run(args):
     cell_id = "dock"
     port = free_port()
@@ -309,19 +325,12 @@ def run(args):
         ok = True
         log(f"PASSED: the cell in docker compose ({time.time() - t_start:.0f} s)")
     finally:
-        if watcher is not None:
-            try:
-                watcher.close()
-            except Exception:
-                pass
+        close_quietly(watcher)
         if not ok:
             print("---- the services' logs (last 60 lines each)", flush=True)
             for s in ["router"] + SERVICES:
                 print("\n".join(cell.logs(s).splitlines()[-60:]), flush=True)
-        try:
-            cell.compose("down", "-v", "--remove-orphans", "-t", "5")
-        except Exception as e:
-            print(f"teardown: {e}", flush=True)
+        tear_down(cell)
         shutil.rmtree(rec_dir, ignore_errors=True)
     return ok
 
@@ -400,11 +409,7 @@ def run_remote(args):
         ok = True
         log("PASSED: the sequencer on another host")
     finally:
-        if watcher is not None:
-            try:
-                watcher.close()
-            except Exception:
-                pass
+        close_quietly(watcher)
         if seq is not None:
             seq.terminate()
             try:
@@ -415,10 +420,7 @@ def run_remote(args):
             seq_log.seek(0)
             print("---- the remote sequencer's log\n" + seq_log.read()[-3000:], flush=True)
             print("\n".join(cell.logs("primitives").splitlines()[-40:]), flush=True)
-        try:
-            cell.compose("down", "-v", "--remove-orphans", "-t", "5")
-        except Exception as e:
-            print(f"teardown: {e}", flush=True)
+        tear_down(cell)
         subprocess.run(["ip", "netns", "del", ns], capture_output=True)
         subprocess.run(["ip", "link", "del", vh], capture_output=True)
         shutil.rmtree(rec_dir, ignore_errors=True)

@@ -154,11 +154,6 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
                 status.put(&st).await?;
                 latched.see(&st);
             }
-            if latched.due() {
-                if let Some(l) = latched.again(world.now()) {
-                    status.put(&l).await?;
-                }
-            }
             if world.now() + world.dt() > due || round.elapsed() > Duration::from_millis(20) {
                 break;
             }
@@ -191,6 +186,11 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
                 clock_seq += 1;
                 clock.put(&Clock { t: world.now(), time_scale: cfg.time_scale, seq: clock_seq }).await?;
             }
+        }
+        if latched.due()
+            && let Some(l) = latched.again(world.now())
+        {
+            status.put(&l).await?;
         }
         tokio::select! {
             _ = &mut shutdown => break,

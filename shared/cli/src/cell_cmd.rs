@@ -129,6 +129,46 @@ pub struct RunOut {
     pub wall_s: f64,
 }
 
+/// The robot's motion durations as Table 1 counts them, from the commands and statuses a run
+/// passed: pre-grasp from its start to its end; grasp + handover from the grasp's start to the
+/// end of the handover. Only a command's first `done` counts: the arm re-announces its newest
+/// command's state. Shared by `aip cell` (zenoh) and `aip eval` (in one process).
+#[derive(Debug, Default)]
+pub struct MotionTimes {
+    /// Every command by id, its start the earliest of its revisions.
+    pub cmds: BTreeMap<u64, RobotCommand>,
+    grasp_start: BTreeMap<u32, f64>,
+    done: std::collections::BTreeSet<u64>,
+}
+
+impl MotionTimes {
+    /// A command (or a revision of one) sent.
+    pub fn command(&mut self, c: &RobotCommand) {
+        let start = self.cmds.get(&c.id).map(|o| o.start.min(c.start)).unwrap_or(c.start);
+        self.cmds.insert(c.id, RobotCommand { start, ..c.clone() });
+    }
+
+    /// A status: a command's first `done` adds its duration to `out` (`ty`: a part's type).
+    pub fn status(&mut self, s: &RobotStatus, out: &mut RunOut, ty: impl Fn(&str) -> String) {
+        if s.state != CommandState::Done || !self.done.insert(s.id) {
+            return;
+        }
+        let Some(c) = self.cmds.get(&s.id) else { return };
+        match (c.purpose, c.grasp) {
+            (Purpose::PreGrasp, _) => out.pregrasp.push((ty(&c.part), s.stamp - c.start)),
+            (Purpose::Handover, Some(true)) => {
+                self.grasp_start.insert(c.step, c.start);
+            }
+            (Purpose::Handover, Some(false)) => {
+                if let Some(g) = self.grasp_start.get(&c.step) {
+                    out.handover.push((ty(&c.part), s.stamp - g))
+                }
+            }
+            _ => {}
+        }
+    }
+}
+
 /// Per part type, as the paper's Table 1 (plus what it leaves out).
 #[derive(Debug, Clone, Serialize, PartialEq)]
 pub struct TypeSummary {
@@ -431,9 +471,7 @@ async fn one_run(mode: Mode, inp: &Inputs<'_>, monitor: &Node, record: Option<Pa
     let mut out = RunOut { mode: Some(mode), ..RunOut::default() };
     let wall = Instant::now();
     let deadline = Duration::from_secs_f64(200.0 * n as f64 / a.time_scale + 60.0);
-    let mut cmds: BTreeMap<u64, RobotCommand> = BTreeMap::new();
-    let mut grasp_start: BTreeMap<u32, f64> = BTreeMap::new();
-    let mut done: std::collections::BTreeSet<u64> = std::collections::BTreeSet::new();
+    let mut motions = MotionTimes::default();
     let mut printed: std::collections::BTreeSet<u32> = Default::default();
     let mut latest_prediction: Option<Prediction> = None;
     let mut finished_at: Option<Instant> = None;
@@ -507,17 +545,10 @@ async fn one_run(mode: Mode, inp: &Inputs<'_>, monitor: &Node, record: Option<Pa
                 }
             },
             c = commands.recv() => if let Some(c) = c {
-                let start = cmds.get(&c.id).map(|o| o.start.min(c.start)).unwrap_or(c.start);
-                cmds.insert(c.id, RobotCommand { start, ..c });
+                motions.command(&c);
             },
-            // the first `done` of a command: the arm re-announces its newest command's state
-            st = statuses.recv() => if let Some(st) = st && st.state == CommandState::Done && done.insert(st.id) && let Some(c) = cmds.get(&st.id) {
-                match (c.purpose, c.grasp) {
-                    (Purpose::PreGrasp, _) => out.pregrasp.push((ty(&c.part), st.stamp - c.start)),
-                    (Purpose::Handover, Some(true)) => { grasp_start.insert(c.step, c.start); }
-                    (Purpose::Handover, Some(false)) => if let Some(g) = grasp_start.get(&c.step) { out.handover.push((ty(&c.part), st.stamp - g)) },
-                    _ => {}
-                }
+            st = statuses.recv() => if let Some(st) = st {
+                motions.status(&st, &mut out, ty);
             },
         }
         for (k, s) in &out.steps {

@@ -23,7 +23,7 @@ use clap::Args;
 use nalgebra::Vector3;
 use serde::Serialize;
 
-use crate::cell_cmd::{RunOut, StepRecord, Summary, TypeSummary, summarize};
+use crate::cell_cmd::{MotionTimes, RunOut, StepRecord, Summary, TypeSummary, summarize};
 use crate::plots;
 
 /// `aip eval` options.
@@ -229,10 +229,9 @@ fn assemble(
     let layout = CellLayout::default_cell();
     let mut exec = Executive::new(ExecConfig { mode, ..ExecConfig::default() }, layout.clone(), model.clone(), exec_table.clone())
         .map_err(|e| anyhow!(e))?;
-    let mut cmds: BTreeMap<u64, aip_msgs::RobotCommand> = BTreeMap::new();
+    let mut motions = MotionTimes::default();
     let mut ends: BTreeMap<u64, f64> = BTreeMap::new();
     let mut out = RunOut { mode: Some(mode), ..RunOut::default() };
-    let mut grasp_start: BTreeMap<u32, f64> = BTreeMap::new();
     let mut human: Vec<Segment> = vec![];
     let mut last_delivery = 0.0;
     let ty = |l: &str| layout.toolbox.interaction_of(l).unwrap_or("?").to_string();
@@ -242,36 +241,17 @@ fn assemble(
         |h| predict(h),
         200.0 * labels.len() as f64,
         |_| {},
-        |now, seen| match seen {
-            Seen::Command(c) => {
-                let start = cmds.get(&c.id).map(|o| o.start.min(c.start)).unwrap_or(c.start);
-                cmds.insert(c.id, aip_msgs::RobotCommand { start, ..c.clone() });
-            }
-            Seen::Status(s) => match &s.state {
+        |_, seen| match seen {
+            Seen::Command(c) => motions.command(c),
+            Seen::Status(s) => {
                 // the first word of the end of a command counts
-                CommandState::Done | CommandState::Aborted { .. } if !ends.contains_key(&s.id) => {
-                    ends.insert(s.id, s.stamp);
-                    if s.state == CommandState::Done
-                        && let Some(c) = cmds.get(&s.id)
-                    {
-                        match (c.purpose, c.grasp) {
-                            (Purpose::PreGrasp, _) => out.pregrasp.push((ty(&c.part), s.stamp - c.start)),
-                            (Purpose::Handover, Some(true)) => {
-                                grasp_start.insert(c.step, c.start);
-                            }
-                            (Purpose::Handover, Some(false)) => {
-                                if let Some(g) = grasp_start.get(&c.step) {
-                                    out.handover.push((ty(&c.part), s.stamp - g))
-                                }
-                            }
-                            _ => {}
-                        }
-                    }
+                if matches!(s.state, CommandState::Done | CommandState::Aborted { .. }) {
+                    ends.entry(s.id).or_insert(s.stamp);
                 }
-                _ => {}
-            },
+                motions.status(s, &mut out, ty);
+            }
             Seen::Event(e) => match e {
-                Event::ReachStarted { step, label, at, .. } => {
+                Event::ReachStarted { at, .. } => {
                     human.push(Segment {
                         lane: "human".into(),
                         kind: "working".into(),
@@ -279,7 +259,6 @@ fn assemble(
                         end: *at,
                         label: String::new(),
                     });
-                    let _ = (step, label, now);
                 }
                 Event::Delivered { label, requested_at, at, .. } => {
                     human.push(Segment {
@@ -318,6 +297,7 @@ fn assemble(
         );
     }
     // the robot's lane: each command from its start to its end (done, aborted, or replaced)
+    let cmds = &motions.cmds;
     let ids: Vec<u64> = cmds.keys().copied().collect();
     let mut segs = human;
     for (i, id) in ids.iter().enumerate() {
@@ -568,7 +548,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let t = Instant::now();
     let mut figures = vec![];
     for s in &sets {
-        figures.push(plots::interaction_figure(&a.out, s, &sets, &human, &robot, &layout)?);
+        figures.push(plots::interaction_figure(&a.out, s, &human, &robot)?);
     }
     figures.push(plots::recognition_figure(&a.out, &recognition)?);
     figures.push(plots::sequence_figure(&a.out, &sequence)?);

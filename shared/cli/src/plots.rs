@@ -4,7 +4,6 @@
 use std::path::{Path, PathBuf};
 use std::sync::Once;
 
-use aip_arm_sim::cell::CellLayout;
 use aip_core::demos::InteractionDemos;
 use aip_core::eval::{dof_band, observed_prefix};
 use aip_core::ipromp::{InteractionPrimitive, TrainOptions};
@@ -211,14 +210,7 @@ fn series(d: &aip_core::demos::Trajectory, name: &str) -> Result<Vec<(f64, f64)>
 /// For one interaction: the learned distributions (mean +/- 2 std) of a human and a robot DoF
 /// with the demonstrations, and the posterior after 30 % and 60 % of a held-out demonstration
 /// observed. The primitive is trained without that demonstration.
-pub fn interaction_figure(
-    dir: &Path,
-    s: &InteractionDemos,
-    _all: &[InteractionDemos],
-    human: &[String],
-    robot: &[String],
-    _layout: &CellLayout,
-) -> Result<Figure> {
+pub fn interaction_figure(dir: &Path, s: &InteractionDemos, human: &[String], robot: &[String]) -> Result<Figure> {
     if s.demos.len() < 3 {
         return Err(anyhow!("{}: the figure needs at least 3 demonstrations", s.name));
     }

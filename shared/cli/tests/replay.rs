@@ -1,6 +1,8 @@
 //! `aip replay`: a recording back onto zenoh, on its keys, with its encodings, paced by
 //! `--speed`; a recording this build cannot replay is refused with the channel named.
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::process::Command;
 use std::time::{Duration, Instant};
@@ -38,12 +40,7 @@ async fn replay_publishes_the_recording_on_its_keys_at_the_asked_speed() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("r.mcap");
     recording(&file);
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let ep = format!("tcp/127.0.0.1:{port}");
-    let mut c = zenoh::Config::default();
-    c.insert_json5("listen/endpoints", &format!("[\"{ep}\"]")).unwrap();
-    c.insert_json5("scouting/multicast/enabled", "false").unwrap();
-    let s = zenoh::open(c).await.unwrap();
+    let (s, ep) = common::listening_session().await;
     let sub = s.declare_subscriber("aip/rp/**").await.unwrap();
     // 2 cell seconds at 4x: about half a second
     let t0 = Instant::now();

@@ -1,5 +1,7 @@
 //! `aip watch` against a publisher on loopback.
 
+mod common;
+
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 use std::time::Duration;
@@ -8,12 +10,7 @@ use aip_msgs::{Codec, Handover};
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn watch_prints_every_sample_decoded_by_its_encoding() {
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let ep = format!("tcp/127.0.0.1:{port}");
-    let mut c = zenoh::Config::default();
-    c.insert_json5("listen/endpoints", &format!("[\"{ep}\"]")).unwrap();
-    c.insert_json5("scouting/multicast/enabled", "false").unwrap();
-    let s = zenoh::open(c).await.unwrap();
+    let (s, ep) = common::listening_session().await;
     let mut child = Command::new(env!("CARGO_BIN_EXE_aip"))
         .args(["watch", "aip/w/**", "-e", &ep, "--no-multicast-scouting", "--count", "3", "--timeout", "30"])
         .stdout(Stdio::piped())

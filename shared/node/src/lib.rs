@@ -104,18 +104,24 @@ pub async fn shutdown_signal() {
     }
 }
 
+/// The multi-threaded tokio runtime zenoh needs (it refuses the current-thread scheduler),
+/// with `workers` threads; the error is printed, ready to become exit code 1.
+pub fn runtime(workers: usize) -> Result<tokio::runtime::Runtime, std::process::ExitCode> {
+    tokio::runtime::Builder::new_multi_thread().worker_threads(workers).enable_all().build().map_err(|e| {
+        eprintln!("error: cannot start the runtime: {e}");
+        std::process::ExitCode::FAILURE
+    })
+}
+
 /// The body of every service binary: logging from `RUST_LOG`, a two-thread runtime, the node
 /// opened (its liveliness token declared), `body` run until it returns (normally on SIGINT /
 /// SIGTERM, see [`shutdown_signal`]), the session closed cleanly. Errors are logged and printed,
 /// and give exit code 1.
 pub fn serve(service: &str, args: &NodeArgs, body: impl AsyncFnOnce(&Node) -> Result<()>) -> std::process::ExitCode {
     init_tracing();
-    let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build() {
+    let rt = match runtime(2) {
         Ok(rt) => rt,
-        Err(e) => {
-            eprintln!("error: cannot start the runtime: {e}");
-            return std::process::ExitCode::FAILURE;
-        }
+        Err(code) => return code,
     };
     let r = rt.block_on(async {
         let node = Node::open(service, args).await?;

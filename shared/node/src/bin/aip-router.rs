@@ -35,12 +35,9 @@ fn main() -> ExitCode {
         }
     };
     let listen = config.get_json("listen/endpoints").unwrap_or_else(|_| "?".into());
-    let rt = match tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build() {
+    let rt = match aip_node::runtime(2) {
         Ok(rt) => rt,
-        Err(e) => {
-            eprintln!("error: cannot start the runtime: {e}");
-            return ExitCode::FAILURE;
-        }
+        Err(code) => return code,
     };
     rt.block_on(async {
         let session = match zenoh::open(config).await {
