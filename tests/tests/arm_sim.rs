@@ -3,8 +3,8 @@
 
 use std::time::Duration;
 
-use aip_arm_sim::cell::{CellLayout, HOME};
-use aip_arm_sim::scripted::motion;
+use aip_cell::motions::{Move, motion};
+use aip_cell::{CellLayout, HOME};
 use aip_integration_tests::*;
 use aip_msgs::{Clock, Codec, CommandState, JointState, Purpose, RobotStatus, WristSample};
 use zenoh::bytes::Encoding;
@@ -54,7 +54,8 @@ async fn arm_sim_streams_executes_rejects_and_stops_cleanly() {
     s.put("aip/as1/robot/command", "nonsense").await.unwrap();
     // a NaN command: rejected with the reason
     let pre = layout.pregrasp("plate").unwrap();
-    let mut bad = motion(&layout, 7, Purpose::PreGrasp, 0, "FP", c.t, &HOME, &pre, 2.0, Some(false));
+    let mut bad =
+        motion(&layout, Move { id: 7, purpose: Purpose::PreGrasp, step: 0, part: "FP", start: c.t, grasp: Some(false) }, &HOME, &pre, 2.0);
     bad.trajectory.points[3].q[2] = f64::NAN;
     put(&s, "aip/as1/robot/command", &bad, Codec::Postcard).await;
     let st = next_status(&status, 7).await;
@@ -67,7 +68,13 @@ async fn arm_sim_streams_executes_rejects_and_stops_cleanly() {
     // accepted, progress, done, and the arm is there
     while let Ok(Some(_)) = clock.try_recv() {}
     let now: Clock = aip_node::decode_sample(&clock.recv_async().await.unwrap()).unwrap();
-    let good = motion(&layout, 8, Purpose::PreGrasp, 0, "FP", now.t, &HOME, &pre, 2.0, Some(false));
+    let good = motion(
+        &layout,
+        Move { id: 8, purpose: Purpose::PreGrasp, step: 0, part: "FP", start: now.t, grasp: Some(false) },
+        &HOME,
+        &pre,
+        2.0,
+    );
     put(&s, "aip/as1/robot/command", &good, Codec::Json).await;
     assert_eq!(next_status(&status, 8).await.state, CommandState::Accepted);
     loop {

@@ -8,8 +8,10 @@
 use std::process::Command;
 use std::time::Instant;
 
-use aip_arm_sim::cell::{CellLayout, DEFAULT_URDF, HOME, min_jerk_trajectory};
 use aip_arm_sim::physics::{Gains, PhysicsArm};
+use aip_cell::motions::min_jerk_trajectory;
+use aip_cell::shipped::DEFAULT_URDF;
+use aip_cell::{CellLayout, HOME};
 use aip_core::kinematics::RobotModel;
 use aip_msgs::{Purpose, RobotCommand};
 
@@ -96,8 +98,9 @@ fn main() {
 
     // the whole cell: arm + hand, table, 17 parts, the human, a reactive robot at work
     {
-        use aip_arm_sim::scripted::{ReactiveDriver, Timings};
+        use aip_arm_sim::scripted::ReactiveDriver;
         use aip_arm_sim::world::{Fidelity, World, WorldConfig};
+        use aip_cell::Timings;
         for fidelity in [Fidelity::Physics, Fidelity::Kinematic] {
             let cfg = WorldConfig { fidelity, work_time: (2.0, 3.0), ..WorldConfig::default() };
             let scenario: Vec<String> = "FP SP SC SC FP SC SC BP MP SC SC BP SP SC SC SC SC".split(' ').map(String::from).collect();

@@ -11,7 +11,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::arm::KinematicArm;
-use crate::cell::{CellLayout, min_jerk_trajectory};
+use aip_cell::CellLayout;
+use aip_cell::motions::min_jerk_trajectory;
+use aip_cell::shipped::HUMAN_DOFS;
 
 /// Options of [`generate`].
 #[derive(Debug, Clone, PartialEq)]
@@ -34,9 +36,6 @@ impl Default for DemoOptions {
     }
 }
 
-/// Human DoF names of the demonstrations.
-pub const HUMAN_DOFS: [&str; 3] = ["wrist_x", "wrist_y", "wrist_z"];
-
 /// A standard normal draw (Box-Muller).
 pub fn gauss(rng: &mut impl Rng) -> f64 {
     let u1: f64 = rng.random_range(f64::MIN_POSITIVE..1.0);
@@ -51,7 +50,7 @@ pub fn one_demo(layout: &CellLayout, interaction: &str, rng: &mut ChaCha8Rng, op
     // redraw the (rare) reach whose end the arm cannot meet
     let mut last_err = String::new();
     for _ in 0..20 {
-        let reach = layout.reach_model(interaction).sample(rng);
+        let reach = layout.reach_model(interaction)?.sample(rng);
         let q_goal = match layout.handover_posture(interaction, &reach.end, &q_pre) {
             Ok(q) => q,
             Err(e) => {
@@ -60,8 +59,9 @@ pub fn one_demo(layout: &CellLayout, interaction: &str, rng: &mut ChaCha8Rng, op
             }
         };
         let traj = min_jerk_trajectory(&joints, &q_pre, &q_goal, reach.duration, opts.rate.max(50.0));
+        let dof = layout.dof();
         let mut q0 = vec![0.0; layout.model.movable_joints().len()];
-        q0[..7].copy_from_slice(&q_pre);
+        q0[..dof].copy_from_slice(&q_pre);
         let mut arm = KinematicArm::new(&layout.model, Some(&q0));
         let cmd = RobotCommand {
             id: 0,
@@ -96,7 +96,7 @@ pub fn one_demo(layout: &CellLayout, interaction: &str, rng: &mut ChaCha8Rng, op
             for d in 0..3 {
                 write!(out, ",{:.6}", w[d] + opts.marker_noise * gauss(rng)).unwrap();
             }
-            for q in &arm.q[..7] {
+            for q in &arm.q[..dof] {
                 write!(out, ",{q:.6}").unwrap();
             }
             out.push('\n');

@@ -15,7 +15,9 @@ use aip_msgs::RobotCommand;
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use rapier3d::prelude::*;
 
-use crate::arm::{ArmJoint, Progress, Tracker};
+use aip_cell::trajectory::ArmJoint;
+
+use crate::arm::{Progress, Tracker};
 
 /// Impedance gains of the arm's joint controllers (N m / rad and N m s / rad).
 #[derive(Debug, Clone, Copy, PartialEq)]

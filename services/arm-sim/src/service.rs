@@ -4,19 +4,16 @@
 //! by serving the same keys.
 
 use std::future::Future;
-use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use aip_core::LookupTable;
-use aip_msgs::{Clock, CommandState, JointState, RobotCommand, RobotStatus, SimEvent, SimEventKind, Topic, WristSample};
+use aip_cell::CellFiles;
+use aip_msgs::{Clock, CommandState, RobotCommand, RobotStatus, SimEvent, SimEventKind, topics};
 use aip_node::{Node, NodeArgs};
 use anyhow::{Result, anyhow, bail};
 use clap::Parser;
 
+use crate::scenario::ScenarioArgs;
 use crate::world::{Event, Fidelity, World, WorldConfig};
-
-/// The shipped users' table (for `--user`).
-pub const SHIPPED_TABLE: &str = include_str!("../../../data/sequences.txt");
 
 /// `aip-arm-sim` options.
 #[derive(Parser, Debug, Clone)]
@@ -28,15 +25,12 @@ pub struct Config {
     /// Cell seconds per wall second (1 = real time).
     #[arg(long, env = "AIP_TIME_SCALE", default_value_t = 1.0)]
     pub time_scale: f64,
-    /// The human's sequence (labels separated by white space).
-    #[arg(long, env = "AIP_SIM_SEQUENCE", conflicts_with = "user")]
-    pub sequence: Option<String>,
-    /// The human is this user of --table (0-based).
-    #[arg(long, env = "AIP_SIM_USER")]
-    pub user: Option<usize>,
-    /// Lookup table for --user (default: the shipped data/sequences.txt, embedded).
-    #[arg(long)]
-    pub table: Option<PathBuf>,
+    /// What the human assembles.
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    /// The robot and the task.
+    #[command(flatten)]
+    pub cell: CellFiles,
     /// Seed of the human's randomness.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -93,33 +87,21 @@ impl Latched {
     }
 }
 
-/// The scenario of `cfg`.
-pub fn scenario(cfg: &Config) -> Result<Vec<String>> {
-    if let Some(s) = &cfg.sequence {
-        return Ok(s.split_whitespace().map(String::from).collect());
-    }
-    let (text, name) = match &cfg.table {
-        Some(p) => (std::fs::read_to_string(p).map_err(|e| anyhow!("{}: cannot read: {e}", p.display()))?, p.display().to_string()),
-        None => (SHIPPED_TABLE.to_string(), "data/sequences.txt (embedded)".to_string()),
-    };
-    let t = LookupTable::parse(&text, &name, None)?;
-    let u = cfg.user.unwrap_or(0);
-    t.row(u).ok_or_else(|| anyhow!("--user {u}: {name} has users 0..{}", t.rows() - 1))
-}
-
 /// Runs the cell on an open node until `shutdown` resolves.
 pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) -> Result<()> {
     if !(cfg.time_scale > 0.0 && cfg.time_scale.is_finite()) {
         bail!("--time-scale {}: must be a positive number", cfg.time_scale);
     }
     let wcfg = WorldConfig { fidelity: cfg.fidelity, seed: cfg.seed, ..WorldConfig::default() };
-    let mut world = World::new(wcfg, scenario(cfg)?).map_err(|e| anyhow!(e))?;
-    let commands = node.subscriber::<RobotCommand>(Topic::RobotCommand).await?;
-    let clock = node.publisher::<Clock>(Topic::Clock).await?;
-    let wrist = node.publisher::<WristSample>(Topic::HumanWrist).await?;
-    let joints = node.publisher::<JointState>(Topic::RobotJointState).await?;
-    let status = node.publisher::<RobotStatus>(Topic::RobotStatus).await?;
-    let events = node.publisher::<SimEvent>(Topic::SimEvent).await?;
+    let layout = cfg.cell.layout()?;
+    let (_, labels) = cfg.scenario.load(&layout.toolbox)?;
+    let mut world = World::with_layout(layout, wcfg, labels).map_err(|e| anyhow!(e))?;
+    let commands = node.subscriber(topics::ROBOT_COMMAND).await?;
+    let clock = node.publisher(topics::CLOCK).await?;
+    let wrist = node.publisher(topics::HUMAN_WRIST).await?;
+    let joints = node.publisher(topics::ROBOT_JOINT_STATE).await?;
+    let status = node.publisher(topics::ROBOT_STATUS).await?;
+    let events = node.publisher(topics::SIM_EVENT).await?;
     let mut event_seq = 0u64;
     let mut latched = Latched::new(Duration::from_secs_f64(cfg.status_every));
     let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<RobotCommand>();
@@ -180,7 +162,7 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
                     other => tracing::debug!(?other, "cell event"),
                 }
             }
-            if ticks % state_every == 0 {
+            if ticks.is_multiple_of(state_every) {
                 let js = world.joint_state();
                 joints.put(&js).await?;
                 clock_seq += 1;

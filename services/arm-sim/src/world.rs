@@ -13,9 +13,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::arm::{KinematicArm, Progress};
-use crate::cell::{CellLayout, DEFAULT_URDF, GRASP_LINK, HOME};
 use crate::demos::gauss;
 use crate::physics::{Gains, PartShape, PhysicsArm};
+use aip_cell::{CellLayout, GRASP_LINK};
 
 /// How faithfully the arm is simulated.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -144,7 +144,7 @@ pub enum Event {
 }
 
 enum Arm {
-    Kinematic(KinematicArm),
+    Kinematic(Box<KinematicArm>),
     Physics(Box<PhysicsArm>),
 }
 
@@ -296,11 +296,11 @@ fn closed(name: &str) -> f64 {
 impl World {
     /// A world with the default robot and toolbox; the human follows `scenario` (labels).
     pub fn new(cfg: WorldConfig, scenario: Vec<String>) -> Result<Self, String> {
-        Self::with_layout(CellLayout::default_cell(), DEFAULT_URDF, cfg, scenario)
+        Self::with_layout(CellLayout::default_cell(), cfg, scenario)
     }
 
-    /// A world from a layout and its URDF text.
-    pub fn with_layout(layout: CellLayout, urdf: &str, cfg: WorldConfig, scenario: Vec<String>) -> Result<Self, String> {
+    /// A world of a cell (its robot's URDF, its toolbox); the human follows `scenario` (labels).
+    pub fn with_layout(layout: CellLayout, cfg: WorldConfig, scenario: Vec<String>) -> Result<Self, String> {
         layout.toolbox.check_prefix(&scenario).map_err(|e| format!("scenario: {e}"))?;
         let movable = layout.model.movable_joints();
         let joint_names: Vec<String> = movable.iter().map(|&j| layout.model.joints[j].name.clone()).collect();
@@ -309,7 +309,7 @@ impl World {
         let hand_idx: Vec<usize> = (0..joint_names.len()).filter(|i| !arm_idx.contains(i)).collect();
         let mut q0 = vec![0.0; joint_names.len()];
         for (k, &i) in arm_idx.iter().enumerate() {
-            q0[i] = HOME[k];
+            q0[i] = layout.home()[k];
         }
         let dt = 1.0 / cfg.physics_rate;
         let tip = layout
@@ -321,8 +321,8 @@ impl World {
             .map(|j| layout.model.links[j.child].clone())
             .unwrap();
         let arm = match cfg.fidelity {
-            Fidelity::Kinematic => Arm::Kinematic(KinematicArm::new(&layout.model, Some(&q0))),
-            Fidelity::Physics => Arm::Physics(Box::new(PhysicsArm::new(&layout.model, urdf, &tip, &q0, Gains::default(), dt)?)),
+            Fidelity::Kinematic => Arm::Kinematic(Box::new(KinematicArm::new(&layout.model, Some(&q0)))),
+            Fidelity::Physics => Arm::Physics(Box::new(PhysicsArm::new(&layout.model, &layout.urdf, &tip, &q0, Gains::default(), dt)?)),
         };
         let mut parts = Vec::new();
         for p in &layout.toolbox.plates {
@@ -413,7 +413,7 @@ impl World {
     pub fn wrist(&self) -> Vector3<f64> {
         match &self.human {
             Human::Working { next: Some(r), .. } => r.start,
-            Human::Working { .. } | Human::Done => Vector3::from(self.layout.reach_model("plate").start),
+            Human::Working { .. } | Human::Done => self.layout.human_rest(),
             Human::Reaching { reach, t0 } | Human::Returning { reach, t0 } => reach.position(self.now - t0),
             Human::Waiting { at } => *at,
         }
@@ -591,8 +591,7 @@ impl World {
                 let from = self.wrist();
                 // the next reach is drawn now: the hand goes back to where it will start from
                 self.next_reach = self.draw_reach(self.step_index + 1);
-                let rest =
-                    self.next_reach.as_ref().map(|r| r.start).unwrap_or_else(|| Vector3::from(self.layout.reach_model("plate").start));
+                let rest = self.next_reach.as_ref().map(|r| r.start).unwrap_or_else(|| self.layout.human_rest());
                 let back = Reach { start: from, end: rest, duration: 1.0, arc: 0.0, arc_dir: Vector3::z() };
                 self.human = Human::Returning { reach: back, t0: self.now };
                 self.step_index += 1;
@@ -604,7 +603,7 @@ impl World {
                 Human::Reaching { reach, t0 } | Human::Returning { reach, t0 } => reach.position(self.now - t0),
                 Human::Waiting { at } => *at,
                 Human::Working { next: Some(r), .. } => r.start,
-                _ => Vector3::from(self.layout.reach_model("plate").start),
+                _ => self.layout.human_rest(),
             };
             for (i, p) in self.parts.iter().enumerate() {
                 if p.place == PartPlace::Human {
@@ -671,7 +670,7 @@ impl World {
     fn draw_reach(&mut self, k: usize) -> Option<Reach> {
         let label = self.scenario.get(k)?;
         let ty = self.layout.toolbox.interaction_of(label)?.to_string();
-        Some(self.layout.reach_model(&ty).sample(&mut self.rng))
+        Some(self.layout.reach_model(&ty).ok()?.sample(&mut self.rng))
     }
 
     fn step_human(&mut self, out: &mut StepOutput) {

@@ -1,7 +1,8 @@
 //! The kinematic arm: tracking, and rejection of commands that violate limits or hold NaN.
 
 use aip_arm_sim::arm::{KinematicArm, Progress};
-use aip_arm_sim::cell::{CellLayout, HOME, min_jerk_trajectory};
+use aip_cell::motions::min_jerk_trajectory;
+use aip_cell::{CellLayout, HOME};
 use aip_msgs::{Purpose, RobotCommand};
 
 fn cmd(traj: aip_msgs::JointTrajectory, start: f64) -> RobotCommand {
@@ -36,8 +37,8 @@ fn the_kinematic_arm_follows_a_pregrasp_exactly() {
         }
     }
     assert!((done_at.unwrap() - 12.0).abs() < 1.5e-3);
-    for j in 0..7 {
-        assert!((arm.q[j] - q1[j]).abs() < 1e-12);
+    for (j, q) in q1.iter().enumerate() {
+        assert!((arm.q[j] - q).abs() < 1e-12);
     }
     // the hand is above the plate station, fingers down
     let p = layout.arm.forward(&arm.q[..7]).translation.vector;

@@ -2,8 +2,10 @@
 //! tracks a commanded trajectory within the documented error, and rejects bad commands.
 
 use aip_arm_sim::arm::Progress;
-use aip_arm_sim::cell::{CellLayout, DEFAULT_URDF, HOME, min_jerk_trajectory};
 use aip_arm_sim::physics::{Gains, PhysicsArm};
+use aip_cell::motions::min_jerk_trajectory;
+use aip_cell::shipped::DEFAULT_URDF;
+use aip_cell::{CellLayout, HOME};
 use aip_msgs::{Purpose, RobotCommand};
 
 fn start(layout: &CellLayout) -> PhysicsArm {
@@ -17,8 +19,8 @@ fn the_multibody_agrees_with_the_urdf_kinematics() {
     let layout = CellLayout::default_cell();
     let mut arm = start(&layout);
     // the multibody starts where it was asked to, not at its zero coordinates
-    for j in 0..7 {
-        assert!((arm.q[j] - HOME[j]).abs() < 1e-5, "joint {j} starts at {} instead of {}", arm.q[j], HOME[j]);
+    for (j, h) in HOME.iter().enumerate() {
+        assert!((arm.q[j] - h).abs() < 1e-5, "joint {j} starts at {} instead of {h}", arm.q[j]);
     }
     let link7 = layout.model.chain("link7").unwrap();
     let tip = arm.tip_pose().unwrap();

@@ -1,8 +1,9 @@
 //! A whole scenario in the simulated cell: the human asks for every part of the toolbox, the
 //! (purely reactive) robot pre-grasps, grasps and hands each over on the paper's timings.
 
-use aip_arm_sim::scripted::{Timings, run_reactive};
+use aip_arm_sim::scripted::run_reactive;
 use aip_arm_sim::world::{Event, Fidelity, PartPlace, World, WorldConfig};
+use aip_cell::Timings;
 
 const USER1: &str = "FP SP SC SC FP SC SC BP MP SC SC BP SP SC SC SC SC";
 
@@ -103,15 +104,21 @@ fn in_physics_fidelity_the_part_is_a_body_carried_by_the_hand() {
 
 #[test]
 fn a_wrong_pregrasp_backs_off_to_rest_on_the_contingency_trajectory() {
-    use aip_arm_sim::cell::HOME;
-    use aip_arm_sim::scripted::{back_off, motion};
+    use aip_cell::HOME;
+    use aip_cell::motions::{Move, back_off, motion};
     use aip_msgs::{CommandState, Purpose};
     for fidelity in [Fidelity::Kinematic, Fidelity::Physics] {
         let cfg = WorldConfig { fidelity, work_time: (30.0, 30.0), ..WorldConfig::default() };
         let mut world = World::new(cfg, labels("FP")).unwrap();
         // pre-trigger the screw (wrong: the human will want a plate)
         let pre = world.layout.pregrasp("screw").unwrap();
-        let c = motion(&world.layout, 1, Purpose::PreGrasp, 0, "SC", 0.0, &HOME, &pre, 11.0, Some(false));
+        let c = motion(
+            &world.layout,
+            Move { id: 1, purpose: Purpose::PreGrasp, step: 0, part: "SC", start: 0.0, grasp: Some(false) },
+            &HOME,
+            &pre,
+            11.0,
+        );
         assert_eq!(world.command(c).state, CommandState::Accepted);
         while world.now() < 11.5 {
             world.step();

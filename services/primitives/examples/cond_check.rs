@@ -1,5 +1,5 @@
 //! Checks eq. (7) on the cell: conditioned end posture vs the IK meeting posture for simulated reaches.
-use aip_arm_sim::cell::CellLayout;
+use aip_cell::CellLayout;
 use aip_core::ipromp::{HumanObservation, InteractionPrimitive, TrainOptions};
 use nalgebra::DMatrix;
 use rand::SeedableRng;
@@ -14,7 +14,7 @@ fn main() {
     for s in &sets {
         let p = InteractionPrimitive::train(&s.name, &human, &robot, &s.demos, &TrainOptions::default()).unwrap();
         for _ in 0..3 {
-            let reach = layout.reach_model(&s.name).sample(&mut rng);
+            let reach = layout.reach_model(&s.name).unwrap().sample(&mut rng);
             let n = (reach.duration * 1.4 * 100.0) as usize;
             let t: Vec<f64> = (0..n).map(|i| i as f64 * 0.01).collect();
             let vals = DMatrix::from_fn(n, 3, |i, j| reach.position(t[i])[j]);
@@ -26,7 +26,7 @@ fn main() {
                 let traj = p.robot_trajectory(&post, p.duration.mean, 11);
                 let qend: Vec<f64> = (0..7).map(|j| traj.mean[(10, j)]).collect();
                 let pend = layout.arm.forward(&qend).translation.vector;
-                let want = reach.end + aip_arm_sim::cell::handover_offset(&s.name);
+                let want = reach.end + layout.handover_offset(&s.name).unwrap();
                 println!("{} end-only: err {:.3}", s.name, (pend - want).norm());
             }
             for dur in [None, Some(reach.duration)] {
@@ -34,7 +34,7 @@ fn main() {
                 let traj = p.robot_trajectory(&post, p.duration.mean, 11);
                 let qend: Vec<f64> = (0..7).map(|j| traj.mean[(10, j)]).collect();
                 let pend = layout.arm.forward(&qend).translation.vector;
-                let want = reach.end + aip_arm_sim::cell::handover_offset(&s.name);
+                let want = reach.end + layout.handover_offset(&s.name).unwrap();
                 println!(
                     "{} dur {:?} (true {:.2}): end {:?} want {:?} err {:.3}",
                     s.name,

@@ -17,8 +17,8 @@
 //! commands, confirmed actions, recognitions and handover reports out. The service wires it to
 //! zenoh; tests drive it against the simulated cell in-process.
 
-use aip_arm_sim::cell::{CellLayout, HOME};
-use aip_arm_sim::scripted::{HANDOVER_SPLIT, Timings, grasp_posture, motion};
+use aip_cell::CellLayout;
+use aip_cell::motions::{HANDOVER_SPLIT, Move, Timings, back_off, grasp_posture, motion};
 use aip_core::LookupTable;
 use aip_core::ipromp::{HumanObservation, InteractionPrimitive};
 use aip_core::model::Model;
@@ -57,8 +57,6 @@ impl std::str::FromStr for Mode {
 pub struct ExecConfig {
     /// Anticipation on or off.
     pub mode: Mode,
-    /// Motion durations (Table 1).
-    pub timings: Timings,
     /// Posterior at which recognition decides (eq. 6).
     pub confidence: f64,
     /// Fewest wrist samples before deciding.
@@ -92,7 +90,6 @@ impl Default for ExecConfig {
     fn default() -> Self {
         ExecConfig {
             mode: Mode::Anticipative,
-            timings: Timings::default(),
             confidence: 0.9,
             min_samples: 5,
             max_fraction: 0.7,
@@ -117,6 +114,9 @@ pub enum Output {
     Recognition(Recognition),
     /// A finished handover.
     Handover(Handover),
+    /// Ask the sequencer for the prediction after this confirmed history (`sequence/predict`;
+    /// the reply goes back in as a prediction). Only the [`crate::node::ExecutiveNode`] asks.
+    AskPrediction(Vec<String>),
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -160,6 +160,8 @@ struct Recog {
 pub struct Executive {
     cfg: ExecConfig,
     layout: CellLayout,
+    /// Motion durations: the toolbox's per type.
+    timings: Timings,
     model: Model,
     table: LookupTable,
     history: Vec<String>,
@@ -206,8 +208,11 @@ impl Executive {
                 return Err(format!("interaction {:?} predicts {:?}, the arm's joints are {:?}", p.name, p.robot_dofs, arm));
             }
         }
+        let timings = Timings::from_toolbox(&layout.toolbox);
+        let q = layout.home().to_vec();
         Ok(Executive {
             cfg,
+            timings,
             layout,
             model,
             table,
@@ -219,7 +224,7 @@ impl Executive {
             buffer: vec![],
             recog: None,
             current: None,
-            q: HOME.to_vec(),
+            q,
             active: None,
         })
     }
@@ -273,6 +278,11 @@ impl Executive {
             }
         }
         out
+    }
+
+    /// The cell it serves.
+    pub fn layout(&self) -> &CellLayout {
+        &self.layout
     }
 
     /// The confirmed history.
@@ -348,8 +358,9 @@ impl Executive {
     fn pregrasp(&mut self, label: &str, ty: &str, now: f64) -> Result<Vec<Output>, String> {
         let target = self.layout.pregrasp(ty)?;
         let id = self.id();
-        let d = self.cfg.timings.pregrasp_of(ty);
-        let c = motion(&self.layout, id, Purpose::PreGrasp, self.step(), label, now, &self.q, &target, d, Some(false));
+        let d = self.timings.pregrasp_of(ty)?;
+        let m = Move { id, purpose: Purpose::PreGrasp, step: self.step(), part: label, start: now, grasp: Some(false) };
+        let c = motion(&self.layout, m, &self.q, &target, d);
         self.phase = Phase::PreGrasp { id, label: label.to_string(), ty: ty.to_string() };
         Ok(vec![Output::Command(c)])
     }
@@ -407,8 +418,7 @@ impl Executive {
             cur.ty = Some(ty.clone());
         }
         let id = self.id();
-        let back =
-            aip_arm_sim::scripted::back_off(&self.layout, id, c.step, previous.as_deref().unwrap_or(""), now, &self.q, &self.cfg.timings);
+        let back = back_off(&self.layout, id, c.step, previous.as_deref().unwrap_or(""), now, &self.q, &self.timings);
         self.phase = Phase::BackOff { id };
         vec![Output::Action(TaskAction { stamp: now, step: c.step, label, interaction: ty, predicted: previous }), Output::Command(back)]
     }
@@ -541,7 +551,7 @@ impl Executive {
             Phase::PreGrasp { .. } | Phase::AtPreGrasp { .. } => {
                 // mismatch: back off, then the right part
                 let id = self.id();
-                let c = aip_arm_sim::scripted::back_off(&self.layout, id, self.step(), &label, now, &self.q, &self.cfg.timings);
+                let c = back_off(&self.layout, id, self.step(), &label, now, &self.q, &self.timings);
                 self.phase = Phase::BackOff { id };
                 out.push(Output::Command(c));
             }
@@ -557,9 +567,10 @@ impl Executive {
     fn grasp(&mut self, label: &str, ty: &str, now: f64) -> Vec<Output> {
         let Ok(target) = grasp_posture(&self.layout, ty, &self.q) else { return vec![] };
         let id = self.id();
-        let d = self.cfg.timings.handover_of(ty) * HANDOVER_SPLIT[0];
+        let Ok(d) = self.timings.handover_of(ty) else { return vec![] };
         self.phase = Phase::Grasp { id };
-        vec![Output::Command(motion(&self.layout, id, Purpose::Handover, self.step(), label, now, &self.q, &target, d, Some(true)))]
+        let m = Move { id, purpose: Purpose::Handover, step: self.step(), part: label, start: now, grasp: Some(true) };
+        vec![Output::Command(motion(&self.layout, m, &self.q, &target, d * HANDOVER_SPLIT[0]))]
     }
 
     fn primitive(&self, ty: &str) -> &InteractionPrimitive {
@@ -576,7 +587,8 @@ impl Executive {
     fn conditioned_offer(&self, ty: &str, duration: f64, elapsed: f64, from: &[f64]) -> Option<(Vec<f64>, Vec<Vec<f64>>)> {
         let p = self.primitive(ty);
         let last: Vec<&(f64, Vector3<f64>)> = self.buffer.iter().rev().take(10).collect();
-        if last.is_empty() || from.len() < 7 {
+        let dof = self.layout.dof();
+        if last.is_empty() || from.len() < dof {
             return None;
         }
         let hand = last.iter().map(|(_, w)| *w).sum::<Vector3<f64>>() / last.len() as f64;
@@ -588,19 +600,19 @@ impl Executive {
         let z0 = (elapsed / duration).clamp(0.0, 1.0);
         let f = z0 * k as f64;
         let (i0, w) = ((f.floor() as usize).min(k - 1), f - f.floor().min((k - 1) as f64));
-        let m0: Vec<f64> = (0..7).map(|j| mean[(i0, j)] + (mean[(i0 + 1, j)] - mean[(i0, j)]) * w).collect();
+        let m0: Vec<f64> = (0..dof).map(|j| mean[(i0, j)] + (mean[(i0 + 1, j)] - mean[(i0, j)]) * w).collect();
         let rest: Vec<usize> = (0..=k).filter(|&i| i as f64 / k as f64 > z0 + 1e-9).collect();
         let remaining = duration - elapsed;
         if rest.is_empty() || remaining <= 0.0 {
             return None;
         }
         let mut ts = vec![0.0];
-        let mut qs = vec![from[..7].to_vec()];
+        let mut qs = vec![from[..dof].to_vec()];
         for i in rest {
             let t = duration * i as f64 / k as f64 - elapsed;
             let fade = 1.0 - t / remaining;
             ts.push(t);
-            qs.push((0..7).map(|j| mean[(i, j)] + (from[j] - m0[j]) * fade).collect());
+            qs.push((0..dof).map(|j| mean[(i, j)] + (from[j] - m0[j]) * fade).collect());
         }
         Some((ts, qs))
     }
@@ -618,9 +630,10 @@ impl Executive {
             return None;
         }
         // where the arm is told to be now: the revision starts there
-        let idx: Vec<usize> = (0..7).collect();
-        let mut from = vec![0.0; 7];
-        aip_arm_sim::arm::sample(&cmd.trajectory, &idx, now - cmd.start, &mut from);
+        let dof = self.layout.dof();
+        let idx: Vec<usize> = (0..dof).collect();
+        let mut from = vec![0.0; dof];
+        aip_cell::trajectory::sample(&cmd.trajectory, &idx, now - cmd.start, &mut from);
         let ty = self.current.as_ref()?.ty.clone()?;
         let (id, until, revision, part, step) = (*id, *until, cmd.revision + 1, cmd.part.clone(), cmd.step);
         let (ts, qs) = self.conditioned_offer(&ty, duration, elapsed, &from)?;
@@ -690,7 +703,7 @@ impl Executive {
                         out.extend(self.grasp(&l, &t, now));
                     } else {
                         let id = self.id();
-                        let cmd = aip_arm_sim::scripted::back_off(&self.layout, id, self.step(), &l, now, &self.q, &self.cfg.timings);
+                        let cmd = back_off(&self.layout, id, self.step(), &l, now, &self.q, &self.timings);
                         self.phase = Phase::BackOff { id };
                         out.push(Output::Command(cmd));
                     }
@@ -712,17 +725,20 @@ impl Executive {
                 let p = self.primitive(&ty);
                 // lift to where the handover primitive starts: its prior mean at phase 0
                 let z0 = p.robot_mean(&p.prior.prior_latent(), 2);
-                let target: Vec<f64> = (0..7).map(|j| z0[(0, j)]).collect();
+                let target: Vec<f64> = (0..self.layout.dof()).map(|j| z0[(0, j)]).collect();
                 let id = self.id();
-                let d = self.cfg.timings.handover_of(&ty) * HANDOVER_SPLIT[1];
+                let Ok(d) = self.timings.handover_of(&ty) else { return out };
+                let d = d * HANDOVER_SPLIT[1];
                 self.phase = Phase::Lift { id };
-                out.push(Output::Command(motion(&self.layout, id, Purpose::Handover, self.step(), &label, now, &self.q, &target, d, None)));
+                let m = Move { id, purpose: Purpose::Handover, step: self.step(), part: &label, start: now, grasp: None };
+                out.push(Output::Command(motion(&self.layout, m, &self.q, &target, d)));
             }
             (CommandState::Done, Phase::Lift { id }) if id == s.id => {
                 let c = self.current.clone().unwrap();
                 let ty = c.ty.clone().unwrap();
                 let label = c.label.clone().unwrap();
-                let d = self.cfg.timings.handover_of(&ty) * HANDOVER_SPLIT[2];
+                let Ok(d) = self.timings.handover_of(&ty) else { return out };
+                let d = d * HANDOVER_SPLIT[2];
                 let q = self.q.clone();
                 if let Some((ts, qs)) = self.conditioned_offer(&ty, d, 0.0, &q) {
                     let id = self.id();
@@ -771,7 +787,8 @@ impl Executive {
                 }));
                 self.recog = None;
                 let id = self.id();
-                let cmd = motion(&self.layout, id, Purpose::Home, self.step(), "", now, &self.q, &HOME, self.cfg.timings.home, None);
+                let m = Move { id, purpose: Purpose::Home, step: self.step(), part: "", start: now, grasp: None };
+                let cmd = motion(&self.layout, m, &self.q, self.layout.home(), self.timings.home);
                 self.phase = Phase::Home { id };
                 out.push(Output::Command(cmd));
             }

@@ -93,13 +93,13 @@ impl ReachDetector {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use aip_core::human::ReachModel;
+    use aip_core::task::Toolbox;
     use rand::SeedableRng;
 
     #[test]
     fn detects_a_reach_soon_after_it_starts_and_dates_it_back() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-        for kind in [ReachModel::plate(), ReachModel::screw()] {
+        for kind in Toolbox::default_toolbox().types.values().map(|t| t.reach.clone()) {
             let reach = kind.sample(&mut rng);
             let mut d = ReachDetector::default();
             let start = 2.0;

@@ -9,22 +9,16 @@ use std::future::Future;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use aip_arm_sim::cell::CellLayout;
+use aip_cell::CellFiles;
 use aip_core::LookupTable;
 use aip_core::model::Model;
-use aip_msgs::{
-    CommandState, Handover, JointState, PredictReply, PredictRequest, Prediction, Recognition, RobotCommand, RobotStatus, TaskAction,
-    Topic, WristSample,
-};
+use aip_msgs::{Handover, PredictReply, PredictRequest, Prediction, Recognition, RobotCommand, TaskAction, topics};
 use aip_node::{Node, NodeArgs, TypedPublisher};
 use anyhow::{Result, anyhow};
 use clap::Parser;
-use zenoh::sample::SampleKind;
 
 use crate::executive::{ExecConfig, Executive, Mode, Output};
-
-/// The shipped users' table (the default `--table`).
-pub const SHIPPED_TABLE: &str = include_str!("../../../data/sequences.txt");
+use crate::node::{ExecutiveNode, Input};
 
 /// `aip-primitives` options.
 #[derive(Parser, Debug, Clone)]
@@ -47,6 +41,9 @@ pub struct Config {
     /// Re-condition the handover trajectory at most this often while approaching (cell s).
     #[arg(long, default_value_t = 0.05)]
     pub revision_period: f64,
+    /// The robot and the task.
+    #[command(flatten)]
+    pub cell: CellFiles,
     /// Zenoh and cell options.
     #[command(flatten)]
     pub node: NodeArgs,
@@ -54,14 +51,12 @@ pub struct Config {
 
 /// Loads the model and table of `cfg` and builds the executive.
 pub fn executive(cfg: &Config) -> Result<Executive> {
+    let layout = cfg.cell.layout()?;
     let model = match &cfg.model {
         Some(p) => Model::load(p)?,
-        None => crate::default_model()?,
+        None => aip_cell::shipped::default_model(&layout)?,
     };
-    let table = match &cfg.table {
-        Some(p) => LookupTable::from_path(p, None)?,
-        None => LookupTable::parse(SHIPPED_TABLE, "data/sequences.txt (embedded)", None)?,
-    };
+    let table = LookupTable::from_path_or_shipped(cfg.table.as_deref())?;
     if !(cfg.confidence > 0.0 && cfg.confidence <= 1.0) {
         return Err(anyhow!("--confidence {}: must be in (0, 1]", cfg.confidence));
     }
@@ -69,7 +64,7 @@ pub fn executive(cfg: &Config) -> Result<Executive> {
         return Err(anyhow!("--revision-period {}: must be >= 0", cfg.revision_period));
     }
     let ec = ExecConfig { mode: cfg.exec_mode, confidence: cfg.confidence, revision_period: cfg.revision_period, ..ExecConfig::default() };
-    Executive::new(ec, CellLayout::default_cell(), model, table).map_err(anyhow::Error::msg)
+    Executive::new(ec, layout, model, table).map_err(anyhow::Error::msg)
 }
 
 struct Outputs {
@@ -80,7 +75,9 @@ struct Outputs {
 }
 
 impl Outputs {
-    async fn send(&self, out: Vec<Output>) -> Result<()> {
+    /// Publishes what the node asks for; a prediction request goes to the sequencer's
+    /// queryable in a task of its own, whose reply comes back through `replies`.
+    async fn send(&self, node: &Node, out: Vec<Output>, replies: &tokio::sync::mpsc::UnboundedSender<Prediction>) -> Result<()> {
         for o in out {
             match o {
                 Output::Command(c) => {
@@ -96,181 +93,59 @@ impl Outputs {
                     tracing::info!(step = h.step, label = %h.label, wait = h.wait_s, pretriggered = h.pretriggered, correct = h.correct, "handover");
                     self.handover.put(&h).await?
                 }
+                Output::AskPrediction(history) => {
+                    let (session, keys, codec, tx) = (node.session.clone(), node.keys.clone(), node.codec, replies.clone());
+                    tokio::spawn(async move {
+                        if let Some(p) = ask(&session, &keys, codec, history, Duration::from_secs(5)).await {
+                            let _ = tx.send(p);
+                        }
+                    });
+                }
             }
         }
         Ok(())
     }
 }
 
-/// Wall time after which a command the arm has not reported on counts as lost.
-pub const LOST_AFTER: Duration = Duration::from_millis(1500);
-
-/// Notices a command lost on the way to the arm: the arm re-announces its newest command's
-/// state periodically, so when it keeps reporting on an older command [`LOST_AFTER`] (wall
-/// time, immune to the cell clock's backlog) after the newest was sent, that one never arrived.
-#[derive(Debug, Default)]
-struct LostCommand {
-    /// The newest command id sent, when, and whether the arm has reported on it.
-    sent: Option<(u64, Instant, bool)>,
-}
-
-impl LostCommand {
-    /// A status from the arm: true when it shows the newest command lost.
-    fn lost(&mut self, s: &RobotStatus) -> bool {
-        match self.sent.as_mut() {
-            Some((id, _, acked)) if s.id >= *id => {
-                *acked = true;
-                false
-            }
-            Some((_, at, false)) => !matches!(s.state, CommandState::Rejected { .. }) && at.elapsed() >= LOST_AFTER,
-            _ => false,
-        }
-    }
-
-    /// Remembers the newest command among `out`.
-    fn note(&mut self, exec: &Executive, out: &[Output]) {
-        for o in out {
-            if let Output::Command(c) = o
-                && exec.newest_command() == Some(c.id)
-            {
-                match self.sent {
-                    Some((id, _, acked)) if id == c.id && acked => {}
-                    _ => self.sent = Some((c.id, Instant::now(), false)),
-                }
-            }
-        }
-    }
-}
-
-/// Runs the executive on an open node until `shutdown` resolves.
-pub async fn run(node: &Node, mut exec: Executive, shutdown: impl Future<Output = ()>) -> Result<()> {
-    let wrist = node.subscriber::<WristSample>(Topic::HumanWrist).await?;
-    let joints = node.subscriber::<JointState>(Topic::RobotJointState).await?;
-    let status = node.subscriber::<RobotStatus>(Topic::RobotStatus).await?;
-    let predictions = node.subscriber::<Prediction>(Topic::SequencePrediction).await?;
+/// Runs the executive on an open node until `shutdown` resolves: every sample becomes an
+/// [`Input`] of the [`ExecutiveNode`], whose outputs are published. Wall time for the node is
+/// measured from the start of this call.
+pub async fn run(node: &Node, exec: Executive, shutdown: impl Future<Output = ()>) -> Result<()> {
+    let wrist = node.subscriber(topics::HUMAN_WRIST).await?;
+    let joints = node.subscriber(topics::ROBOT_JOINT_STATE).await?;
+    let status = node.subscriber(topics::ROBOT_STATUS).await?;
+    let predictions = node.subscriber(topics::SEQUENCE_PREDICTION).await?;
     let out = Outputs {
-        command: node.publisher(Topic::RobotCommand).await?,
-        action: node.publisher(Topic::TaskAction).await?,
-        recognition: node.publisher(Topic::PrimitivesRecognition).await?,
-        handover: node.publisher(Topic::TaskHandover).await?,
+        command: node.publisher(topics::ROBOT_COMMAND).await?,
+        action: node.publisher(topics::TASK_ACTION).await?,
+        recognition: node.publisher(topics::PRIMITIVES_RECOGNITION).await?,
+        handover: node.publisher(topics::TASK_HANDOVER).await?,
     };
-    let sequencer = node
-        .session
-        .liveliness()
-        .declare_subscriber(node.keys.alive("sequencer"))
-        .history(true)
-        .await
-        .map_err(|e| anyhow!("watch the sequencer's token: {e}"))?;
-    let configured = exec.mode();
-    let layout = CellLayout::default_cell();
-    let arm = layout.arm_joints();
-    let mut arm_idx: Option<(Vec<String>, Vec<usize>)> = None;
+    let sequencer = node.watch_alive("sequencer").await?;
+    let mut exec = ExecutiveNode::new(exec);
     let (ptx, mut prx) = tokio::sync::mpsc::unbounded_channel::<Prediction>();
-    exec.set_mode(Mode::Reactive); // until the sequencer is seen
-    let mut now = 0.0;
-    // no command before the robot is known to be there (its first joint state): a prediction
-    // that arrives earlier waits
-    let mut robot_seen = false;
-    let mut held: Option<Prediction> = None;
-    let mut lost = LostCommand::default();
+    let t0 = Instant::now();
     node.ready().await?;
-    tracing::info!(mode = ?configured, "primitives running; reactive until the sequencer is seen");
+    tracing::info!(mode = ?exec.configured_mode(), "primitives running; reactive until the sequencer is seen");
     tokio::pin!(shutdown);
     loop {
-        tokio::select! {
+        let input = tokio::select! {
             _ = &mut shutdown => break,
-            w = wrist.recv() => {
-                let Some(w) = w else { break };
-                now = w.stamp;
-                { let o = exec.on_wrist(&w); lost.note(&exec, &o); out.send(o).await?; }
-            }
-            s = status.recv() => {
-                let Some(s) = s else { break };
-                now = s.stamp;
-                let mut o = exec.on_status(&s);
-                if o.is_empty() && lost.lost(&s) && let Some(c) = exec.resend_newest(now) {
-                    o.push(Output::Command(c));
-                }
-                lost.note(&exec, &o);
-                out.send(o).await?;
-            }
-            j = joints.recv() => {
-                let Some(j) = j else { break };
-                if arm_idx.as_ref().is_none_or(|(names, _)| *names != j.names) {
-                    let idx: Option<Vec<usize>> = arm.iter().map(|a| j.names.iter().position(|n| n == a)).collect();
-                    match idx {
-                        Some(idx) => arm_idx = Some((j.names.clone(), idx)),
-                        None => {
-                            tracing::warn!(names = ?j.names, "robot/joint_state lacks arm joints; ignored");
-                            continue;
-                        }
-                    }
-                }
-                let (_, idx) = arm_idx.as_ref().expect("set above");
-                if idx.iter().all(|&i| i < j.q.len()) {
-                    exec.on_joints(&idx.iter().map(|&i| j.q[i]).collect::<Vec<_>>());
-                    if !robot_seen {
-                        robot_seen = true;
-                        now = now.max(j.stamp);
-                        tracing::info!(t = j.stamp, "the robot is there");
-                        if let Some(p) = held.take() && exec.mode() == Mode::Anticipative {
-                            { let o = exec.on_prediction(&p, now); lost.note(&exec, &o); out.send(o).await?; }
-                        }
-                    }
-                }
-            }
-            p = predictions.recv() => {
-                let Some(p) = p else { break };
-                tracing::debug!(k = p.history_len, next = ?p.next, "prediction");
-                if !robot_seen {
-                    held = Some(p);
-                } else if exec.mode() == Mode::Anticipative {
-                    { let o = exec.on_prediction(&p, now); lost.note(&exec, &o); out.send(o).await?; }
-                }
-            }
-            p = prx.recv() => {
-                if let Some(p) = p {
-                    if !robot_seen {
-                        held = Some(p);
-                    } else if exec.mode() == Mode::Anticipative {
-                        { let o = exec.on_prediction(&p, now); lost.note(&exec, &o); out.send(o).await?; }
-                    }
-                }
-            }
-            t = sequencer.recv_async() => {
-                let Ok(t) = t else { break };
-                match t.kind() {
-                    SampleKind::Put => {
-                        tracing::info!(k = exec.history().len(), "the sequencer is up: anticipation {}", if configured == Mode::Anticipative { "on" } else { "stays off" });
-                        exec.set_mode(configured);
-                        // the sequencer may have missed actions while it was away: send it the
-                        // confirmed history again (it corrects from step 0), and ask it directly
-                        // for the prediction after it
-                        for (i, label) in exec.history().iter().enumerate() {
-                            let interaction = layout.toolbox.interaction_of(label).unwrap_or_default().to_string();
-                            let a = TaskAction { stamp: now, step: i as u32, label: label.clone(), interaction, predicted: None };
-                            out.action.put(&a).await?;
-                        }
-                        if configured == Mode::Anticipative {
-                            let history = exec.history().to_vec();
-                            let (session, keys, codec, tx) = (node.session.clone(), node.keys.clone(), node.codec, ptx.clone());
-                            tokio::spawn(async move {
-                                if let Some(p) = ask(&session, &keys, codec, history, Duration::from_secs(5)).await {
-                                    let _ = tx.send(p);
-                                }
-                            });
-                        }
-                    }
-                    SampleKind::Delete => {
-                        tracing::warn!(k = exec.history().len(), "the sequencer is gone: reactive until it returns");
-                        exec.set_mode(Mode::Reactive);
-                        exec.forget_prediction();
-                    }
-                }
-            }
-        }
+            w = wrist.recv() => match w { Some(w) => Input::Wrist(w), None => break },
+            s = status.recv() => match s { Some(s) => Input::Status(s), None => break },
+            j = joints.recv() => match j { Some(j) => Input::Joints(j), None => break },
+            p = predictions.recv() => match p { Some(p) => Input::Prediction(p), None => break },
+            p = prx.recv() => match p { Some(p) => Input::Prediction(p), None => continue },
+            t = sequencer.recv() => match t {
+                Some(true) => Input::SequencerUp,
+                Some(false) => Input::SequencerDown,
+                None => break,
+            },
+        };
+        let o = exec.handle(input, t0.elapsed().as_secs_f64());
+        out.send(node, o, &ptx).await?;
     }
-    tracing::info!(rejected = node.rejected.get(), steps = exec.history().len(), "primitives stopped");
+    tracing::info!(rejected = node.rejected.get(), steps = exec.executive().history().len(), "primitives stopped");
     Ok(())
 }
 
@@ -283,21 +158,18 @@ pub async fn ask(
     history: Vec<String>,
     timeout: Duration,
 ) -> Option<Prediction> {
-    let (bytes, enc) = aip_msgs::encode(&PredictRequest { history }, codec);
-    let replies = session
-        .get(keys.sequence_predict())
-        .payload(bytes)
-        .encoding(zenoh::bytes::Encoding::from(enc.as_str()))
-        .timeout(timeout)
-        .await
-        .ok()?;
-    while let Ok(r) = replies.recv_async().await {
-        if let Ok(s) = r.result() {
-            match aip_node::decode_sample::<PredictReply>(s) {
-                Ok(PredictReply::Ok(p)) => return Some(p),
-                Ok(PredictReply::Error { message }) => tracing::warn!(%message, "the sequencer could not predict"),
-                Err(e) => tracing::warn!(error = %e, "bad reply from sequence/predict"),
-            }
+    let replies = match aip_node::query(session, keys, codec, topics::SEQUENCE_PREDICT, &PredictRequest { history }, timeout).await {
+        Ok(r) => r,
+        Err(e) => {
+            tracing::warn!(error = %e, "could not ask the sequencer");
+            return None;
+        }
+    };
+    for r in replies {
+        match r {
+            Ok(PredictReply::Ok(p)) => return Some(p),
+            Ok(PredictReply::Error { message }) => tracing::warn!(%message, "the sequencer could not predict"),
+            Err(e) => tracing::warn!(error = %e, "bad reply from sequence/predict"),
         }
     }
     None
@@ -310,30 +182,4 @@ pub fn main_entry() -> std::process::ExitCode {
         let exec = executive(&cfg)?;
         run(node, exec, aip_node::shutdown_signal()).await
     })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn st(id: u64, state: CommandState) -> RobotStatus {
-        RobotStatus { stamp: 0.0, id, revision: 0, state }
-    }
-
-    #[test]
-    fn a_command_is_lost_when_the_arm_keeps_reporting_an_older_one_for_long_enough() {
-        let mut l = LostCommand::default();
-        assert!(!l.lost(&st(1, CommandState::Done)), "nothing sent");
-        // sent just now: news of an older command is not yet a loss
-        l.sent = Some((5, Instant::now(), false));
-        assert!(!l.lost(&st(4, CommandState::Done)));
-        // long enough ago, and the arm still reports on an older one (not a rejection)
-        l.sent = Some((5, Instant::now() - LOST_AFTER - Duration::from_millis(10), false));
-        assert!(!l.lost(&st(4, CommandState::Rejected { reason: "x".into() })));
-        assert!(l.lost(&st(4, CommandState::Done)));
-        assert!(l.lost(&st(3, CommandState::Progress { fraction: 0.5 })));
-        // once the arm reports on it, it is not lost, whatever comes later
-        assert!(!l.lost(&st(5, CommandState::Accepted)));
-        assert!(!l.lost(&st(4, CommandState::Done)));
-    }
 }

@@ -317,7 +317,7 @@ pub fn read(path: &Path) -> Result<Vec<Recorded>> {
 /// Publishes a recording on `session`, `speed` cell seconds per wall second (infinite: as fast
 /// as possible), calling `progress(done, total)` now and then. Returns how many were published.
 pub async fn replay(session: &zenoh::Session, messages: &[Recorded], speed: f64, mut progress: impl FnMut(usize, usize)) -> Result<usize> {
-    if !(speed > 0.0) {
+    if speed.is_nan() || speed <= 0.0 {
         bail!("--speed {speed}: must be a positive number (or inf)");
     }
     let t0 = messages.first().map(|m| m.t).unwrap_or(0.0);

@@ -8,13 +8,10 @@ use std::future::Future;
 use std::path::PathBuf;
 
 use aip_core::lookup::{Init, LookupTable};
-use aip_msgs::{PredictReply, PredictRequest, Prediction, TaskAction, Topic};
+use aip_msgs::{PredictReply, Prediction, topics};
 use aip_node::{Node, NodeArgs, TypedPublisher};
-use anyhow::{Result, anyhow};
+use anyhow::Result;
 use clap::Parser;
-
-/// The shipped users' table, the default.
-pub const SHIPPED_TABLE: &str = include_str!("../../../data/sequences.txt");
 
 /// `aip-sequencer` options.
 #[derive(Parser, Debug, Clone)]
@@ -71,10 +68,7 @@ pub fn to_wire(p: &aip_core::Prediction, history_len: usize, stamp: f64) -> Pred
 
 /// Loads the table of `cfg`.
 pub fn load_table(cfg: &Config) -> Result<LookupTable> {
-    match &cfg.table {
-        Some(p) => Ok(LookupTable::from_path(p, None)?),
-        None => Ok(LookupTable::parse(SHIPPED_TABLE, "data/sequences.txt (embedded)", None)?),
-    }
+    Ok(LookupTable::from_path_or_shipped(cfg.table.as_deref())?)
 }
 
 async fn publish(table: &LookupTable, init: Init, history: &History, stamp: f64, out: &TypedPublisher<Prediction>) -> Result<()> {
@@ -92,10 +86,9 @@ async fn publish(table: &LookupTable, init: Init, history: &History, stamp: f64,
 
 /// Runs the sequencer on an open node until `shutdown` resolves.
 pub async fn run(node: &Node, table: LookupTable, init: Init, shutdown: impl Future<Output = ()>) -> Result<()> {
-    let actions = node.subscriber::<TaskAction>(Topic::TaskAction).await?;
-    let out = node.publisher::<Prediction>(Topic::SequencePrediction).await?;
-    let queryable = node.session.declare_queryable(node.keys.sequence_predict()).await.map_err(|e| anyhow!("declare queryable: {e}"))?;
-    let (reply_enc_str, reply_enc) = aip_node::encoding_of::<PredictReply>(node.codec);
+    let actions = node.subscriber(topics::TASK_ACTION).await?;
+    let out = node.publisher(topics::SEQUENCE_PREDICTION).await?;
+    let queryable = node.queryable(topics::SEQUENCE_PREDICT).await?;
     tracing::info!(table = table.source(), rows = table.rows(), distinct = table.distinct(), steps = table.sequence_len(), %init, "sequencer ready");
     node.ready().await?;
     let mut history = History::default();
@@ -111,23 +104,17 @@ pub async fn run(node: &Node, table: LookupTable, init: Init, shutdown: impl Fut
                     Err(e) => tracing::warn!(error = %e, "ignored task/action"),
                 }
             }
-            q = queryable.recv_async() => {
-                let Ok(q) = q else { break };
-                let enc = q.encoding().map(|e| e.to_string()).unwrap_or_default();
-                let bytes = q.payload().map(|p| p.to_bytes().to_vec()).unwrap_or_default();
-                let reply = match aip_msgs::decode::<PredictRequest>(&enc, &bytes) {
+            q = queryable.recv() => {
+                let Some(q) = q else { break };
+                let reply = match &q.body {
                     Ok(req) => match table.predict(&req.history, init) {
                         Ok(p) => PredictReply::Ok(to_wire(&p, req.history.len(), 0.0)),
                         Err(e) => PredictReply::Error { message: e.to_string() },
                     },
-                    Err(e) => {
-                        tracing::warn!(error = %e, "bad sequence/predict request");
-                        PredictReply::Error { message: format!("bad request: {e}") }
-                    }
+                    Err(e) => PredictReply::Error { message: format!("bad request: {e}") },
                 };
-                let bytes = aip_msgs::codec::encode_bytes(&reply, node.codec);
-                if let Err(e) = q.reply(node.keys.sequence_predict(), bytes).encoding(reply_enc.clone()).await {
-                    tracing::warn!(error = %e, encoding = %reply_enc_str, "could not reply");
+                if let Err(e) = q.reply(&reply).await {
+                    tracing::warn!(error = %e, "could not reply");
                 }
             }
         }

@@ -2,8 +2,9 @@
 
 use std::path::PathBuf;
 
-use aip_arm_sim::cell::CellLayout;
 use aip_arm_sim::demos::{self, DemoOptions};
+use aip_cell::CellFiles;
+use aip_cell::shipped::HUMAN_DOFS;
 use aip_core::task::{Toolbox, UserModel, generate_users, users_to_table};
 use anyhow::{Result, bail};
 use clap::{Args, Subcommand};
@@ -51,6 +52,9 @@ pub struct DemoArgs {
     /// Marker noise standard deviation (m).
     #[arg(long, default_value_t = 0.001)]
     marker_noise: f64,
+    /// The robot and the task (one folder of demonstrations per interaction type).
+    #[command(flatten)]
+    files: CellFiles,
 }
 
 pub fn run(cmd: DataCmd) -> Result<()> {
@@ -86,7 +90,7 @@ pub fn run(cmd: DataCmd) -> Result<()> {
             if !(a.marker_noise >= 0.0 && a.marker_noise.is_finite()) {
                 bail!("--marker-noise {}: must be >= 0", a.marker_noise);
             }
-            let layout = CellLayout::default_cell();
+            let layout = a.files.layout()?;
             let opts = DemoOptions {
                 per_interaction: a.per_interaction,
                 seed: a.seed,
@@ -104,7 +108,7 @@ pub fn run(cmd: DataCmd) -> Result<()> {
             eprintln!(
                 "wrote {n} demonstrations under {} (human: {}; robot: {})",
                 a.out.display(),
-                demos::HUMAN_DOFS.join(","),
+                HUMAN_DOFS.join(","),
                 layout.arm_joints().join(",")
             );
         }

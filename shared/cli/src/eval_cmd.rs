@@ -9,21 +9,20 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use aip_arm_sim::cell::{CellLayout, handover_offset};
 use aip_arm_sim::world::{Event, Fidelity, World, WorldConfig};
+use aip_cell::CellLayout;
 use aip_core::eval::{HeldOut, StepAccuracy, cross_validate, median, next_action_loo};
 use aip_core::ipromp::{HumanObservation, TrainOptions, recognize};
 use aip_core::lookup::{Init, LookupTable};
 use aip_core::model::Model;
-use aip_msgs::{CommandState, Purpose};
+use aip_eval::{RunOptions, RunOut, Seen, Summary, TypeSummary, summarize};
+use aip_msgs::Purpose;
 use aip_primitives::executive::{ExecConfig, Executive, Mode};
-use aip_primitives::harness::{RunResult, Seen, run_observed};
 use anyhow::{Context, Result, anyhow, bail};
 use clap::Args;
 use nalgebra::Vector3;
 use serde::Serialize;
 
-use crate::cell_cmd::{MotionTimes, RunOut, StepRecord, Summary, TypeSummary, summarize};
 use crate::plots;
 
 /// `aip eval` options.
@@ -222,82 +221,53 @@ fn assemble(
     exec_table: &LookupTable,
     model: &Model,
     a: &EvalArgs,
+    layout: &CellLayout,
     mut predict: impl FnMut(&[String]) -> Option<aip_core::Prediction>,
-) -> Result<(RunResult, RunOut, Vec<Segment>)> {
+) -> Result<(RunOut, Vec<Segment>)> {
     let cfg = WorldConfig { fidelity: a.fidelity, seed: a.seed, ..WorldConfig::default() };
-    let mut world = World::new(cfg, labels.to_vec()).map_err(|e| anyhow!(e))?;
-    let layout = CellLayout::default_cell();
-    let mut exec = Executive::new(ExecConfig { mode, ..ExecConfig::default() }, layout.clone(), model.clone(), exec_table.clone())
+    let mut world = World::with_layout(layout.clone(), cfg, labels.to_vec()).map_err(|e| anyhow!(e))?;
+    let exec = Executive::new(ExecConfig { mode, ..ExecConfig::default() }, layout.clone(), model.clone(), exec_table.clone())
         .map_err(|e| anyhow!(e))?;
-    let mut motions = MotionTimes::default();
-    let mut ends: BTreeMap<u64, f64> = BTreeMap::new();
-    let mut out = RunOut { mode: Some(mode), ..RunOut::default() };
     let mut human: Vec<Segment> = vec![];
     let mut last_delivery = 0.0;
-    let ty = |l: &str| layout.toolbox.interaction_of(l).unwrap_or("?").to_string();
-    let r = run_observed(
+    let opts = RunOptions { max_time: 200.0 * labels.len() as f64, ..RunOptions::default() };
+    let r = aip_eval::run(
         &mut world,
-        &mut exec,
-        |h| predict(h),
-        200.0 * labels.len() as f64,
+        exec,
+        Some(&mut predict),
+        &opts,
         |_| {},
-        |_, seen| match seen {
-            Seen::Command(c) => motions.command(c),
-            Seen::Status(s) => {
-                // the first word of the end of a command counts
-                if matches!(s.state, CommandState::Done | CommandState::Aborted { .. }) {
-                    ends.entry(s.id).or_insert(s.stamp);
+        |_, seen| {
+            if let Seen::Event(e) = seen {
+                match e {
+                    Event::ReachStarted { at, .. } => {
+                        human.push(Segment {
+                            lane: "human".into(),
+                            kind: "working".into(),
+                            start: last_delivery,
+                            end: *at,
+                            label: String::new(),
+                        });
+                    }
+                    Event::Delivered { label, requested_at, at, .. } => {
+                        human.push(Segment {
+                            lane: "human".into(),
+                            kind: "waiting".into(),
+                            start: *requested_at,
+                            end: *at,
+                            label: label.clone(),
+                        });
+                        last_delivery = *at;
+                    }
+                    _ => {}
                 }
-                motions.status(s, &mut out, ty);
             }
-            Seen::Event(e) => match e {
-                Event::ReachStarted { at, .. } => {
-                    human.push(Segment {
-                        lane: "human".into(),
-                        kind: "working".into(),
-                        start: last_delivery,
-                        end: *at,
-                        label: String::new(),
-                    });
-                }
-                Event::Delivered { label, requested_at, at, .. } => {
-                    human.push(Segment {
-                        lane: "human".into(),
-                        kind: "waiting".into(),
-                        start: *requested_at,
-                        end: *at,
-                        label: label.clone(),
-                    });
-                    last_delivery = *at;
-                }
-                _ => {}
-            },
         },
     );
-    out.finished = world.finished();
-    out.cell_s = world.now();
-    for s in &r.steps {
-        let st = s.report.step;
-        out.steps.insert(
-            st,
-            StepRecord {
-                step: st,
-                wanted: Some(s.wanted.clone()),
-                interaction: layout.toolbox.interaction_of(&s.wanted).map(String::from),
-                requested_at: Some(s.requested_at),
-                delivered: Some(s.delivered.clone()),
-                delivered_at: Some(s.delivered_at),
-                wait_s: Some(s.wait()),
-                recognised: Some(s.report.interaction.clone()),
-                pretriggered: s.report.pretriggered,
-                correct: s.report.correct,
-                report_wait_s: Some(s.report.wait_s),
-                ..StepRecord::default()
-            },
-        );
-    }
+    let out = r.out;
+    let ends = r.ends;
     // the robot's lane: each command from its start to its end (done, aborted, or replaced)
-    let cmds = &motions.cmds;
+    let cmds = &r.commands;
     let ids: Vec<u64> = cmds.keys().copied().collect();
     let mut segs = human;
     for (i, id) in ids.iter().enumerate() {
@@ -314,7 +284,7 @@ fn assemble(
         };
         segs.push(Segment { lane: "robot".into(), kind: kind.into(), start: c.start, end, label: c.part.clone() });
     }
-    Ok((r, out, segs))
+    Ok((out, segs))
 }
 
 fn oracle(truth: &[String]) -> impl FnMut(&[String]) -> Option<aip_core::Prediction> + '_ {
@@ -385,7 +355,8 @@ fn sequence_scores(table: &LookupTable, init: Init, layout: &CellLayout) -> Resu
 /// The grasp frame's distance from where it should meet the human's real final wrist position.
 fn handover_error(layout: &CellLayout, interaction: &str, q_final: &[f64], wrist_final: &[f64]) -> f64 {
     let p = layout.arm.forward(q_final).translation.vector;
-    let target = Vector3::new(wrist_final[0], wrist_final[1], wrist_final[2]) + handover_offset(interaction);
+    let target = Vector3::new(wrist_final[0], wrist_final[1], wrist_final[2])
+        + layout.handover_offset(interaction).unwrap_or_else(|_| Vector3::zeros());
     (p - target).norm()
 }
 
@@ -477,15 +448,15 @@ pub fn run(a: EvalArgs) -> Result<()> {
         bail!("--folds {}: need at least 2", a.folds);
     }
     std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create the output folder", a.out.display()))?;
-    let (table, _) = crate::sim_cmd::scenario(a.table.as_deref(), None, Some(0))?;
+    let table = LookupTable::from_path_or_shipped(a.table.as_deref())?;
     if a.timeline_user >= table.rows() {
         bail!("--timeline-user {}: {} has users 0..{}", a.timeline_user, table.source(), table.rows() - 1);
     }
     let layout = CellLayout::default_cell();
-    let (human, robot) = aip_primitives::default_dofs();
+    let (human, robot) = aip_cell::shipped::dofs(&layout);
     let sets = match &a.demos {
         Some(d) => aip_core::demos::read_demo_dir(d)?,
-        None => aip_primitives::default_demos()?,
+        None => aip_cell::shipped::default_demos()?,
     };
     let model = Model::train(&sets, &human, &robot, &TrainOptions::default()).map_err(|e| anyhow!(e))?;
     let users = a.users.unwrap_or(table.rows()).min(table.rows());
@@ -516,9 +487,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
     for (i, &u) in eval_users.iter().enumerate() {
         let truth = table.row(u).expect("in range");
         let rest = table.without_row(u)?;
-        let (_, r, seg_r) = assemble(Mode::Reactive, &truth, &rest, &model, &a, |_| None)?;
-        let (_, n, seg_n) = assemble(Mode::Anticipative, &truth, &rest, &model, &a, |h| rest.predict(h, Init::MostFrequent).ok())?;
-        let (_, o, _) = assemble(Mode::Anticipative, &truth, &rest, &model, &a, oracle(&truth))?;
+        let (r, seg_r) = assemble(Mode::Reactive, &truth, &rest, &model, &a, &layout, |_| None)?;
+        let (n, seg_n) = assemble(Mode::Anticipative, &truth, &rest, &model, &a, &layout, |h| rest.predict(h, Init::MostFrequent).ok())?;
+        let (o, _) = assemble(Mode::Anticipative, &truth, &rest, &model, &a, &layout, oracle(&truth))?;
         let wait = |r: &RunOut| r.steps.values().filter_map(|s| s.wait_s).sum::<f64>();
         progress(
             "table 1",

@@ -21,7 +21,7 @@ pub struct ReplayArgs {
 
 pub fn run(a: ReplayArgs) -> Result<()> {
     aip_node::init_tracing_default("warn");
-    if !(a.speed > 0.0) {
+    if a.speed.is_nan() || a.speed <= 0.0 {
         return Err(anyhow!("--speed {}: must be a positive number (or inf)", a.speed));
     }
     let messages = aip_recorder::read(&a.file)?;

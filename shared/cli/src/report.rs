@@ -196,7 +196,7 @@ pub fn markdown(r: &Results, figures: &[Figure], path: &Path, a: &EvalArgs) -> R
         o,
         "Recognition over all interactions plus the robot's 100-step posterior-mean trajectory, {} wrist samples: median **{:.0} µs** (p90 {:.0} µs, {} runs, measured by `aip eval`){}; \
          the paper: \"usually less than {} seconds\". The zenoh path (a wrist sample in, the re-conditioned trajectory at the arm) is in the README's benchmarks \
-         (`cargo bench -p aip-primitives --bench latency`).\n",
+         (`cargo bench -p aip-eval --bench latency`).\n",
         s.samples,
         s.median_us,
         s.p90_us,

@@ -198,16 +198,22 @@ fn train_recognize_condition_round_trip() {
 
 #[test]
 fn sim_compares_reactive_and_anticipative_on_the_embedded_data() {
-    let out = ok(&["sim", "--user", "19", "--fidelity", "kinematic"]);
-    let rows: Vec<&str> = out.lines().filter(|l| l.trim_start().chars().next().is_some_and(|c| c.is_ascii_digit())).collect();
+    let d = tempfile::tempdir().unwrap();
+    let summary = d.path().join("sim.json");
+    let out = ok(&["sim", "--user", "19", "--fidelity", "kinematic", "--summary", summary.to_str().unwrap()]);
+    // one progress line per handover and mode, as aip cell prints them
+    let rows: Vec<&str> = out.lines().filter(|l| l.starts_with('[') && l.contains("/17]")).collect();
     assert_eq!(rows.len(), 34, "17 handovers per mode:\n{out}");
-    let reduction = |ty: &str| -> f64 {
-        let line = out.lines().find(|l| l.starts_with(ty) && l.contains("anticipative")).unwrap();
-        line.split_whitespace().rev().nth(1).unwrap().parse().unwrap()
-    };
+    assert!(out.contains("reactive baseline") && out.contains("wait anticipative (s)"), "{out}");
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    assert_eq!((s["mode"].as_str(), s["delivered"].as_u64()), (Some("anticipative"), Some(17)), "{s}");
+    assert_eq!(s["baseline_handovers"].as_array().map(|v| v.len()), Some(17));
     // the paper's Table 1: 37 % (plate) and 35 % (screw), within 2 points
+    let reduction = |ty: &str| s["per_type"][ty]["reduction"].as_f64().unwrap() * 100.0;
     assert!((reduction("plate") - 37.0).abs() <= 2.0, "{out}");
     assert!((reduction("screw") - 35.0).abs() <= 2.0, "{out}");
+    let plate = out.lines().find(|l| l.starts_with("plate ")).expect("a plate row in the table");
+    assert!(plate.contains("37 %"), "the paper's figure beside ours: {plate}");
     let e = fails(&["sim", "--sequence", "SC FP"]);
     assert!(e.contains("scenario: step 1"), "{e}");
     let e = fails(&["sim", "--user", "99"]);

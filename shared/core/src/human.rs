@@ -21,6 +21,7 @@ pub fn min_jerk_rate(tau: f64) -> f64 {
 
 /// How one interaction type's reach is distributed (cell frame, metres, seconds).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ReachModel {
     /// Mean of the wrist's start (where the human works).
     pub start: [f64; 3],
@@ -43,36 +44,6 @@ pub struct ReachModel {
 }
 
 impl ReachModel {
-    /// Plates: a slower reach, up and out to take a plate with an open hand.
-    pub fn plate() -> Self {
-        ReachModel {
-            start: [1.20, 0.30, 0.12],
-            start_spread: [0.03, 0.03, 0.02],
-            end: [0.92, 0.02, 0.38],
-            end_spread: [0.06, 0.08, 0.05],
-            duration: 1.7,
-            duration_spread: 0.15,
-            arc: 0.12,
-            arc_dir: [0.0, 0.0, 1.0],
-            arc_spread: 0.3,
-        }
-    }
-
-    /// Screws: a quicker, lower reach, curving sideways, to pick a screw from the robot's fingers.
-    pub fn screw() -> Self {
-        ReachModel {
-            start: [1.20, 0.30, 0.12],
-            start_spread: [0.03, 0.03, 0.02],
-            end: [0.86, 0.20, 0.24],
-            end_spread: [0.05, 0.06, 0.04],
-            duration: 1.2,
-            duration_spread: 0.15,
-            arc: 0.06,
-            arc_dir: [0.0, -1.0, 0.0],
-            arc_spread: 0.3,
-        }
-    }
-
     /// Draws one repetition.
     pub fn sample(&self, rng: &mut impl Rng) -> Reach {
         let mut u = |m: f64, s: f64| if s > 0.0 { m + rng.random_range(-s..=s) } else { m };
@@ -142,14 +113,15 @@ mod tests {
     #[test]
     fn reaches_start_and_end_where_drawn_and_differ_by_type() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-        let r = ReachModel::plate().sample(&mut rng);
+        let tb = crate::task::Toolbox::default_toolbox();
+        let r = tb.types["plate"].reach.sample(&mut rng);
         assert!((r.position(0.0) - r.start).norm() < 1e-12);
         assert!((r.position(r.duration) - r.end).norm() < 1e-12);
         assert!((r.position(r.duration + 5.0) - r.end).norm() < 1e-12);
         // plates bulge upward mid-way, screws sideways
         let mid = r.position(r.duration / 2.0);
         assert!(mid.z > (r.start.z + r.end.z) / 2.0 + 0.05);
-        let s = ReachModel::screw().sample(&mut rng);
+        let s = tb.types["screw"].reach.sample(&mut rng);
         assert!(s.duration < r.duration);
         let mid = s.position(s.duration / 2.0);
         assert!(mid.y < (s.start.y + s.end.y) / 2.0 - 0.02);

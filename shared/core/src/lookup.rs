@@ -123,7 +123,27 @@ pub struct LookupTable {
     bits: u32,
 }
 
+/// The shipped users' table, `data/sequences.txt` (26 users of the toolbox), embedded: the
+/// default of every command and service that takes `--table`.
+pub const SHIPPED_TABLE: &str = include_str!("../../../data/sequences.txt");
+
+/// How the shipped table is named in messages.
+pub const SHIPPED_TABLE_NAME: &str = "data/sequences.txt (embedded)";
+
 impl LookupTable {
+    /// The shipped users' table ([`SHIPPED_TABLE`]).
+    pub fn shipped() -> Self {
+        Self::parse(SHIPPED_TABLE, SHIPPED_TABLE_NAME, None).expect("the shipped table is valid")
+    }
+
+    /// `path`'s table, or the shipped one when `None`.
+    pub fn from_path_or_shipped(path: Option<&Path>) -> Result<Self, TableError> {
+        match path {
+            Some(p) => Self::from_path(p, None),
+            None => Ok(Self::shipped()),
+        }
+    }
+
     /// Reads a table file. With `alphabet`, every label must belong to it.
     pub fn from_path(path: &Path, alphabet: Option<&[String]>) -> Result<Self, TableError> {
         let name = path.display().to_string();

@@ -521,9 +521,9 @@ mod tests {
 
             // incremental, one sample at a time, equals batch
             let mut inc = lr.prior_latent();
-            for i in 0..phases.len() {
+            for (i, z) in phases.iter().enumerate() {
                 let v: Vec<f64> = obs.values.row(i).iter().copied().collect();
-                lr.update(&basis, &mut inc, &obs_dofs, phases[i], &v, noise);
+                lr.update(&basis, &mut inc, &obs_dofs, *z, &v, noise);
             }
             assert!((inc.log_likelihood - ll).abs() < 1e-9 * ll.abs().max(1.0));
             assert!((&inc.mean - &post.mean).amax() < 1e-9);

@@ -9,7 +9,9 @@ use std::path::Path;
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
+
+use crate::human::ReachModel;
 
 /// The shipped toolbox, `robots/toolbox.toml`.
 pub const DEFAULT_TOOLBOX: &str = include_str!("../../../robots/toolbox.toml");
@@ -38,6 +40,56 @@ pub struct ScrewJoint {
     pub screws: u32,
 }
 
+/// What the cell needs to know about one interaction type (`[types.<type>]`, version 2): the
+/// robot's motion durations (the paper's Table 1 for plates and screws), where the robot's grasp
+/// frame meets the human's wrist, and how the human reaches (the simulated coworker follows it;
+/// the robot's ready posture faces its mean end point).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TypeParams {
+    /// Rest → pre-grasp above the type's station (s).
+    pub pregrasp_s: f64,
+    /// Grasp + handover: descend and close, lift to the ready posture, reach the hand (s).
+    pub handover_s: f64,
+    /// The grasp frame's offset from the human's wrist at the handover (cell frame, m).
+    pub handover_offset: [f64; 3],
+    /// The human's reach towards the handover.
+    pub reach: ReachModel,
+}
+
+impl TypeParams {
+    fn check(&self, key: &str) -> Result<(), String> {
+        let r = &self.reach;
+        for (name, v) in [("pregrasp_s", self.pregrasp_s), ("handover_s", self.handover_s), ("reach.duration", r.duration)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{key}.{name}: {v} is not a positive number of seconds"));
+            }
+        }
+        let vectors = [
+            ("handover_offset", self.handover_offset),
+            ("reach.start", r.start),
+            ("reach.end", r.end),
+            ("reach.start_spread", r.start_spread),
+            ("reach.end_spread", r.end_spread),
+            ("reach.arc_dir", r.arc_dir),
+        ];
+        for (name, v) in vectors {
+            if v.iter().any(|x| !x.is_finite()) {
+                return Err(format!("{key}.{name}: {v:?} has a value that is not a finite number"));
+            }
+        }
+        for (name, v) in [("reach.duration_spread", r.duration_spread), ("reach.arc_spread", r.arc_spread)] {
+            if !(0.0..1.0).contains(&v) {
+                return Err(format!("{key}.{name}: {v} must be in [0, 1)"));
+            }
+        }
+        if !r.arc.is_finite() {
+            return Err(format!("{key}.reach.arc: {} is not a finite number", r.arc));
+        }
+        Ok(())
+    }
+}
+
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct File {
@@ -47,6 +99,8 @@ struct File {
     plates: Vec<Plate>,
     joints: Vec<ScrewJoint>,
     stations: BTreeMap<String, [f64; 3]>,
+    #[serde(default)]
+    types: Option<BTreeMap<String, TypeParams>>,
 }
 
 /// The toolbox task.
@@ -60,6 +114,8 @@ pub struct Toolbox {
     pub joints: Vec<ScrewJoint>,
     /// Where the parts of each interaction type wait (cell frame, m).
     pub stations: BTreeMap<String, [f64; 3]>,
+    /// Per interaction type: motion durations, handover offset, the human's reach.
+    pub types: BTreeMap<String, TypeParams>,
     /// The label of screws.
     pub screw_label: String,
     after_mask: Vec<u32>,
@@ -91,8 +147,8 @@ impl Toolbox {
         if f.format != "aip-toolbox" {
             return Err(format!("{source}: format: is {:?}, expected \"aip-toolbox\"", f.format));
         }
-        if f.version != 1 {
-            return Err(format!("{source}: version: {} is not supported; this reader knows version 1", f.version));
+        if !(1..=2).contains(&f.version) {
+            return Err(format!("{source}: version: {} is not supported; this reader knows versions 1 and 2", f.version));
         }
         if f.plates.is_empty() || f.plates.len() > 32 {
             return Err(format!("{source}: plates: need 1 to 32 plates, found {}", f.plates.len()));
@@ -139,11 +195,40 @@ impl Toolbox {
                 return Err(format!("{source}: stations: no station for interaction type {ty:?}"));
             }
         }
+        let types = match (f.version, f.types) {
+            (1, Some(_)) => return Err(format!("{source}: types: per-type parameters need version = 2")),
+            (1, None) => {
+                // a version 1 file names no motion parameters: its types take the shipped toolbox's
+                let shipped = Self::parse(DEFAULT_TOOLBOX, "robots/toolbox.toml")?.types;
+                let mut t = BTreeMap::new();
+                for ty in f.interactions.values() {
+                    let p = shipped.get(ty).ok_or_else(|| {
+                        format!("{source}: interaction type {ty:?} has no motion parameters: a version 1 file can only use the shipped types ({}); give [types.{ty}] in a version 2 file", shipped.keys().cloned().collect::<Vec<_>>().join(", "))
+                    })?;
+                    t.insert(ty.clone(), p.clone());
+                }
+                t
+            }
+            (_, None) => return Err(format!("{source}: types: missing; a version 2 file gives [types.<type>] for every interaction type")),
+            (_, Some(t)) => t,
+        };
+        for ty in f.interactions.values() {
+            if !types.contains_key(ty) {
+                return Err(format!("{source}: types: no [types.{ty}] for interaction type {ty:?}"));
+            }
+        }
+        for (ty, p) in &types {
+            if !f.interactions.values().any(|v| v == ty) {
+                return Err(format!("{source}: types.{ty}: no label has interaction type {ty:?}"));
+            }
+            p.check(&format!("{source}: types.{ty}"))?;
+        }
         Ok(Toolbox {
             interactions: f.interactions,
             plates: f.plates,
             joints: f.joints,
             stations: f.stations,
+            types,
             screw_label,
             after_mask,
             joint_mask,
@@ -178,6 +263,18 @@ impl Toolbox {
             v.push(self.screw_label.clone());
         }
         v
+    }
+
+    /// The interaction types, in name order.
+    pub fn types(&self) -> Vec<String> {
+        self.types.keys().cloned().collect()
+    }
+
+    /// The parameters of an interaction type.
+    pub fn type_params(&self, interaction: &str) -> Result<&TypeParams, String> {
+        self.types
+            .get(interaction)
+            .ok_or_else(|| format!("the toolbox has no interaction type {interaction:?} (it has {})", self.types().join(", ")))
     }
 
     /// The interaction type of a label.
@@ -488,10 +585,23 @@ mod tests {
 
     #[test]
     fn bad_toolbox_files_name_the_key() {
-        let e = Toolbox::parse(&DEFAULT_TOOLBOX.replace("version = 1", "version = 3"), "tb.toml").unwrap_err();
-        assert_eq!(e, "tb.toml: version: 3 is not supported; this reader knows version 1");
+        let e = Toolbox::parse(&DEFAULT_TOOLBOX.replace("version = 2", "version = 3"), "tb.toml").unwrap_err();
+        assert_eq!(e, "tb.toml: version: 3 is not supported; this reader knows versions 1 and 2");
         let e = Toolbox::parse(&DEFAULT_TOOLBOX.replace("after = [\"BP1\"]", "after = [\"BP9\"]"), "tb.toml").unwrap_err();
         assert_eq!(e, "tb.toml: plates[4].after: no plate with id \"BP9\"");
+        let v1: String = DEFAULT_TOOLBOX.split("\n[types.plate]").next().unwrap().replace("version = 2", "version = 1");
+        let old = Toolbox::parse(&v1, "old.toml").unwrap();
+        assert_eq!(old.types, Toolbox::default_toolbox().types, "a version 1 file takes the shipped types' parameters");
+        let e = Toolbox::parse(&v1.replace("SC = \"screw\"", "SC = \"bolt\"").replace("screw = [", "bolt = ["), "old.toml").unwrap_err();
+        assert!(e.starts_with("old.toml: interaction type \"bolt\" has no motion parameters"), "{e}");
+        let e = Toolbox::parse(&DEFAULT_TOOLBOX.replace("pregrasp_s = 11.0", "pregrasp_s = -1"), "tb.toml").unwrap_err();
+        assert_eq!(e, "tb.toml: types.screw.pregrasp_s: -1 is not a positive number of seconds");
+        let e = Toolbox::parse(
+            &DEFAULT_TOOLBOX.replace("[types.screw]", "[types.bolt]").replace("[types.screw.reach]", "[types.bolt.reach]"),
+            "tb.toml",
+        )
+        .unwrap_err();
+        assert_eq!(e, "tb.toml: types: no [types.screw] for interaction type \"screw\"");
         let e = Toolbox::parse("format = \"aip-toolbox\"\nversion = 1\n", "tb.toml").unwrap_err();
         assert!(e.starts_with("tb.toml: "), "{e}");
     }

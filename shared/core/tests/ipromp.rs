@@ -86,9 +86,9 @@ fn conditioning_on_the_human_predicts_the_robot_better_than_the_prior() {
         let (_, post) = plate.condition(&obs, Some(d.duration())).unwrap();
         let traj = plate.robot_trajectory(&post, d.duration(), 50);
         let prior = plate.robot_trajectory(&plate.prior.prior_latent(), d.duration(), 50);
-        for j in 0..7 {
-            err_post += (traj.mean[(49, j)] - truth[j]).abs();
-            err_prior += (prior.mean[(49, j)] - truth[j]).abs();
+        for (j, t) in truth.iter().enumerate().take(7) {
+            err_post += (traj.mean[(49, j)] - t).abs();
+            err_prior += (prior.mean[(49, j)] - t).abs();
         }
         // the trajectory ends where the written CSV says, at t = duration
         assert!((traj.t[49] - d.duration()).abs() < 1e-12);

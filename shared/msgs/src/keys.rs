@@ -2,6 +2,7 @@
 //! else in the code base writes a key string.
 
 use std::fmt;
+use std::marker::PhantomData;
 
 /// Root of every key.
 pub const ROOT: &str = "aip";
@@ -88,6 +89,78 @@ impl Topic {
             Topic::SimEvent => crate::SimEvent::SCHEMA,
         }
     }
+}
+
+/// A topic together with its payload type, so that publishing or subscribing the wrong type on
+/// a key is a compile error: `node.subscriber(topics::HUMAN_WRIST)` yields
+/// [`crate::WristSample`]s. One constant per key in [`topics`].
+pub struct TypedTopic<M> {
+    /// The topic.
+    pub topic: Topic,
+    _m: PhantomData<fn() -> M>,
+}
+
+impl<M> TypedTopic<M> {
+    const fn new(topic: Topic) -> Self {
+        TypedTopic { topic, _m: PhantomData }
+    }
+}
+
+impl<M> Clone for TypedTopic<M> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<M> Copy for TypedTopic<M> {}
+
+impl<M> fmt::Debug for TypedTopic<M> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "TypedTopic({})", self.topic.suffix())
+    }
+}
+
+/// A request/reply key: the request and the reply types.
+pub struct TypedQuery<Q, R> {
+    /// The topic.
+    pub topic: Topic,
+    _m: PhantomData<fn(Q) -> R>,
+}
+
+impl<Q, R> Clone for TypedQuery<Q, R> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<Q, R> Copy for TypedQuery<Q, R> {}
+
+/// Every key of the cell with its payload type (`aip/{cell}/` + the suffix).
+pub mod topics {
+    use super::{Topic, TypedQuery, TypedTopic};
+    use crate::*;
+
+    /// `clock`: cell time, arm-sim → all.
+    pub const CLOCK: TypedTopic<Clock> = TypedTopic::new(Topic::Clock);
+    /// `human/wrist`: the wrist marker, arm-sim or a mocap bridge → primitives, recorder.
+    pub const HUMAN_WRIST: TypedTopic<WristSample> = TypedTopic::new(Topic::HumanWrist);
+    /// `robot/joint_state`: arm and hand joints, arm-sim → primitives, recorder.
+    pub const ROBOT_JOINT_STATE: TypedTopic<JointState> = TypedTopic::new(Topic::RobotJointState);
+    /// `robot/command`: a joint trajectory with an id and a purpose, primitives → arm-sim.
+    pub const ROBOT_COMMAND: TypedTopic<RobotCommand> = TypedTopic::new(Topic::RobotCommand);
+    /// `robot/status`: per command id, arm-sim → primitives.
+    pub const ROBOT_STATUS: TypedTopic<RobotStatus> = TypedTopic::new(Topic::RobotStatus);
+    /// `task/action`: the human's action confirmed by recognition, primitives → sequencer.
+    pub const TASK_ACTION: TypedTopic<TaskAction> = TypedTopic::new(Topic::TaskAction);
+    /// `sequence/prediction`: the next action and the sequence, sequencer → primitives.
+    pub const SEQUENCE_PREDICTION: TypedTopic<Prediction> = TypedTopic::new(Topic::SequencePrediction);
+    /// `sequence/predict`: the sequencer's queryable, a history in, a prediction out.
+    pub const SEQUENCE_PREDICT: TypedQuery<PredictRequest, PredictReply> =
+        TypedQuery { topic: Topic::SequencePredict, _m: std::marker::PhantomData };
+    /// `primitives/recognition`: the posterior over interaction types, primitives → anyone.
+    pub const PRIMITIVES_RECOGNITION: TypedTopic<Recognition> = TypedTopic::new(Topic::PrimitivesRecognition);
+    /// `task/handover`: per step timing (the waiting-time metric), primitives → anyone.
+    pub const TASK_HANDOVER: TypedTopic<Handover> = TypedTopic::new(Topic::TaskHandover);
+    /// `sim/event`: the simulated cell's ground truth, arm-sim → recorder, `aip cell`.
+    pub const SIM_EVENT: TypedTopic<SimEvent> = TypedTopic::new(Topic::SimEvent);
 }
 
 impl fmt::Display for Topic {
@@ -222,6 +295,33 @@ mod tests {
         assert_eq!(k.topic_of("aip/other/clock"), None);
         assert_eq!(k.topic_of("aip/c/nothing"), None);
         assert_eq!(parse_key("aip/c"), None);
+    }
+
+    #[test]
+    fn every_typed_topic_carries_the_schema_of_its_key() {
+        use crate::Message;
+        fn check<M: Message>(t: TypedTopic<M>) -> Topic {
+            assert_eq!(t.topic.schema(), M::SCHEMA, "{t:?}");
+            t.topic
+        }
+        let typed = [
+            check(topics::CLOCK),
+            check(topics::HUMAN_WRIST),
+            check(topics::ROBOT_JOINT_STATE),
+            check(topics::ROBOT_COMMAND),
+            check(topics::ROBOT_STATUS),
+            check(topics::TASK_ACTION),
+            check(topics::SEQUENCE_PREDICTION),
+            check(topics::PRIMITIVES_RECOGNITION),
+            check(topics::TASK_HANDOVER),
+            check(topics::SIM_EVENT),
+        ];
+        // the query's reply type is the schema its key announces
+        assert_eq!(topics::SEQUENCE_PREDICT.topic.schema(), crate::PredictReply::SCHEMA);
+        let mut all: Vec<Topic> = typed.to_vec();
+        all.push(topics::SEQUENCE_PREDICT.topic);
+        assert_eq!(all.len(), Topic::ALL.len());
+        assert!(Topic::ALL.iter().all(|t| all.contains(t)), "every key has its typed constant");
     }
 
     #[test]

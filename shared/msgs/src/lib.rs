@@ -11,7 +11,7 @@ pub mod keys;
 pub mod types;
 
 pub use codec::{Codec, DecodeError, WireEncoding, decode, decode_to_json, encode};
-pub use keys::{Keys, Topic};
+pub use keys::{Keys, Topic, TypedQuery, TypedTopic, topics};
 pub use types::*;
 
 /// A payload type: its schema name and version travel in the encoding of every publication.

@@ -10,7 +10,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use aip_msgs::{Codec, Keys, Message, Topic};
+use aip_msgs::{Codec, Keys, Message, TypedQuery, TypedTopic};
 use anyhow::{Result, anyhow};
 use clap::Args;
 use zenoh::bytes::Encoding;
@@ -222,19 +222,53 @@ impl Node {
         wait_alive(&self.session, &self.keys.alive(service), timeout).await
     }
 
-    /// A typed publisher on a topic of the cell.
-    pub async fn publisher<M: Message>(&self, topic: Topic) -> Result<TypedPublisher<M>> {
-        let key = self.keys.key(topic);
+    /// A typed publisher on a topic of the cell (`aip_msgs::topics`).
+    pub async fn publisher<M: Message>(&self, topic: TypedTopic<M>) -> Result<TypedPublisher<M>> {
+        let key = self.keys.key(topic.topic);
         let (_, enc) = encoding_of::<M>(self.codec);
         let p = self.session.declare_publisher(key.clone()).encoding(enc).await.map_err(|e| anyhow!("declare publisher {key}: {e}"))?;
         Ok(TypedPublisher { inner: p, codec: self.codec, _m: PhantomData })
     }
 
-    /// A typed subscriber on a topic of the cell.
-    pub async fn subscriber<M: Message>(&self, topic: Topic) -> Result<TypedSubscriber<M>> {
-        let key = self.keys.key(topic);
+    /// A typed subscriber on a topic of the cell (`aip_msgs::topics`).
+    pub async fn subscriber<M: Message>(&self, topic: TypedTopic<M>) -> Result<TypedSubscriber<M>> {
+        let key = self.keys.key(topic.topic);
         let s = self.session.declare_subscriber(key.clone()).await.map_err(|e| anyhow!("declare subscriber {key}: {e}"))?;
         Ok(TypedSubscriber { inner: s, rejected: self.rejected.clone(), key, _m: PhantomData })
+    }
+
+    /// A typed queryable (`aip_msgs::topics::SEQUENCE_PREDICT`): requests that do not decode
+    /// are counted and answered with `bad(error)`.
+    pub async fn queryable<Q: Message, R: Message>(&self, q: TypedQuery<Q, R>) -> Result<TypedQueryable<Q, R>> {
+        let key = self.keys.key(q.topic);
+        let inner = self.session.declare_queryable(key.clone()).await.map_err(|e| anyhow!("declare queryable {key}: {e}"))?;
+        let (_, reply_enc) = encoding_of::<R>(self.codec);
+        Ok(TypedQueryable { inner, key, codec: self.codec, reply_enc, rejected: self.rejected.clone(), _m: PhantomData })
+    }
+
+    /// Asks a typed queryable with `request`, waiting up to `timeout`: every reply, decoded
+    /// (an error reply or one that does not decode is an `Err` with the reason).
+    pub async fn query<Q: Message, R: Message>(
+        &self,
+        q: TypedQuery<Q, R>,
+        request: &Q,
+        timeout: std::time::Duration,
+    ) -> Result<Vec<Result<R, String>>> {
+        query(&self.session, &self.keys, self.codec, q, request, timeout).await
+    }
+
+    /// Watches the liveliness token of `service` in this node's cell: `recv` gives `true`
+    /// when it appears (also for one that exists already), `false` when it goes.
+    pub async fn watch_alive(&self, service: &str) -> Result<AliveWatch> {
+        let key = self.keys.alive(service);
+        let inner = self
+            .session
+            .liveliness()
+            .declare_subscriber(key.clone())
+            .history(true)
+            .await
+            .map_err(|e| anyhow!("watch the token {key}: {e}"))?;
+        Ok(AliveWatch { inner })
     }
 
     /// The service's name.
@@ -297,5 +331,178 @@ impl<M: Message> TypedSubscriber<M> {
                 }
             }
         }
+    }
+}
+
+/// [`Node::query`] on a session of its own (e.g. from a spawned task).
+pub async fn query<Q: Message, R: Message>(
+    session: &zenoh::Session,
+    keys: &Keys,
+    codec: Codec,
+    q: TypedQuery<Q, R>,
+    request: &Q,
+    timeout: std::time::Duration,
+) -> Result<Vec<Result<R, String>>> {
+    let key = keys.key(q.topic);
+    let (_, enc) = encoding_of::<Q>(codec);
+    let bytes = aip_msgs::codec::encode_bytes(request, codec);
+    let replies = session.get(key.clone()).payload(bytes).encoding(enc).timeout(timeout).await.map_err(|e| anyhow!("query {key}: {e}"))?;
+    let mut out = vec![];
+    while let Ok(r) = replies.recv_async().await {
+        out.push(match r.result() {
+            Ok(s) => decode_sample::<R>(s).map_err(|e| format!("reply from {key} does not decode: {e}")),
+            Err(e) => Err(format!("error reply from {key}: {:?}", e.payload().try_to_string())),
+        });
+    }
+    Ok(out)
+}
+
+/// Requests of a typed queryable.
+pub struct TypedQueryable<Q, R> {
+    inner: zenoh::query::Queryable<FifoChannelHandler<zenoh::query::Query>>,
+    key: String,
+    codec: Codec,
+    reply_enc: Encoding,
+    rejected: Arc<RejectCounter>,
+    _m: PhantomData<fn(Q) -> R>,
+}
+
+/// One request: its decoded body (or why it does not decode) and the way to answer it.
+pub struct Request<'a, Q, R> {
+    /// The request, or why it could not be decoded.
+    pub body: Result<Q, aip_msgs::DecodeError>,
+    query: zenoh::query::Query,
+    from: &'a TypedQueryable<Q, R>,
+}
+
+impl<Q: Message, R: Message> Request<'_, Q, R> {
+    /// Sends the reply (with its encoding).
+    pub async fn reply(self, reply: &R) -> Result<()> {
+        let bytes = aip_msgs::codec::encode_bytes(reply, self.from.codec);
+        self.query
+            .reply(self.from.key.clone(), bytes)
+            .encoding(self.from.reply_enc.clone())
+            .await
+            .map_err(|e| anyhow!("reply on {}: {e}", self.from.key))
+    }
+}
+
+impl<Q: Message, R: Message> TypedQueryable<Q, R> {
+    /// The next request; `None` when the queryable is closed. A body that does not decode is
+    /// counted as rejected.
+    pub async fn recv(&self) -> Option<Request<'_, Q, R>> {
+        let query = self.inner.recv_async().await.ok()?;
+        let enc = query.encoding().map(|e| e.to_string()).unwrap_or_default();
+        let bytes = query.payload().map(|p| p.to_bytes().to_vec()).unwrap_or_default();
+        let body = aip_msgs::decode::<Q>(&enc, &bytes);
+        if let Err(e) = &body {
+            let n = self.rejected.count.fetch_add(1, Ordering::Relaxed) + 1;
+            tracing::warn!(key = %self.key, error = %e, rejected = n, "a request that does not decode");
+        }
+        Some(Request { body, query, from: self })
+    }
+}
+
+/// A service's liveliness, as it comes and goes.
+pub struct AliveWatch {
+    inner: zenoh::pubsub::Subscriber<FifoChannelHandler<Sample>>,
+}
+
+impl AliveWatch {
+    /// `Some(true)`: the token appeared; `Some(false)`: it went; `None`: the watch is closed.
+    pub async fn recv(&self) -> Option<bool> {
+        let s = self.inner.recv_async().await.ok()?;
+        Some(s.kind() == zenoh::sample::SampleKind::Put)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use aip_msgs::{PredictReply, PredictRequest, Prediction, WristSample, topics};
+    use std::time::Duration;
+
+    fn args(listen: Option<&str>, connect: Option<&str>, cell: &str) -> NodeArgs {
+        NodeArgs {
+            mode: Some("peer".into()),
+            listen: listen.map(|l| vec![l.to_string()]).unwrap_or_default(),
+            connect: connect.map(|c| vec![c.to_string()]).unwrap_or_default(),
+            no_multicast_scouting: true,
+            cell: cell.into(),
+            ..NodeArgs::default()
+        }
+    }
+
+    fn free_port() -> String {
+        let p = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        format!("tcp/127.0.0.1:{p}")
+    }
+
+    #[test]
+    fn flags_become_the_zenoh_config_and_bad_ones_are_named() {
+        let a = NodeArgs { mode: Some("router".into()), ..args(Some("tcp/127.0.0.1:7999"), Some("tcp/127.0.0.1:7998"), "c") };
+        let c = a.zenoh_config().unwrap();
+        assert_eq!(c.get_json("mode").unwrap(), "\"router\"");
+        assert_eq!(c.get_json("listen/endpoints").unwrap(), "[\"tcp/127.0.0.1:7999\"]");
+        assert_eq!(c.get_json("connect/endpoints").unwrap(), "[\"tcp/127.0.0.1:7998\"]");
+        assert_eq!(c.get_json("scouting/multicast/enabled").unwrap(), "false");
+        let e = NodeArgs { mode: Some("server".into()), ..NodeArgs::default() }.zenoh_config().unwrap_err();
+        assert!(e.to_string().contains("--mode \"server\""), "{e}");
+        let e = NodeArgs { config: Some("/nonexistent/z.json5".into()), ..NodeArgs::default() }.zenoh_config().unwrap_err();
+        assert!(e.to_string().contains("/nonexistent/z.json5"), "{e}");
+    }
+
+    #[test]
+    fn typed_pub_sub_query_and_liveliness_over_loopback() {
+        let rt = runtime(2).unwrap();
+        rt.block_on(async {
+            let ep = free_port();
+            let a = Node::open("alpha", &args(Some(&ep), None, "nodetest")).await.unwrap();
+            let b = Node::open("beta", &args(None, Some(&ep), "nodetest")).await.unwrap();
+            // liveliness: beta is not there until it says it is ready, then goes when it closes
+            let watch = a.watch_alive("beta").await.unwrap();
+            assert!(!a.wait_alive("beta", Duration::from_millis(300)).await);
+            let sub = b.subscriber(topics::HUMAN_WRIST).await.unwrap();
+            let qable = b.queryable(topics::SEQUENCE_PREDICT).await.unwrap();
+            b.ready().await.unwrap();
+            assert_eq!(tokio::time::timeout(Duration::from_secs(5), watch.recv()).await.unwrap(), Some(true));
+            assert!(a.wait_alive("beta", Duration::from_secs(5)).await);
+            // a typed publication arrives decoded; garbage on the key is counted, not fatal
+            let w = WristSample { stamp: 1.5, seq: 7, position: [0.1, 0.2, 0.3] };
+            let raw = a.session.declare_publisher(a.keys.human_wrist()).await.unwrap();
+            raw.put(vec![1u8, 2, 3]).await.unwrap();
+            let p = a.publisher(topics::HUMAN_WRIST).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(200)).await;
+            p.put(&w).await.unwrap();
+            let got = tokio::time::timeout(Duration::from_secs(5), sub.recv()).await.unwrap();
+            assert_eq!(got, Some(w));
+            assert_eq!(b.rejected.get(), 1, "the garbage payload is counted");
+            // request / reply
+            let server = async {
+                let r = qable.recv().await.unwrap();
+                let h = r.body.as_ref().unwrap().history.clone();
+                let p = Prediction {
+                    stamp: 0.0,
+                    history_len: h.len() as u32,
+                    next: Some("SC".into()),
+                    sequence: h,
+                    row: Some(1),
+                    distance: Some(0),
+                    confidence: None,
+                };
+                r.reply(&PredictReply::Ok(p)).await.unwrap();
+            };
+            let req = PredictRequest { history: vec!["FP".into(), "SP".into()] };
+            let (replies, ()) = tokio::join!(a.query(topics::SEQUENCE_PREDICT, &req, Duration::from_secs(5)), server);
+            let replies = replies.unwrap();
+            assert_eq!(replies.len(), 1);
+            match &replies[0] {
+                Ok(PredictReply::Ok(p)) => assert_eq!((p.history_len, p.next.as_deref()), (2, Some("SC"))),
+                other => panic!("unexpected reply {other:?}"),
+            }
+            b.close().await.unwrap();
+            assert_eq!(tokio::time::timeout(Duration::from_secs(5), watch.recv()).await.unwrap(), Some(false));
+            a.close().await.unwrap();
+        });
     }
 }

@@ -4,13 +4,13 @@
 //! driver that plays the arm-sim's part (a kinematic [`World`], stepped in real time while the
 //! robot approaches the human's hand, faster otherwise) and timestamps both ends.
 //!
-//! `cargo bench -p aip-primitives --bench latency [-- --handovers N]`
+//! `cargo bench -p aip-eval --bench latency [-- --handovers N]`
 
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
 use aip_arm_sim::world::{Fidelity, World, WorldConfig};
-use aip_msgs::{Codec, JointState, Purpose, RobotCommand, RobotStatus, Topic, WristSample};
+use aip_msgs::{Codec, Purpose, RobotCommand, topics};
 use aip_node::{Node, NodeArgs};
 use aip_primitives::executive::{ExecConfig, Executive, Mode};
 
@@ -51,27 +51,28 @@ fn main() {
         let stop = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
             let _ = rx.wait_for(|v| *v).await;
         };
-        let table = aip_sequencer::load_table(&clap::Parser::parse_from(["aip-sequencer"])).unwrap();
+        let table = aip_core::LookupTable::shipped();
         let seq_node = Node::open("sequencer", &args(&hub, loopback())).await.unwrap();
         let (t2, s2) = (table.clone(), stop(stop_rx.clone()));
         let seq = tokio::spawn(async move {
             aip_sequencer::run(&seq_node, t2, aip_core::lookup::Init::MostFrequent, s2).await.unwrap();
             seq_node.close().await.unwrap();
         });
-        let model = aip_primitives::default_model().unwrap();
+        let layout = aip_cell::CellLayout::default_cell();
+        let model = aip_cell::shipped::default_model(&layout).unwrap();
         // a revision on every wrist sample: every sample is a measurement
         let cfg = ExecConfig { mode: Mode::Anticipative, revision_period: 0.0, ..ExecConfig::default() };
-        let exec = Executive::new(cfg, aip_arm_sim::cell::CellLayout::default_cell(), model, table.clone()).unwrap();
+        let exec = Executive::new(cfg, layout, model, table.clone()).unwrap();
         let prim_node = Node::open("primitives", &args(&hub, loopback())).await.unwrap();
         let s3 = stop(stop_rx.clone());
         let prim = tokio::spawn(async move {
             aip_primitives::service::run(&prim_node, exec, s3).await.unwrap();
             prim_node.close().await.unwrap();
         });
-        let commands = driver.subscriber::<RobotCommand>(Topic::RobotCommand).await.unwrap();
-        let wrist = driver.publisher::<WristSample>(Topic::HumanWrist).await.unwrap();
-        let joints = driver.publisher::<JointState>(Topic::RobotJointState).await.unwrap();
-        let status = driver.publisher::<RobotStatus>(Topic::RobotStatus).await.unwrap();
+        let commands = driver.subscriber(topics::ROBOT_COMMAND).await.unwrap();
+        let wrist = driver.publisher(topics::HUMAN_WRIST).await.unwrap();
+        let joints = driver.publisher(topics::ROBOT_JOINT_STATE).await.unwrap();
+        let status = driver.publisher(topics::ROBOT_STATUS).await.unwrap();
         for s in ["sequencer", "primitives"] {
             loop {
                 let r = driver.session.liveliness().get(driver.keys.alive(s)).await.unwrap();
@@ -120,7 +121,7 @@ fn main() {
                 }
                 status.put(s).await.unwrap();
             }
-            if ticks % 10 == 0 {
+            if ticks.is_multiple_of(10) {
                 joints.put(&world.joint_state()).await.unwrap();
             }
             if let Some(w) = &out.wrist {

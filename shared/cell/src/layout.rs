@@ -1,32 +1,32 @@
-//! The cell's layout: the robot (from `robots/lwr4_hand.urdf`, embedded), the toolbox (from
-//! `robots/toolbox.toml`, embedded) with its part stations, the rest and pre-grasp postures.
+//! The cell's layout: the robot (a URDF with a [`GRASP_LINK`]; the shipped
+//! `robots/lwr4_hand.urdf` by default), the toolbox (`robots/toolbox.toml` by default) with its
+//! part stations and per-type parameters, the rest, pre-grasp, ready and handover postures.
 
-use aip_core::human::{ReachModel, min_jerk, min_jerk_rate};
+use aip_core::human::ReachModel;
 use aip_core::kinematics::{Chain, IkOptions, IkSolution, RobotModel};
 use aip_core::task::Toolbox;
-use aip_msgs::{JointTrajectory, TrajectoryPoint};
 use nalgebra::{UnitQuaternion, Vector3};
 
-/// The shipped robot.
-pub const DEFAULT_URDF: &str = include_str!("../../../robots/lwr4_hand.urdf");
+use crate::shipped::DEFAULT_URDF;
 
 /// The link that grasps parts and meets the human's hand.
 pub const GRASP_LINK: &str = "grasp_frame";
 
-/// Rest posture of the arm (rad): elbow bent, hand above the table between the stations.
+/// Rest posture of the shipped 7-DoF arm (rad): elbow bent, hand above the table between the
+/// stations. Another arm rests at its joints' mid-range (see [`CellLayout::home`]).
 pub const HOME: [f64; 7] = [0.0, -0.5, 0.0, 1.3, 0.0, -0.9, 0.0];
 
 /// Height above a station from which the hand pre-grasps a part (m).
 pub const PREGRASP_HEIGHT: f64 = 0.12;
 
-/// Where the robot's grasp frame goes relative to the human's wrist at the handover (m): a
-/// little in front of the wrist, towards the robot, so that the part lands in the palm.
-pub fn handover_offset(interaction: &str) -> Vector3<f64> {
-    match interaction {
-        "plate" => Vector3::new(-0.09, 0.0, 0.02),
-        _ => Vector3::new(-0.06, 0.0, 0.0),
-    }
-}
+/// The ready posture holds the part this far short of the mean handover point, towards the
+/// robot (m, along -x).
+pub const READY_STANDOFF: f64 = 0.10;
+
+/// IK restarts from spread-out postures when damped least squares stalls.
+const IK_RESTARTS: usize = 12;
+/// The restarts cover this share of each joint's range, around its middle.
+const IK_RESTART_SPREAD: f64 = 0.7;
 
 /// The hand's orientation when it pre-grasps (fingers down) and when it hands over (fingers
 /// towards the human, +x).
@@ -44,31 +44,65 @@ pub fn handover_rotation() -> UnitQuaternion<f64> {
 pub struct CellLayout {
     /// The robot model.
     pub model: RobotModel,
+    /// The robot's URDF text (the simulator builds its bodies from it).
+    pub urdf: String,
     /// The arm chain from the base to [`GRASP_LINK`].
     pub arm: Chain,
     /// The task.
     pub toolbox: Toolbox,
+    /// The arm's rest posture.
+    home: Vec<f64>,
 }
 
 impl CellLayout {
     /// The shipped robot and toolbox.
     pub fn default_cell() -> Self {
-        let model = RobotModel::from_urdf_str(DEFAULT_URDF, "robots/lwr4_hand.urdf", None).expect("the shipped URDF is valid");
-        Self::new(model, Toolbox::default_toolbox()).expect("the shipped robot has a grasp frame")
+        Self::from_urdf(DEFAULT_URDF, "robots/lwr4_hand.urdf", Toolbox::default_toolbox()).expect("the shipped robot has a grasp frame")
     }
 
-    /// A cell from a robot and a toolbox; the robot needs a [`GRASP_LINK`] on a 7-DoF chain.
-    pub fn new(model: RobotModel, toolbox: Toolbox) -> Result<Self, String> {
+    /// A cell from a URDF's text (`source` names it in errors) and a toolbox.
+    pub fn from_urdf(urdf: &str, source: &str, toolbox: Toolbox) -> Result<Self, String> {
+        let model = RobotModel::from_urdf_str(urdf, source, None).map_err(|e| e.to_string())?;
+        Self::new(model, urdf.to_string(), toolbox).map_err(|e| format!("{source}: {e}"))
+    }
+
+    /// A cell from a robot (and the URDF text it was read from) and a toolbox; the robot needs
+    /// a [`GRASP_LINK`] on a chain of movable joints. The rest posture is [`HOME`] when the arm
+    /// has 7 joints and it is within their limits, the middle of each joint's range otherwise.
+    /// Every station must be within reach.
+    fn new(model: RobotModel, urdf: String, toolbox: Toolbox) -> Result<Self, String> {
         let arm = model.chain(GRASP_LINK)?;
-        if arm.dof() != 7 {
-            return Err(format!("the chain to {GRASP_LINK} has {} movable joints, expected 7", arm.dof()));
+        if arm.dof() == 0 {
+            return Err(format!("the chain to {GRASP_LINK} has no movable joint"));
         }
-        Ok(CellLayout { model, arm, toolbox })
+        let lim = arm.limits();
+        let home = if arm.dof() == HOME.len() && HOME.iter().zip(&lim).all(|(q, l)| *q >= l.lower && *q <= l.upper) {
+            HOME.to_vec()
+        } else {
+            lim.iter().map(|l| 0.5 * (l.lower + l.upper)).collect()
+        };
+        Ok(CellLayout { model, urdf, arm, toolbox, home })
     }
 
     /// Names of the arm's joints, base first.
     pub fn arm_joints(&self) -> Vec<String> {
         self.arm.joint_names()
+    }
+
+    /// The number of the arm's joints.
+    pub fn dof(&self) -> usize {
+        self.arm.dof()
+    }
+
+    /// The arm's rest posture (rad, base first).
+    pub fn home(&self) -> &[f64] {
+        &self.home
+    }
+
+    /// Where the robot's grasp frame goes relative to the human's wrist at the handover of an
+    /// interaction type (m): `[types.<type>] handover_offset` of the toolbox.
+    pub fn handover_offset(&self, interaction: &str) -> Result<Vector3<f64>, String> {
+        Ok(Vector3::from(self.toolbox.type_params(interaction)?.handover_offset))
     }
 
     /// IK of the arm for a grasp-frame position and orientation, from `q0`. If damped least
@@ -84,14 +118,14 @@ impl CellLayout {
         let lim = self.arm.limits();
         let mut best = first;
         let mut state = 0x9e37_79b9_7f4a_7c15u64;
-        let mut starts: Vec<Vec<f64>> = vec![HOME.to_vec()];
-        for _ in 0..12 {
+        let mut starts: Vec<Vec<f64>> = vec![self.home.clone()];
+        for _ in 0..IK_RESTARTS {
             starts.push(
                 lim.iter()
                     .map(|l| {
                         state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
                         let u = (state >> 11) as f64 / (1u64 << 53) as f64;
-                        0.7 * (l.lower + (l.upper - l.lower) * u)
+                        IK_RESTART_SPREAD * (l.lower + (l.upper - l.lower) * u)
                     })
                     .collect(),
             );
@@ -116,20 +150,20 @@ impl CellLayout {
     pub fn pregrasp(&self, interaction: &str) -> Result<Vec<f64>, String> {
         let st = self.toolbox.stations.get(interaction).ok_or_else(|| format!("no station for {interaction:?}"))?;
         let target = Vector3::new(st[0], st[1], st[2] + PREGRASP_HEIGHT);
-        let s = self.ik(&target, &pregrasp_rotation(), &HOME);
+        let s = self.ik(&target, &pregrasp_rotation(), &self.home);
         if !s.converged {
             return Err(format!("the {interaction} station at {st:?} is out of reach (IK error {:.3} m)", s.position_error));
         }
         Ok(s.q.iter().copied().collect())
     }
 
-    /// The ready posture of an interaction: the part held in front of the robot, 10 cm short of
-    /// the mean handover point, fingers towards the human. The handover primitive starts here
-    /// (the grasp trajectory ends here).
+    /// The ready posture of an interaction: the part held in front of the robot,
+    /// [`READY_STANDOFF`] short of the mean handover point, fingers towards the human. The
+    /// handover primitive starts here (the grasp trajectory ends here).
     pub fn ready(&self, interaction: &str) -> Result<Vec<f64>, String> {
-        let m = self.reach_model(interaction);
-        let target = Vector3::from(m.end) + handover_offset(interaction) + Vector3::new(-0.10, 0.0, 0.0);
-        let s = self.ik(&target, &handover_rotation(), &HOME);
+        let m = self.reach_model(interaction)?;
+        let target = Vector3::from(m.end) + self.handover_offset(interaction)? - Vector3::new(READY_STANDOFF, 0.0, 0.0);
+        let s = self.ik(&target, &handover_rotation(), &self.home);
         if !s.converged {
             return Err(format!(
                 "the {interaction} ready point {:?} is out of reach (IK error {:.3} m)",
@@ -142,7 +176,7 @@ impl CellLayout {
 
     /// The arm posture that meets the human's wrist at `wrist` for an interaction, from `q0`.
     pub fn handover_posture(&self, interaction: &str, wrist: &Vector3<f64>, q0: &[f64]) -> Result<Vec<f64>, String> {
-        let target = wrist + handover_offset(interaction);
+        let target = wrist + self.handover_offset(interaction)?;
         let s = self.ik(&target, &handover_rotation(), q0);
         if !s.converged {
             return Err(format!(
@@ -155,37 +189,14 @@ impl CellLayout {
         Ok(s.q.iter().copied().collect())
     }
 
-    /// The reach model of the simulated human for an interaction type.
-    pub fn reach_model(&self, interaction: &str) -> ReachModel {
-        match interaction {
-            "plate" => ReachModel::plate(),
-            _ => ReachModel::screw(),
-        }
+    /// The reach model of the (simulated) human for an interaction type: `[types.<type>.reach]`
+    /// of the toolbox.
+    pub fn reach_model(&self, interaction: &str) -> Result<ReachModel, String> {
+        Ok(self.toolbox.type_params(interaction)?.reach.clone())
     }
-}
 
-/// A minimum-jerk joint trajectory from `q0` to `q1` over `duration` s, with points every
-/// `1/rate` s (and velocities).
-pub fn min_jerk_trajectory(joints: &[String], q0: &[f64], q1: &[f64], duration: f64, rate: f64) -> JointTrajectory {
-    let n = ((duration * rate).ceil() as usize).max(1);
-    let points = (0..=n)
-        .map(|k| {
-            let t = duration * k as f64 / n as f64;
-            let tau = t / duration;
-            let s = min_jerk(tau);
-            let ds = min_jerk_rate(tau) / duration;
-            TrajectoryPoint {
-                t,
-                q: q0.iter().zip(q1).map(|(a, b)| a + (b - a) * s).collect(),
-                qdot: q0.iter().zip(q1).map(|(a, b)| (b - a) * ds).collect(),
-            }
-        })
-        .collect();
-    JointTrajectory { joints: joints.to_vec(), points }
-}
-
-/// Duration at which a minimum-jerk move from `q0` to `q1` peaks at `fraction` of the slowest
-/// joint's velocity limit (the peak of the profile is 1.875 |Δq| / T).
-pub fn min_jerk_duration(layout: &CellLayout, q0: &[f64], q1: &[f64], fraction: f64) -> f64 {
-    layout.arm.limits().iter().zip(q0.iter().zip(q1)).map(|(l, (a, b))| 1.875 * (b - a).abs() / (l.velocity * fraction)).fold(0.0, f64::max)
+    /// Where the human's wrist rests while working: the mean start of the first type's reach.
+    pub fn human_rest(&self) -> Vector3<f64> {
+        self.toolbox.types.values().next().map(|t| Vector3::from(t.reach.start)).unwrap_or_else(Vector3::zeros)
+    }
 }

@@ -1,17 +1,20 @@
-//! Embeds the shipped demonstrations (data/demos/<interaction>/*.csv) for the default model.
+//! Bundles the shipped demonstrations (data/demos/<interaction>/*.csv) into one text file in
+//! OUT_DIR, embedded once by `aip_cell::shipped` for the default model: each file starts with a
+//! line `@@ <interaction>/<file>.csv`.
 
 use std::path::Path;
 
 fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/demos");
     println!("cargo:rerun-if-changed={}", root.display());
-    let mut entries = vec![];
+    let mut bundle = String::new();
     let mut kinds: Vec<_> =
         std::fs::read_dir(&root).map(|r| r.filter_map(|e| e.ok()).map(|e| e.path()).filter(|p| p.is_dir()).collect()).unwrap_or_default();
     kinds.sort();
     for k in kinds {
+        println!("cargo:rerun-if-changed={}", k.display());
         let mut files: Vec<_> = std::fs::read_dir(&k)
-            .unwrap()
+            .expect("read a demonstrations folder")
             .filter_map(|e| e.ok())
             .map(|e| e.path())
             .filter(|p| p.extension().is_some_and(|x| x == "csv"))
@@ -20,9 +23,13 @@ fn main() {
         for f in files {
             println!("cargo:rerun-if-changed={}", f.display());
             let rel = format!("{}/{}", k.file_name().unwrap().to_string_lossy(), f.file_name().unwrap().to_string_lossy());
-            entries.push(format!("({rel:?}, include_str!({:?}))", f.canonicalize().unwrap().display().to_string()));
+            let text = std::fs::read_to_string(&f).expect("read a demonstration");
+            bundle.push_str(&format!("@@ {rel}\n{}", text));
+            if !text.ends_with('\n') {
+                bundle.push('\n');
+            }
         }
     }
-    let out = Path::new(&std::env::var("OUT_DIR").unwrap()).join("demos.rs");
-    std::fs::write(out, format!("[{}]", entries.join(",\n"))).unwrap();
+    let out = Path::new(&std::env::var("OUT_DIR").unwrap()).join("demos.bundle");
+    std::fs::write(out, bundle).unwrap();
 }

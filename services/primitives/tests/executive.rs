@@ -1,0 +1,131 @@
+//! The executive and the executive node without a simulator: inputs in, outputs out.
+
+use aip_cell::CellLayout;
+use aip_core::lookup::LookupTable;
+use aip_core::model::Model;
+use aip_msgs::{CommandState, JointState, Prediction, Purpose, RobotCommand, RobotStatus};
+use aip_primitives::executive::{ExecConfig, Executive, Mode, Output};
+use aip_primitives::node::{ExecutiveNode, Input, LOST_AFTER_S};
+
+fn model() -> Model {
+    aip_cell::shipped::default_model(&CellLayout::default_cell()).unwrap()
+}
+
+fn table() -> LookupTable {
+    LookupTable::shipped()
+}
+
+fn prediction(k: u32, next: &str) -> Prediction {
+    Prediction {
+        stamp: 0.0,
+        history_len: k,
+        next: Some(next.into()),
+        sequence: vec![],
+        row: Some(0),
+        distance: Some(0),
+        confidence: Some(1.0),
+    }
+}
+
+/// A joint state in another order than the arm's, with the hand's joints among them.
+fn joints(layout: &CellLayout, stamp: f64) -> JointState {
+    let mut names: Vec<String> = layout.arm_joints().into_iter().rev().collect();
+    names.insert(2, "thumb_mcp".into());
+    let mut q: Vec<f64> = layout.home().iter().rev().copied().collect();
+    q.insert(2, 0.3);
+    JointState { stamp, seq: 1, qdot: vec![0.0; names.len()], names, q }
+}
+
+fn commands(out: &[Output]) -> Vec<&RobotCommand> {
+    out.iter().filter_map(|o| if let Output::Command(c) = o { Some(c) } else { None }).collect()
+}
+
+fn node() -> (ExecutiveNode, CellLayout) {
+    let layout = CellLayout::default_cell();
+    let exec = Executive::new(ExecConfig::default(), layout.clone(), model(), table()).unwrap();
+    (ExecutiveNode::new(exec), layout)
+}
+
+#[test]
+fn a_prediction_waits_until_the_robot_is_seen_and_the_pre_grasp_starts_where_it_is() {
+    let (mut n, layout) = node();
+    assert_eq!(n.executive().mode(), Mode::Reactive, "reactive until the sequencer is seen");
+    assert_eq!(n.handle(Input::SequencerUp, 0.0), vec![Output::AskPrediction(vec![])]);
+    assert!(n.handle(Input::Prediction(prediction(0, "FP")), 0.1).is_empty(), "no robot yet: nothing commanded");
+    // a joint state without the arm's joints is not the robot
+    let stranger = JointState { stamp: 0.2, seq: 1, names: vec!["x".into()], q: vec![0.0], qdot: vec![0.0] };
+    assert!(n.handle(Input::Joints(stranger), 0.2).is_empty());
+    assert!(!n.robot_seen());
+    let out = n.handle(Input::Joints(joints(&layout, 0.3)), 0.3);
+    let c = commands(&out);
+    assert_eq!(c.len(), 1, "{out:?}");
+    assert_eq!((c[0].purpose, c[0].part.as_str(), c[0].start), (Purpose::PreGrasp, "FP", 0.3));
+    let first = &c[0].trajectory.points[0].q;
+    assert!(first.iter().zip(layout.home()).all(|(a, b)| (a - b).abs() < 1e-12), "starts where the arm is: {first:?}");
+}
+
+#[test]
+fn without_the_sequencer_the_node_is_reactive_and_it_hears_the_history_again_when_it_returns() {
+    let (mut n, layout) = node();
+    n.handle(Input::SequencerUp, 0.0);
+    n.handle(Input::Joints(joints(&layout, 0.1)), 0.1);
+    assert!(n.handle(Input::SequencerDown, 0.2).is_empty());
+    assert_eq!(n.executive().mode(), Mode::Reactive);
+    assert!(commands(&n.handle(Input::Prediction(prediction(0, "FP")), 0.3)).is_empty(), "reactive: no pre-trigger");
+    // back: the (empty) history is sent again and the next prediction asked for
+    assert_eq!(n.handle(Input::SequencerUp, 0.4), vec![Output::AskPrediction(vec![])]);
+    assert_eq!(n.executive().mode(), Mode::Anticipative);
+    assert_eq!(commands(&n.handle(Input::Prediction(prediction(0, "SP")), 0.5)).len(), 1);
+    // a reactive node stays reactive when the sequencer comes
+    let exec = Executive::new(ExecConfig { mode: Mode::Reactive, ..ExecConfig::default() }, layout.clone(), model(), table()).unwrap();
+    let mut r = ExecutiveNode::new(exec);
+    assert!(r.handle(Input::SequencerUp, 0.0).is_empty());
+    assert_eq!(r.executive().mode(), Mode::Reactive);
+}
+
+#[test]
+fn a_command_the_arm_never_heard_of_is_sent_again_after_the_lost_time() {
+    let (mut n, layout) = node();
+    n.handle(Input::SequencerUp, 0.0);
+    let out = n.handle(Input::Joints(joints(&layout, 0.0)), 0.0);
+    assert!(out.is_empty());
+    let c = commands(&n.handle(Input::Prediction(prediction(0, "FP")), 0.0))[0].clone();
+    // the arm keeps announcing an older command's state
+    let old = RobotStatus { stamp: 1.0, id: c.id - 1, revision: 0, state: CommandState::Done };
+    assert!(n.handle(Input::Status(old.clone()), 1.0).is_empty(), "not yet lost");
+    let again = n.handle(Input::Status(RobotStatus { stamp: 2.0, ..old }), 1.0 + LOST_AFTER_S);
+    let again = commands(&again);
+    assert_eq!(again.len(), 1);
+    assert_eq!((again[0].id, again[0].revision, again[0].start), (c.id, c.revision + 1, 2.0));
+    // once the arm reports on it, nothing more is sent
+    let ack = RobotStatus { stamp: 2.1, id: c.id, revision: 1, state: CommandState::Accepted };
+    assert!(n.handle(Input::Status(ack), 5.0).is_empty());
+}
+
+#[test]
+fn the_newest_command_can_be_sent_again_re_stamped_three_times() {
+    let mut exec = Executive::new(ExecConfig::default(), CellLayout::default_cell(), model(), table()).unwrap();
+    assert_eq!(exec.newest_command(), None);
+    assert!(exec.resend_newest(1.0).is_none(), "nothing sent, nothing to send again");
+    let p = Prediction {
+        stamp: 0.0,
+        history_len: 0,
+        next: Some("FP".into()),
+        sequence: vec!["FP".into()],
+        row: Some(0),
+        distance: Some(0),
+        confidence: Some(1.0),
+    };
+    let first =
+        exec.on_prediction(&p, 0.0).into_iter().find_map(|o| if let Output::Command(c) = o { Some(c) } else { None }).expect("a pre-grasp");
+    assert_eq!(exec.newest_command(), Some(first.id));
+    for k in 1..=3u32 {
+        let again = exec.resend_newest(2.0 * k as f64).expect("sent again");
+        assert_eq!(again.id, first.id);
+        assert_eq!(again.revision, first.revision + k);
+        assert_eq!(again.start, 2.0 * k as f64);
+        assert_eq!(again.purpose, first.purpose);
+        assert_eq!(again.trajectory, first.trajectory);
+    }
+    assert!(exec.resend_newest(10.0).is_none(), "three tries, then it gives up");
+}

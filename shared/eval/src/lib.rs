@@ -1,0 +1,15 @@
+//! `aip-eval`: measuring the cell. [`harness`] runs the executive node that the primitives
+//! service runs against the simulated cell in one process (`aip sim`, `aip eval`); [`record`]
+//! turns the cell's messages into per-handover records, the same code for `aip cell` over
+//! zenoh and for the harness; [`table1`] computes the paper's Table 1 from them, once.
+//!
+//! It sits on the simulation side: it links the simulator (`aip-arm-sim`) and the executive
+//! (`aip-primitives`), which link neither each other nor it.
+
+pub mod harness;
+pub mod record;
+pub mod table1;
+
+pub use harness::{RunOptions, RunResult, Seen, run};
+pub use record::{MotionTimes, RunOut, RunRecorder, StepRecord, progress_line};
+pub use table1::{Summary, TypeSummary, paper_reduction, print_table, summarize};

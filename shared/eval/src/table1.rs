@@ -1,0 +1,175 @@
+//! The paper's Table 1 from per-handover records: per part type the pre-grasp and grasp +
+//! handover durations, the reactive and the anticipative waiting time and the reduction, plus
+//! what the paper leaves out (the wait after a wrong pre-grasp, wrong parts, net saving). The
+//! one place where Table 1 is computed and where the paper's figures are written down.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use aip_cell::CellLayout;
+use aip_primitives::executive::Mode;
+use serde::Serialize;
+
+use crate::record::{RunOut, StepRecord};
+
+/// The paper's Table 1: reduction of the waiting time per part type when the pre-trigger was
+/// right (plate 37 %, screw 35 %).
+pub const PAPER_REDUCTION: [(&str, f64); 2] = [("plate", 0.37), ("screw", 0.35)];
+
+/// The paper's reduction for a part type, if it reports one.
+pub fn paper_reduction(ty: &str) -> Option<f64> {
+    PAPER_REDUCTION.iter().find(|(p, _)| *p == ty).map(|(_, r)| *r)
+}
+
+/// Per part type, as the paper's Table 1 (plus what it leaves out).
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct TypeSummary {
+    pub count: usize,
+    pub correct: usize,
+    pub pregrasp_s: Option<f64>,
+    pub handover_s: Option<f64>,
+    pub wait_s: Option<f64>,
+    pub reactive_wait_s: Option<f64>,
+    pub reduction: Option<f64>,
+    pub mismatch_wait_s: Option<f64>,
+}
+
+/// The `--summary` JSON.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    pub mode: String,
+    pub steps: usize,
+    pub delivered: usize,
+    pub mismatches: usize,
+    pub saved_s: Option<f64>,
+    pub net_reduction: Option<f64>,
+    pub per_type: BTreeMap<String, TypeSummary>,
+    /// Handovers where the human got another part than the one wanted.
+    pub wrong_parts: usize,
+    pub sequence: Vec<String>,
+    pub time_scale: f64,
+    pub fidelity: String,
+    pub cell_s: f64,
+    pub wall_s: f64,
+    pub baseline_wall_s: Option<f64>,
+    pub recording: Option<String>,
+    pub handovers: Vec<StepRecord>,
+    pub baseline_handovers: Vec<StepRecord>,
+}
+
+fn mean(v: &[f64]) -> Option<f64> {
+    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
+
+fn ty_of(layout: &CellLayout, r: &StepRecord) -> Option<String> {
+    r.interaction.clone().or_else(|| r.wanted.as_deref().and_then(|l| layout.toolbox.interaction_of(l)).map(String::from))
+}
+
+/// The summary of a run against its baseline (`None`: no comparison).
+pub fn summarize(main: &RunOut, baseline: Option<&RunOut>, labels: &[String], layout: &CellLayout) -> Summary {
+    let anticipative = main.mode == Some(Mode::Anticipative);
+    let mut per_type = BTreeMap::new();
+    let types: Vec<String> = layout.toolbox.interactions.values().cloned().collect::<BTreeSet<_>>().into_iter().collect();
+    for t in &types {
+        let of = |r: &RunOut| r.steps.values().filter(|s| ty_of(layout, s).as_deref() == Some(t.as_str())).cloned().collect::<Vec<_>>();
+        let steps = of(main);
+        let waits = |f: &dyn Fn(&StepRecord) -> bool| steps.iter().filter(|s| f(s)).filter_map(|s| s.wait_s).collect::<Vec<f64>>();
+        let right = waits(&|s| s.pretriggered && s.correct);
+        let wrong = waits(&|s| s.pretriggered && !s.correct);
+        let all = waits(&|_| true);
+        let wait_s = if anticipative { mean(&right) } else { mean(&all) };
+        let reactive_wait_s = match baseline {
+            Some(b) => mean(&of(b).iter().filter_map(|s| s.wait_s).collect::<Vec<_>>()),
+            None if !anticipative => mean(&all),
+            None => None,
+        };
+        let reduction = match (anticipative, wait_s, reactive_wait_s) {
+            (true, Some(w), Some(r)) if r > 0.0 => Some(1.0 - w / r),
+            _ => None,
+        };
+        let durations = |v: &[(String, f64)]| mean(&v.iter().filter(|(k, _)| k == t).map(|(_, d)| *d).collect::<Vec<_>>());
+        per_type.insert(
+            t.clone(),
+            TypeSummary {
+                count: steps.len(),
+                correct: steps.iter().filter(|s| s.pretriggered && s.correct).count(),
+                pregrasp_s: durations(&main.pregrasp),
+                handover_s: durations(&main.handover),
+                wait_s,
+                reactive_wait_s,
+                reduction,
+                mismatch_wait_s: mean(&wrong),
+            },
+        );
+    }
+    let total = |r: &RunOut| r.steps.values().filter_map(|s| s.wait_s).sum::<f64>();
+    let (saved_s, net_reduction) = match (anticipative, baseline) {
+        (true, Some(b)) if total(b) > 0.0 => (Some(total(b) - total(main)), Some(1.0 - total(main) / total(b))),
+        _ => (None, None),
+    };
+    Summary {
+        mode: if anticipative { "anticipative" } else { "reactive" }.into(),
+        steps: labels.len(),
+        delivered: main.steps.values().filter(|s| s.delivered.is_some()).count(),
+        mismatches: main.steps.values().filter(|s| s.pretriggered && !s.correct).count(),
+        saved_s,
+        net_reduction,
+        per_type,
+        wrong_parts: main.steps.values().filter(|s| s.delivered.is_some() && s.delivered != s.wanted).count(),
+        sequence: labels.to_vec(),
+        time_scale: 0.0,
+        fidelity: String::new(),
+        cell_s: main.cell_s,
+        wall_s: main.wall_s,
+        baseline_wall_s: baseline.map(|b| b.wall_s),
+        recording: None,
+        handovers: main.steps.values().cloned().collect(),
+        baseline_handovers: baseline.map(|b| b.steps.values().cloned().collect()).unwrap_or_default(),
+    }
+}
+
+/// Prints the summary as the paper's Table 1.
+pub fn print_table(s: &Summary) {
+    let f = |v: Option<f64>| v.map(|x| format!("{x:.2}")).unwrap_or_else(|| "-".into());
+    let pct = |v: Option<f64>| v.map(|x| format!("{:.1} %", 100.0 * x)).unwrap_or_else(|| "-".into());
+    println!();
+    println!(
+        "{:<6} {:>5} {:>7} {:>13} {:>15} {:>17} {:>21} {:>10} {:>7} {:>17}",
+        "part",
+        "n",
+        "right",
+        "pre-grasp (s)",
+        "grasp+hand (s)",
+        "wait reactive (s)",
+        "wait anticipative (s)",
+        "reduction",
+        "paper",
+        "wait if wrong (s)"
+    );
+    for (t, v) in &s.per_type {
+        let paper = paper_reduction(t).map(|r| format!("{:.0} %", 100.0 * r)).unwrap_or_else(|| "-".into());
+        let antic = if s.mode == "anticipative" { f(v.wait_s) } else { "-".into() };
+        println!(
+            "{:<6} {:>5} {:>7} {:>13} {:>15} {:>17} {:>21} {:>10} {:>7} {:>17}",
+            t,
+            v.count,
+            v.correct,
+            f(v.pregrasp_s),
+            f(v.handover_s),
+            f(v.reactive_wait_s),
+            antic,
+            pct(v.reduction),
+            paper,
+            f(v.mismatch_wait_s)
+        );
+    }
+    println!(
+        "{} handovers, {} delivered, {} wrong parts, {} mismatches; saved {} s per toolbox ({} of all waiting)",
+        s.steps,
+        s.delivered,
+        s.wrong_parts,
+        s.mismatches,
+        f(s.saved_s),
+        pct(s.net_reduction)
+    );
+    println!("(the anticipative wait and the reduction count the handovers whose pre-trigger was right, as the paper's Table 1 does)");
+}

@@ -1,0 +1,119 @@
+//! The anticipative executive in the simulated cell, through the executive node the
+//! primitives service runs: the paper's Table 1.
+
+use aip_arm_sim::world::{Fidelity, World, WorldConfig};
+use aip_cell::CellLayout;
+use aip_core::lookup::{Init, LookupTable};
+use aip_core::model::Model;
+use aip_eval::{RunOptions, RunResult, StepRecord, run};
+use aip_primitives::executive::{ExecConfig, Executive, Mode};
+
+fn model() -> Model {
+    aip_cell::shipped::default_model(&CellLayout::default_cell()).unwrap()
+}
+
+fn table() -> LookupTable {
+    LookupTable::shipped()
+}
+
+fn go_with(cfg: ExecConfig, wcfg: WorldConfig, scenario: Vec<String>, t: &LookupTable, m: &Model) -> (RunResult, World) {
+    let mut world = World::new(wcfg, scenario).unwrap();
+    let exec = Executive::new(cfg, CellLayout::default_cell(), m.clone(), t.clone()).unwrap();
+    let mut predict = |h: &[String]| t.predict(h, Init::MostFrequent).ok();
+    let r = run(&mut world, exec, Some(&mut predict), &RunOptions::default(), |_| {}, |_, _| {});
+    assert!(world.finished(), "the assembly did not finish (t = {:.0}); rejected: {:?}", world.now(), r.rejected);
+    (r, world)
+}
+
+fn go(mode: Mode, scenario: Vec<String>, t: &LookupTable, m: &Model, fidelity: Fidelity) -> RunResult {
+    go_with(ExecConfig { mode, ..ExecConfig::default() }, WorldConfig { fidelity, ..WorldConfig::default() }, scenario, t, m).0
+}
+
+fn world_type(label: &str) -> &'static str {
+    if label == "SC" { "screw" } else { "plate" }
+}
+
+fn steps(r: &RunResult) -> Vec<&StepRecord> {
+    r.out.steps.values().collect()
+}
+
+fn s_(s: &Option<String>) -> &str {
+    s.as_deref().unwrap_or("-")
+}
+
+fn mean_wait(r: &RunResult, ty: &str, only_correct: bool) -> f64 {
+    let w: Vec<f64> =
+        steps(r).iter().filter(|s| s_(&s.recognised) == ty && (!only_correct || s.correct)).filter_map(|s| s.wait_s).collect();
+    w.iter().sum::<f64>() / w.len() as f64
+}
+
+#[test]
+fn anticipation_cuts_the_waiting_time_as_in_table_1() {
+    let t = table();
+    let m = model();
+    let scenario = t.row(19).unwrap(); // a user whose sequence is in the table
+    let reactive = go(Mode::Reactive, scenario.clone(), &t, &m, Fidelity::Kinematic);
+    let antic = go(Mode::Anticipative, scenario.clone(), &t, &m, Fidelity::Kinematic);
+    for r in [&reactive, &antic] {
+        assert!(r.rejected.is_empty(), "{:?}", r.rejected);
+        assert_eq!(r.out.steps.len(), 17);
+        // recognition tells plate from screw; which plate is the table's guess: count the misses
+        let wrong_type = steps(r).iter().filter(|s| s_(&s.recognised) != world_type(s_(&s.wanted))).count();
+        assert_eq!(wrong_type, 0, "recognition gave the wrong interaction type");
+        let wrong_label = steps(r).iter().filter(|s| s.wanted != s.delivered).count();
+        eprintln!("parts of the right type but another label: {wrong_label} of 17");
+    }
+    assert!(steps(&antic).iter().all(|s| s.pretriggered));
+    let right = steps(&antic).iter().filter(|s| s.correct).count();
+    eprintln!("pre-triggers of the right type: {right} of 17");
+    assert!(right >= 12, "a user in the table is mostly predicted right: {right} of 17");
+    for (ty, paper) in aip_eval::table1::PAPER_REDUCTION {
+        let (rw, aw) = (mean_wait(&reactive, ty, false), mean_wait(&antic, ty, true));
+        let red = 1.0 - aw / rw;
+        eprintln!("{ty}: reactive {rw:.2} s, anticipative {aw:.2} s, reduction {:.1} % (paper {:.0} %)", red * 100.0, paper * 100.0);
+        assert!((red - paper).abs() <= 0.02, "{ty}: reduction {red:.3} vs the paper's {paper}");
+    }
+    // the executive's own reports agree with the simulation's ground truth
+    for s in steps(&antic) {
+        assert!((s.report_wait_s.unwrap() + s.report_requested_at.unwrap() - s.delivered_at.unwrap()).abs() < 1e-6);
+        let off = s.report_requested_at.unwrap() - s.requested_at.unwrap();
+        assert!(off.abs() < 0.25, "onset detected {off:.2} s off");
+    }
+}
+
+#[test]
+fn a_user_absent_from_the_table_causes_mismatches_back_off_and_switch_and_still_completes() {
+    let t = table();
+    let m = model();
+    // plates first, then every screw: a style the pairwise-heavy table mostly mispredicts
+    let odd: Vec<String> = "FP SP BP MP BP FP SP SC SC SC SC SC SC SC SC SC SC".split(' ').map(String::from).collect();
+    t.predict(&odd, Init::Wait).unwrap();
+    let r = go(Mode::Anticipative, odd.clone(), &t, &m, Fidelity::Kinematic);
+    assert!(r.rejected.is_empty(), "{:?}", r.rejected);
+    assert_eq!(r.out.steps.len(), 17);
+    let wrong: Vec<_> = steps(&r).into_iter().filter(|s| s.pretriggered && !s.correct).collect();
+    assert!(!wrong.is_empty(), "expected a mismatch");
+    // a mismatch costs more than reacting would have: back-off + pre-grasp + grasp + handover
+    for s in &wrong {
+        let ty = s_(&s.recognised);
+        let reactive = if ty == "plate" { 27.0 } else { 31.0 };
+        let w = s.wait_s.unwrap();
+        assert!(w > reactive - 1.0, "{ty}: {w:.1} s");
+    }
+}
+
+#[test]
+fn a_refused_part_is_taken_back_and_the_other_type_brought() {
+    // an executive that decides far too early misrecognises some reaches; the human does not
+    // take a part of the wrong type, the executive backs off with it and switches
+    let t = table();
+    let m = model();
+    let scenario = t.row(2).unwrap();
+    let cfg = ExecConfig { confidence: 0.5, min_fraction: 0.0, min_samples: 1, ..ExecConfig::default() };
+    let (r, _) = go_with(cfg, WorldConfig::default(), scenario, &t, &m);
+    assert!(r.rejected.is_empty());
+    assert_eq!(r.out.steps.len(), 17);
+    for s in steps(&r) {
+        assert_eq!(world_type(s_(&s.wanted)), world_type(s_(&s.delivered)), "step {}: the right type in the end", s.step);
+    }
+}
