@@ -129,3 +129,79 @@ fn the_newest_command_can_be_sent_again_re_stamped_three_times() {
     }
     assert!(exec.resend_newest(10.0).is_none(), "three tries, then it gives up");
 }
+
+/// The wrist at rest for a second, then a shipped demonstration of `interaction` from `t0`.
+fn reach(interaction: &str, t0: f64) -> Vec<aip_msgs::WristSample> {
+    let sets = aip_cell::shipped::default_demos().unwrap();
+    let d = &sets.iter().find(|s| s.name == interaction).unwrap().demos[0];
+    let at = |i: usize| [d.values[(i, 0)], d.values[(i, 1)], d.values[(i, 2)]];
+    let mut v: Vec<aip_msgs::WristSample> =
+        (0..100).map(|k| aip_msgs::WristSample { stamp: t0 - 1.0 + k as f64 * 0.01, seq: k, position: at(0) }).collect();
+    for (i, t) in d.t.iter().enumerate() {
+        v.push(aip_msgs::WristSample { stamp: t0 + t, seq: 100 + i as u64, position: at(i) });
+    }
+    v
+}
+
+fn done(c: &RobotCommand, at: f64) -> RobotStatus {
+    RobotStatus { stamp: at, id: c.id, revision: c.revision, state: CommandState::Done }
+}
+
+#[test]
+fn a_wrong_pre_grasp_is_backed_off_and_the_recognised_part_fetched() {
+    let layout = CellLayout::default_cell();
+    let mut exec = Executive::new(ExecConfig::default(), layout.clone(), model(), table()).unwrap();
+    // the sequencer predicts a plate: pre-grasp at the plate station, then wait there
+    let pre = commands(&exec.on_prediction(&prediction(0, "FP"), 0.0))[0].clone();
+    assert_eq!((pre.purpose, pre.part.as_str()), (Purpose::PreGrasp, "FP"));
+    assert!(exec.on_status(&done(&pre, 10.0)).is_empty(), "at the pre-grasp, waiting for the request");
+    // the human reaches for a screw
+    let mut out = vec![];
+    for w in reach("screw", 12.0) {
+        out.extend(exec.on_wrist(&w));
+    }
+    let action = out.iter().find_map(|o| if let Output::Action(a) = o { Some(a.clone()) } else { None }).expect("a confirmed action");
+    assert_eq!((action.step, action.interaction.as_str(), action.label.as_str()), (0, "screw", "SC"));
+    assert_eq!(action.predicted.as_deref(), Some("FP"));
+    assert!(out.iter().any(|o| matches!(o, Output::Recognition(_))));
+    let back = commands(&out).into_iter().find(|c| c.purpose == Purpose::Return).expect("backing off").clone();
+    let home = &back.trajectory.points.last().unwrap().q;
+    assert!(home.iter().zip(layout.home()).all(|(a, b)| (a - b).abs() < 1e-9), "back off to rest");
+    assert_eq!(exec.history(), ["SC"]);
+    // backed off: now the screw's pre-grasp
+    let next = exec.on_status(&done(&back, 19.0));
+    let c = commands(&next);
+    assert_eq!((c.len(), c[0].purpose, c[0].part.as_str(), c[0].start), (1, Purpose::PreGrasp, "SC", 19.0));
+    let station = layout.pregrasp("screw").unwrap();
+    let end = &c[0].trajectory.points.last().unwrap().q;
+    assert!(end.iter().zip(&station).all(|(a, b)| (a - b).abs() < 1e-9), "to the screw station");
+}
+
+#[test]
+fn a_right_pre_grasp_goes_on_to_grasp_lift_and_offer_and_the_handover_is_reported() {
+    let layout = CellLayout::default_cell();
+    let mut exec = Executive::new(ExecConfig::default(), layout.clone(), model(), table()).unwrap();
+    let pre = commands(&exec.on_prediction(&prediction(0, "FP"), 0.0))[0].clone();
+    exec.on_joints(&pre.trajectory.points.last().unwrap().q);
+    exec.on_status(&done(&pre, 10.0));
+    let mut out = vec![];
+    for w in reach("plate", 12.0) {
+        out.extend(exec.on_wrist(&w));
+    }
+    let grasp = commands(&out).into_iter().find(|c| c.grasp == Some(true)).expect("grasp at once: the plate was pre-grasped").clone();
+    assert_eq!((grasp.purpose, grasp.part.as_str()), (Purpose::Handover, "FP"));
+    exec.on_joints(&grasp.trajectory.points.last().unwrap().q);
+    let lift = commands(&exec.on_status(&done(&grasp, 20.0)))[0].clone();
+    assert_eq!((lift.grasp, lift.start), (None, 20.0));
+    exec.on_joints(&lift.trajectory.points.last().unwrap().q);
+    let offer = commands(&exec.on_status(&done(&lift, 27.0)))[0].clone();
+    assert_eq!((offer.grasp, offer.revision), (Some(false), 0));
+    assert_eq!(offer.trajectory.points[0].q, lift.trajectory.points.last().unwrap().q, "the offer starts where the lift ended");
+    let out = exec.on_status(&done(&offer, 33.9));
+    let report = out.iter().find_map(|o| if let Output::Handover(h) = o { Some(h.clone()) } else { None }).expect("a report");
+    assert_eq!((report.step, report.label.as_str(), report.interaction.as_str()), (0, "FP", "plate"));
+    assert!(report.pretriggered && report.correct);
+    assert!((report.requested_at - 12.0).abs() < 0.3, "onset {}", report.requested_at);
+    assert!((report.wait_s - (33.9 - report.requested_at)).abs() < 1e-12);
+    assert_eq!(commands(&out)[0].purpose, Purpose::Home);
+}

@@ -2,28 +2,31 @@
 //! anyone can regenerate: eq. (1) by step (leave-one-user-out), eq. (4)-(6) and (7) versus the
 //! observed fraction (cross-validated), and the speed. Writes `results.json` and figures (PNG +
 //! SVG) into a folder, and optionally the Markdown report (docs/results.md). Uses the same cell
-//! (`aip-arm-sim`), executive (`aip-primitives`) and maths (`aip-core`) as `aip cell`, in one
-//! process without zenoh (`harness`).
+//! (`aip-arm-sim`), executive node (`aip-primitives`) and maths (`aip-core`) as `aip cell`, in one
+//! process without zenoh (`aip_eval::harness`); what it measures, the plots and the report are
+//! `aip_eval::{results, plots, report}`.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
 use aip_arm_sim::world::{Event, Fidelity, World, WorldConfig};
 use aip_cell::CellLayout;
-use aip_core::eval::{HeldOut, StepAccuracy, cross_validate, median, next_action_loo};
+use aip_core::eval::{cross_validate, median};
 use aip_core::ipromp::{HumanObservation, TrainOptions, recognize};
 use aip_core::lookup::{Init, LookupTable};
 use aip_core::model::Model;
-use aip_eval::{RunOptions, RunOut, Seen, Summary, TypeSummary, summarize};
+use aip_eval::{RunOptions, RunOut, Seen};
 use aip_msgs::Purpose;
 use aip_primitives::executive::{ExecConfig, Executive, Mode};
 use anyhow::{Context, Result, anyhow, bail};
 use clap::Args;
-use nalgebra::Vector3;
-use serde::Serialize;
 
-use crate::plots;
+use aip_eval::plots;
+use aip_eval::results::{
+    CONFIDENT, PAPER_SAVED_S, PAPER_SPEED_S, Results, Segment, Speed, TimelineRun, decision, fraction_scores, sequence_scores, table1,
+};
+use aip_eval::table1::PAPER_REDUCTION;
 
 /// `aip eval` options.
 #[derive(Args, Debug, Clone)]
@@ -62,141 +65,6 @@ pub struct EvalArgs {
     /// Repetitions of the speed measurement.
     #[arg(long, default_value_t = 300)]
     pub speed_reps: usize,
-}
-
-/// The paper's Table 1 (reduction per type) and its total, for the side-by-side.
-const PAPER_REDUCTION: [(&str, f64); 2] = [("plate", 0.37), ("screw", 0.35)];
-const PAPER_SAVED_S: f64 = 180.0;
-const PAPER_SPEED_S: f64 = 0.5;
-/// A decision is confident when the true interaction's posterior exceeds this.
-const CONFIDENT: f64 = 0.9;
-
-/// Table 1 over many users, one predictor.
-#[derive(Debug, Clone, Serialize)]
-pub struct Table1 {
-    /// Users assembled.
-    pub users: usize,
-    /// Per part type, pooled over the users (as `aip cell --summary`'s `per_type`).
-    pub per_type: BTreeMap<String, TypeSummary>,
-    /// Waiting saved per toolbox (mean over users), seconds.
-    pub saved_per_toolbox_s: Option<f64>,
-    /// 1 - anticipative / reactive total waiting.
-    pub net_reduction: Option<f64>,
-    /// Pre-triggers of the wrong type per assembly (mean).
-    pub mismatches_per_assembly: f64,
-    /// Handovers where the human got another part of the wanted type.
-    pub wrong_parts: usize,
-    /// Assemblies that did not finish (should be 0).
-    pub unfinished: usize,
-}
-
-/// Next-action accuracy of eq. (1) at one step.
-#[derive(Debug, Clone, Serialize)]
-pub struct StepScore {
-    pub k: usize,
-    pub accuracy: f64,
-    pub type_accuracy: f64,
-    pub predicted: usize,
-    pub total: usize,
-}
-
-/// Eq. (1) for one initialisation.
-#[derive(Debug, Clone, Serialize)]
-pub struct SequenceScores {
-    pub init: String,
-    pub by_step: Vec<StepScore>,
-    /// Mean over steps.
-    pub accuracy: f64,
-    /// Predicted steps whose type was wrong, per user's assembly (mean, and per user).
-    pub mismatches_per_assembly: f64,
-    pub mismatches: Vec<usize>,
-}
-
-/// Recognition and coordination at one observed fraction.
-#[derive(Debug, Clone, Serialize)]
-pub struct FractionScore {
-    pub fraction: f64,
-    /// Held-out demonstrations recognised correctly (eq. 6), all interactions.
-    pub accuracy: f64,
-    /// ... per interaction.
-    pub accuracy_by_interaction: BTreeMap<String, f64>,
-    /// Median distance (m) of the robot's grasp frame at the end of the posterior-mean
-    /// handover (eq. 7) from where the human's wrist really ended (plus the cell's handover offset).
-    pub posterior_error_m: f64,
-    /// The same for the prior mean (nothing observed).
-    pub prior_error_m: f64,
-    /// The same conditioned on the latest wrist position as the movement's end (the executive's
-    /// online rule while it approaches the hand).
-    pub latest_error_m: f64,
-    /// Held-out cases.
-    pub n: usize,
-}
-
-/// Time to a confident decision.
-#[derive(Debug, Clone, Serialize)]
-pub struct Decision {
-    /// Median fraction of the movement observed at the first confident (> 0.9) correct posterior.
-    pub median_fraction: Option<f64>,
-    /// ... in seconds of the movement.
-    pub median_s: Option<f64>,
-    /// Held-out demonstrations never confidently recognised.
-    pub never: usize,
-    /// Fractions at which a wrong interaction had > 0.9.
-    pub wrong_confident: usize,
-    pub n: usize,
-}
-
-/// Speed of recognition + conditioning.
-#[derive(Debug, Clone, Serialize)]
-pub struct Speed {
-    /// Median of `speed_reps` runs of eq. (4)-(6) over all interactions plus the robot's
-    /// 100-step posterior-mean trajectory (eq. 7, 3), measured here.
-    pub median_us: f64,
-    pub p90_us: f64,
-    pub reps: usize,
-    /// Human samples observed.
-    pub samples: usize,
-    /// criterion's median of the same work (`cargo bench -p aip-core --bench ipromp`), if its
-    /// results are in target/criterion (or $CARGO_TARGET_DIR/criterion).
-    pub criterion_median_us: Option<f64>,
-    /// The paper: "usually less than 0.5 seconds".
-    pub paper_s: f64,
-}
-
-/// `results.json`.
-#[derive(Debug, Clone, Serialize)]
-pub struct Results {
-    pub format: String,
-    pub setting: serde_json::Value,
-    pub table1_oracle: Table1,
-    pub table1_nearest_neighbour: Table1,
-    pub paper: serde_json::Value,
-    pub sequence: Vec<SequenceScores>,
-    pub recognition: Vec<FractionScore>,
-    pub decision: Decision,
-    pub speed: Speed,
-    pub timeline_user: usize,
-    pub timeline: Vec<TimelineRun>,
-    pub wall_s: BTreeMap<String, f64>,
-}
-
-/// One lane segment of the timeline.
-#[derive(Debug, Clone, Serialize)]
-pub struct Segment {
-    pub lane: String,
-    pub kind: String,
-    pub start: f64,
-    pub end: f64,
-    pub label: String,
-}
-
-/// The timeline of one assembly.
-#[derive(Debug, Clone, Serialize)]
-pub struct TimelineRun {
-    pub mode: String,
-    pub segments: Vec<Segment>,
-    pub total_wait_s: f64,
-    pub end_s: f64,
 }
 
 fn progress(section: &str, done: usize, total: usize, what: &str) {
@@ -301,116 +169,6 @@ fn oracle(truth: &[String]) -> impl FnMut(&[String]) -> Option<aip_core::Predict
     }
 }
 
-/// Pools runs of many users into one (keys user * 1000 + step) for `summarize`.
-fn pool(runs: &[RunOut]) -> RunOut {
-    let mut p = RunOut { mode: runs.first().and_then(|r| r.mode), finished: true, ..RunOut::default() };
-    for (u, r) in runs.iter().enumerate() {
-        for (k, s) in &r.steps {
-            p.steps.insert(u as u32 * 1000 + k, s.clone());
-        }
-        p.pregrasp.extend(r.pregrasp.iter().cloned());
-        p.handover.extend(r.handover.iter().cloned());
-        p.finished &= r.finished;
-        p.cell_s += r.cell_s;
-    }
-    p
-}
-
-fn table1(main: &[RunOut], baseline: &[RunOut], layout: &CellLayout) -> Table1 {
-    let s: Summary = summarize(&pool(main), Some(&pool(baseline)), &[], layout);
-    let users = main.len();
-    Table1 {
-        users,
-        per_type: s.per_type,
-        saved_per_toolbox_s: s.saved_s.map(|v| v / users.max(1) as f64),
-        net_reduction: s.net_reduction,
-        mismatches_per_assembly: s.mismatches as f64 / users.max(1) as f64,
-        wrong_parts: s.wrong_parts,
-        unfinished: main.iter().chain(baseline).filter(|r| !r.finished).count(),
-    }
-}
-
-fn sequence_scores(table: &LookupTable, init: Init, layout: &CellLayout) -> Result<SequenceScores> {
-    let (by, mism): (Vec<StepAccuracy>, Vec<usize>) =
-        next_action_loo(table, init, |l| layout.toolbox.interaction_of(l).map(String::from)).map_err(|e| anyhow!(e))?;
-    let by_step: Vec<StepScore> = by
-        .iter()
-        .map(|s| StepScore {
-            k: s.k,
-            accuracy: s.correct as f64 / s.total as f64,
-            type_accuracy: s.type_correct as f64 / s.total as f64,
-            predicted: s.predicted,
-            total: s.total,
-        })
-        .collect();
-    Ok(SequenceScores {
-        init: init.to_string(),
-        accuracy: by_step.iter().map(|s| s.accuracy).sum::<f64>() / by_step.len().max(1) as f64,
-        mismatches_per_assembly: mism.iter().sum::<usize>() as f64 / mism.len().max(1) as f64,
-        mismatches: mism,
-        by_step,
-    })
-}
-
-/// The grasp frame's distance from where it should meet the human's real final wrist position.
-fn handover_error(layout: &CellLayout, interaction: &str, q_final: &[f64], wrist_final: &[f64]) -> f64 {
-    let p = layout.arm.forward(q_final).translation.vector;
-    let target = Vector3::new(wrist_final[0], wrist_final[1], wrist_final[2])
-        + layout.handover_offset(interaction).unwrap_or_else(|_| Vector3::zeros());
-    (p - target).norm()
-}
-
-fn fraction_scores(held: &[HeldOut], fractions: &[f64], layout: &CellLayout) -> Vec<FractionScore> {
-    fractions
-        .iter()
-        .map(|&f| {
-            let at: Vec<&HeldOut> = held.iter().filter(|h| (h.fraction - f).abs() < 1e-12).collect();
-            let mut by: BTreeMap<String, (usize, usize)> = BTreeMap::new();
-            for h in &at {
-                let e = by.entry(h.interaction.clone()).or_default();
-                e.1 += 1;
-                if h.recognised == h.interaction {
-                    e.0 += 1;
-                }
-            }
-            let post: Vec<f64> =
-                at.iter().map(|h| handover_error(layout, &h.interaction, &h.robot_final_posterior, &h.human_final)).collect();
-            let prior: Vec<f64> = at.iter().map(|h| handover_error(layout, &h.interaction, &h.robot_final_prior, &h.human_final)).collect();
-            let latest: Vec<f64> =
-                at.iter().map(|h| handover_error(layout, &h.interaction, &h.robot_final_latest, &h.human_final)).collect();
-            FractionScore {
-                fraction: f,
-                accuracy: at.iter().filter(|h| h.recognised == h.interaction).count() as f64 / at.len().max(1) as f64,
-                accuracy_by_interaction: by.into_iter().map(|(k, (c, n))| (k, c as f64 / n.max(1) as f64)).collect(),
-                posterior_error_m: median(&post).unwrap_or(f64::NAN),
-                prior_error_m: median(&prior).unwrap_or(f64::NAN),
-                latest_error_m: median(&latest).unwrap_or(f64::NAN),
-                n: at.len(),
-            }
-        })
-        .collect()
-}
-
-fn decision(held: &[HeldOut]) -> Decision {
-    let mut by_demo: BTreeMap<(String, usize), Vec<&HeldOut>> = BTreeMap::new();
-    for h in held {
-        by_demo.entry((h.interaction.clone(), h.demo)).or_default().push(h);
-    }
-    let (mut fr, mut secs, mut never, mut wrong) = (vec![], vec![], 0, 0);
-    for v in by_demo.values_mut() {
-        v.sort_by(|a, b| a.fraction.total_cmp(&b.fraction));
-        wrong += v.iter().filter(|h| h.recognised != h.interaction && 1.0 - h.posterior_true > CONFIDENT).count();
-        match v.iter().find(|h| h.posterior_true > CONFIDENT) {
-            Some(h) => {
-                fr.push(h.fraction);
-                secs.push(h.observed_s);
-            }
-            None => never += 1,
-        }
-    }
-    Decision { median_fraction: median(&fr), median_s: median(&secs), never, wrong_confident: wrong, n: by_demo.len() }
-}
-
 fn speed(model: &Model, sets: &[aip_core::demos::InteractionDemos], human: &[String], reps: usize) -> Result<Speed> {
     let demo = &sets[0].demos[0];
     let obs: HumanObservation = aip_core::eval::observed_prefix(demo, human, 0.3).map_err(|e| anyhow!(e))?;
@@ -463,7 +221,10 @@ pub fn run(a: EvalArgs) -> Result<()> {
 
     // -- sequence prediction (eq. 1), leave-one-user-out
     let t = Instant::now();
-    let sequence = vec![sequence_scores(&table, Init::MostFrequent, &layout)?, sequence_scores(&table, Init::Wait, &layout)?];
+    let sequence = vec![
+        sequence_scores(&table, Init::MostFrequent, &layout).map_err(|e| anyhow!(e))?,
+        sequence_scores(&table, Init::Wait, &layout).map_err(|e| anyhow!(e))?,
+    ];
     progress("sequence", 2, 2, "initialisations scored (leave-one-user-out)");
     walls.insert("sequence".into(), t.elapsed().as_secs_f64());
 
@@ -559,22 +320,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let jpath = a.out.join("results.json");
     crate::write_atomic(&jpath, &json)?;
     let report_path = a.report.clone().unwrap_or_else(|| a.out.join("results.md"));
-    let md = crate::report::markdown(&results, &figures, &report_path, &a)?;
+    let md = aip_eval::report::markdown(&results, &figures, &report_path, &a.out, a.users)?;
     crate::write_atomic(&report_path, &md)?;
-    println!("{}", crate::report::headline(&results));
+    println!("{}", aip_eval::report::headline(&results));
     eprintln!("aip eval: {} and {} written in {:.0} s", jpath.display(), report_path.display(), wall.elapsed().as_secs_f64());
     Ok(())
-}
-
-/// Relative path from the folder of `from` to `to` (for links in the report).
-pub fn relative(from_file: &Path, to: &Path) -> String {
-    let base = from_file.parent().unwrap_or(Path::new(""));
-    let abs = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
-    let (b, t) = (abs(base), abs(to));
-    let bc: Vec<_> = b.components().collect();
-    let tc: Vec<_> = t.components().collect();
-    let common = bc.iter().zip(&tc).take_while(|(x, y)| x == y).count();
-    let mut parts: Vec<String> = vec!["..".to_string(); bc.len() - common];
-    parts.extend(tc[common..].iter().map(|c| c.as_os_str().to_string_lossy().into_owned()));
-    parts.join("/")
 }

@@ -6,11 +6,17 @@ use std::path::Path;
 
 use anyhow::Result;
 
-use crate::eval_cmd::{EvalArgs, Results, Table1, relative};
 use crate::plots::Figure;
+use crate::results::{PAPER_SAVED_S, Results, Table1};
+use crate::table1::paper_reduction;
 
 fn pct(v: Option<f64>) -> String {
     v.map(|v| format!("{:.1} %", 100.0 * v)).unwrap_or_else(|| "-".into())
+}
+
+/// The paper's reduction for a type, as it prints it (whole percent).
+fn paper_pct(ty: &str) -> String {
+    paper_reduction(ty).map(|v| format!("{:.0} %", 100.0 * v)).unwrap_or_else(|| "-".into())
 }
 
 fn secs(v: Option<f64>) -> String {
@@ -52,14 +58,15 @@ fn table1_md(out: &mut String, t: &Table1, paper: &serde_json::Value) {
     );
 }
 
-/// The report, its figure links relative to `path`.
-pub fn markdown(r: &Results, figures: &[Figure], path: &Path, a: &EvalArgs) -> Result<String> {
+/// The report, its figure links relative to `path`; `out` is the folder of results.json and
+/// the figures, `users` the `--users` given.
+pub fn markdown(r: &Results, figures: &[Figure], path: &Path, out: &Path, users: Option<usize>) -> Result<String> {
     let mut o = String::new();
     let cmd = format!(
         "cargo run --release -p aip -- eval --out {} --report {}{}",
-        a.out.display(),
+        out.display(),
         path.display(),
-        a.users.map(|u| format!(" --users {u}")).unwrap_or_default()
+        users.map(|u| format!(" --users {u}")).unwrap_or_default()
     );
     let _ = writeln!(o, "# Results\n");
     let _ = writeln!(
@@ -69,7 +76,7 @@ pub fn markdown(r: &Results, figures: &[Figure], path: &Path, a: &EvalArgs) -> R
         r.setting["table"].as_str().unwrap_or("?"),
         r.setting["demos"].as_str().unwrap_or("?"),
         r.wall_s.get("total").copied().unwrap_or(f64::NAN),
-        relative(path, &a.out.join("results.json"))
+        relative(path, &out.join("results.json"))
     );
     let _ = writeln!(
         o,
@@ -97,10 +104,13 @@ pub fn markdown(r: &Results, figures: &[Figure], path: &Path, a: &EvalArgs) -> R
     let or = &r.table1_oracle;
     let _ = writeln!(
         o,
-        "Side by side with the paper: it reports 37 % (plate) and 35 % (screw) from the robot's motion times alone, 10 / (10 + 17) and 11 / (11 + 20), \
-         and about 3 minutes per toolbox, counting every handover as pre-triggered right. The cell reproduces the per-type reductions with the oracle \
+        "Side by side with the paper: it reports {} (plate) and {} (screw) from the robot's motion times alone, 10 / (10 + 17) and 11 / (11 + 20), \
+         and about {:.0} s per toolbox, counting every handover as pre-triggered right. The cell reproduces the per-type reductions with the oracle \
          ({} / {}) and, for the right guesses, with the nearest neighbour ({} / {}); what the paper leaves out is the cost of the wrong guesses: \
          with the users' own sequences left out of the table the saving per toolbox is {} s instead of {} s.\n",
+        paper_pct("plate"),
+        paper_pct("screw"),
+        PAPER_SAVED_S,
         pct(or.per_type.get("plate").and_then(|s| s.reduction)),
         pct(or.per_type.get("screw").and_then(|s| s.reduction)),
         pct(nn.per_type.get("plate").and_then(|s| s.reduction)),
@@ -224,7 +234,7 @@ pub fn headline(r: &Results) -> String {
     let nn = &r.table1_nearest_neighbour;
     let red = |t: &Table1, ty: &str| pct(t.per_type.get(ty).and_then(|s| s.reduction));
     format!(
-        "Table 1 (nearest neighbour, leave-one-user-out): plate {}, screw {}, saved {} s per toolbox; oracle: plate {}, screw {}, saved {} s; paper: 37 %, 35 %, ~180 s. \
+        "Table 1 (nearest neighbour, leave-one-user-out): plate {}, screw {}, saved {} s per toolbox; oracle: plate {}, screw {}, saved {} s; paper: {}, {}, ~{:.0} s. \
          Recognition at 30 % observed: {:.2}; recognition + conditioning {:.0} µs.",
         red(nn, "plate"),
         red(nn, "screw"),
@@ -232,7 +242,23 @@ pub fn headline(r: &Results) -> String {
         red(&r.table1_oracle, "plate"),
         red(&r.table1_oracle, "screw"),
         r.table1_oracle.saved_per_toolbox_s.map(|v| format!("{v:.0}")).unwrap_or_else(|| "-".into()),
+        paper_pct("plate"),
+        paper_pct("screw"),
+        PAPER_SAVED_S,
         r.recognition.iter().find(|f| (f.fraction - 0.3).abs() < 1e-9).map(|f| f.accuracy).unwrap_or(f64::NAN),
         r.speed.median_us
     )
+}
+
+/// Relative path from the folder of `from` to `to` (for links in the report).
+pub fn relative(from_file: &Path, to: &Path) -> String {
+    let base = from_file.parent().unwrap_or(Path::new(""));
+    let abs = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+    let (b, t) = (abs(base), abs(to));
+    let bc: Vec<_> = b.components().collect();
+    let tc: Vec<_> = t.components().collect();
+    let common = bc.iter().zip(&tc).take_while(|(x, y)| x == y).count();
+    let mut parts: Vec<String> = vec!["..".to_string(); bc.len() - common];
+    parts.extend(tc[common..].iter().map(|c| c.as_os_str().to_string_lossy().into_owned()));
+    parts.join("/")
 }

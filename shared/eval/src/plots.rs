@@ -11,7 +11,7 @@ use anyhow::{Result, anyhow};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::eval_cmd::{FractionScore, SequenceScores, TimelineRun};
+use crate::results::{FractionScore, SequenceScores, TimelineRun};
 
 static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 static REGISTER: Once = Once::new();

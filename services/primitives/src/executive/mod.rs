@@ -1,0 +1,671 @@
+//! The anticipative executive of the paper (Figure 2), per handover step:
+//!
+//! 1. take the prediction `S*[K+1]` (eq. 1, from the sequencer);
+//! 2. pre-trigger: move to the pre-grasp of the predicted part while the human is busy;
+//! 3. watch the wrist: detect the reach, recognise the interaction type with eq. (4)-(6) as
+//!    samples arrive ([`recognition`]);
+//! 4. match: grasp, then hand over on the robot trajectory of the Interaction ProMP conditioned
+//!    on the observed wrist (eq. 7, [`offer`]);
+//! 5. mismatch: back off on the contingency trajectory, pre-grasp the recognised part, hand it
+//!    over; the confirmed action goes to the sequencer, which recomputes `S*` (eq. 1 again);
+//! 6. report the handover with the human's waiting time.
+//!
+//! In `reactive` mode (or while no prediction is available) step 2 is skipped: the robot moves
+//! only once recognition has told what the human wants, the paper's semi-autonomous baseline.
+//!
+//! The executive is a pure state machine: wrist samples, predictions and command statuses in,
+//! commands, confirmed actions, recognitions and handover reports out. This module coordinates
+//! the robot's motions through the phases of a step ([`step`]); `crate::node` adds what the cell
+//! needs around it, and the zenoh service and the in-process runner drive that node.
+
+pub mod offer;
+pub mod recognition;
+pub mod step;
+
+use aip_cell::CellLayout;
+use aip_cell::motions::{HANDOVER_SPLIT, Move, Timings, back_off, grasp_posture, motion};
+use aip_core::LookupTable;
+use aip_core::model::Model;
+use aip_msgs::{
+    CommandState, Handover, InteractionScore, JointTrajectory, Prediction, Purpose, Recognition, RobotCommand, RobotStatus, TaskAction,
+    TrajectoryPoint, WristSample,
+};
+use nalgebra::Vector3;
+
+use crate::onset::ReachDetector;
+use recognition::{Recognizer, should_decide};
+use step::{Offer, Part, Phase, Step};
+
+/// Wrist samples kept (the newest), for the reach's backlog at its onset and for the hand's
+/// position at the handover.
+pub const WRIST_BUFFER: usize = 400;
+
+/// A rejected or lost command is sent again at most this many times.
+pub const MAX_RESENDS: u32 = 3;
+
+/// A revision of the handover is only worth sending while at least this many trajectory
+/// points of the approach are left.
+pub const MIN_POINTS_LEFT: f64 = 2.0;
+
+/// Anticipation on or off.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// Pre-trigger the predicted part (the paper's method).
+    Anticipative,
+    /// Wait for recognition (the semi-autonomous baseline).
+    Reactive,
+}
+
+impl std::str::FromStr for Mode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "anticipative" => Ok(Mode::Anticipative),
+            "reactive" => Ok(Mode::Reactive),
+            _ => Err(format!("unknown mode {s:?}: use anticipative or reactive")),
+        }
+    }
+}
+
+/// Parameters of the executive.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ExecConfig {
+    /// Anticipation on or off.
+    pub mode: Mode,
+    /// Posterior at which recognition decides (eq. 6).
+    pub confidence: f64,
+    /// Fewest wrist samples before deciding.
+    pub min_samples: usize,
+    /// Decide with the arg-max at the latest when this fraction of the longest interaction's
+    /// mean duration has been observed.
+    pub max_fraction: f64,
+    /// Points per second of the conditioned handover trajectory.
+    pub trajectory_rate: f64,
+    /// Observation noise variance used by recognition and coordination (m²). The models'
+    /// own `obs_noise` is the marker noise of the demonstrations; online, the phase of the
+    /// movement is only estimated (from the detected onset and the mean duration), and a
+    /// larger variance keeps eq. (4)-(6) from being over-confident about an early guess.
+    pub observation_noise: f64,
+    /// Fewest observed fraction (of the leading interaction's mean duration) before deciding.
+    pub min_fraction: f64,
+    /// The movement's duration is not known online: recognition and coordination weigh
+    /// these multiples of each interaction's mean duration (a uniform prior over them) and
+    /// coordination conditions with the most likely one.
+    pub duration_scales: Vec<f64>,
+    /// An offered part not taken within this many seconds after the approach ended was the
+    /// wrong one (recognition erred): back off with it and bring the next most likely type.
+    pub offer_timeout: f64,
+    /// While the robot approaches the human's hand, the handover trajectory is conditioned
+    /// again on the latest wrist position (eq. 7) and sent as a new revision of the same
+    /// command at most this often (cell seconds); 0 = on every wrist sample; infinite = never.
+    pub revision_period: f64,
+}
+
+impl Default for ExecConfig {
+    fn default() -> Self {
+        ExecConfig {
+            mode: Mode::Anticipative,
+            confidence: 0.9,
+            min_samples: 5,
+            max_fraction: 0.7,
+            trajectory_rate: 20.0,
+            observation_noise: 1e-4,
+            min_fraction: 0.25,
+            duration_scales: (0..9).map(|i| 0.8 + 0.05 * i as f64).collect(),
+            offer_timeout: 4.0,
+            revision_period: 0.05,
+        }
+    }
+}
+
+/// What the executive asks for.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Output {
+    /// A robot command.
+    Command(RobotCommand),
+    /// A confirmed human action (for the sequencer).
+    Action(TaskAction),
+    /// Recognition as samples arrive.
+    Recognition(Recognition),
+    /// A finished handover.
+    Handover(Handover),
+    /// Ask the sequencer for the prediction after this confirmed history (`sequence/predict`;
+    /// the reply goes back in as a prediction). Only the [`crate::node::ExecutiveNode`] asks.
+    AskPrediction(Vec<String>),
+}
+
+/// The executive.
+pub struct Executive {
+    cfg: ExecConfig,
+    layout: CellLayout,
+    /// Motion durations: the toolbox's per type.
+    timings: Timings,
+    model: Model,
+    table: LookupTable,
+    history: Vec<String>,
+    prediction: Option<String>,
+    phase: Phase,
+    next_id: u64,
+    detector: ReachDetector,
+    /// The newest wrist samples (at most [`WRIST_BUFFER`]).
+    buffer: Vec<(f64, Vector3<f64>)>,
+    recog: Option<Recognizer>,
+    /// The step being served.
+    current: Option<Step>,
+    /// The arm's joints now.
+    q: Vec<f64>,
+    /// The newest motion commanded and how often it was re-sent.
+    active: Option<(RobotCommand, u32)>,
+}
+
+impl Executive {
+    /// An executive for a cell, trained primitives and the lookup table (for the part of a
+    /// recognised type after a mismatch: the nearest row whose next label has that type).
+    pub fn new(cfg: ExecConfig, layout: CellLayout, model: Model, table: LookupTable) -> Result<Self, String> {
+        for ty in layout.toolbox.interactions.values() {
+            if model.get(ty).is_none() {
+                return Err(format!(
+                    "the model has no interaction {ty:?} (it has {:?})",
+                    model.interactions.iter().map(|p| &p.name).collect::<Vec<_>>()
+                ));
+            }
+        }
+        let arm = layout.arm_joints();
+        for p in &model.interactions {
+            if p.robot_dofs != arm {
+                return Err(format!("interaction {:?} predicts {:?}, the arm's joints are {:?}", p.name, p.robot_dofs, arm));
+            }
+        }
+        let timings = Timings::from_toolbox(&layout.toolbox);
+        let q = layout.home().to_vec();
+        Ok(Executive {
+            cfg,
+            timings,
+            layout,
+            model,
+            table,
+            history: vec![],
+            prediction: None,
+            phase: Phase::Rest,
+            next_id: 1,
+            detector: ReachDetector::default(),
+            buffer: vec![],
+            recog: None,
+            current: None,
+            q,
+            active: None,
+        })
+    }
+
+    /// A new prediction from the sequencer. Pre-triggers when the robot is free.
+    pub fn on_prediction(&mut self, p: &Prediction, now: f64) -> Vec<Output> {
+        let out = self.prediction_impl(p, now);
+        self.track(out)
+    }
+
+    /// A wrist marker sample.
+    pub fn on_wrist(&mut self, w: &WristSample) -> Vec<Output> {
+        let out = self.wrist_impl(w);
+        self.track(out)
+    }
+
+    /// A command's status.
+    pub fn on_status(&mut self, s: &RobotStatus) -> Vec<Output> {
+        let out = self.status_impl(s);
+        self.track(out)
+    }
+
+    /// A joint state: the arm's current positions (arm joints, base first).
+    pub fn on_joints(&mut self, q_arm: &[f64]) {
+        self.q = q_arm.to_vec();
+    }
+
+    /// The id of the newest motion commanded.
+    pub fn newest_command(&self) -> Option<u64> {
+        self.active.as_ref().map(|(c, _)| c.id)
+    }
+
+    /// The newest command again, re-stamped from `now` with the next revision, for a caller
+    /// that found it lost on the way (the arm keeps reporting on an older one: a router
+    /// restart, a cut link). At most [`MAX_RESENDS`] times per command, like a rejected one.
+    pub fn resend_newest(&mut self, now: f64) -> Option<RobotCommand> {
+        let (c, tries) = self.active.as_mut()?;
+        if *tries >= MAX_RESENDS {
+            return None;
+        }
+        *tries += 1;
+        tracing::warn!(id = c.id, revision = c.revision, "no word of the newest command from the arm: sending it again");
+        c.revision += 1;
+        c.start = now;
+        Some(c.clone())
+    }
+
+    /// Remembers the newest command of each new motion (a rejected one is re-stamped and sent
+    /// again, see `status_impl`).
+    fn track(&mut self, out: Vec<Output>) -> Vec<Output> {
+        for o in &out {
+            if let Output::Command(c) = o
+                && self.active.as_ref().is_none_or(|(a, _)| a.id != c.id)
+            {
+                self.active = Some((c.clone(), 0));
+            }
+        }
+        out
+    }
+
+    /// The cell it serves.
+    pub fn layout(&self) -> &CellLayout {
+        &self.layout
+    }
+
+    /// The confirmed history.
+    pub fn history(&self) -> &[String] {
+        &self.history
+    }
+
+    /// The mode.
+    pub fn mode(&self) -> Mode {
+        self.cfg.mode
+    }
+
+    /// Switches anticipation on or off (e.g. when the sequencer goes away or comes back).
+    pub fn set_mode(&mut self, mode: Mode) {
+        self.cfg.mode = mode;
+    }
+
+    /// The prediction is no longer valid (the sequencer went away).
+    pub fn forget_prediction(&mut self) {
+        self.prediction = None;
+    }
+
+    fn part(&self, label: &str) -> Option<Part> {
+        self.layout.toolbox.interaction_of(label).map(|ty| Part { label: label.to_string(), ty: ty.to_string() })
+    }
+
+    fn id(&mut self) -> u64 {
+        self.next_id += 1;
+        self.next_id
+    }
+
+    /// The step being served (the one after the confirmed history until it is confirmed).
+    fn step(&self) -> u32 {
+        self.current.as_ref().map(|c| c.step).unwrap_or(self.history.len() as u32)
+    }
+
+    /// What a command of this step is for.
+    fn what<'a>(&self, id: u64, purpose: Purpose, part: &'a str, now: f64, grasp: Option<bool>) -> Move<'a> {
+        Move { id, purpose, step: self.step(), part, start: now, grasp }
+    }
+
+    /// A motion of the arm from where it is to `to`.
+    fn go(&self, m: Move, to: &[f64], duration: f64) -> RobotCommand {
+        motion(&self.layout, m, &self.q, to, duration)
+    }
+
+    /// See [`Executive::on_prediction`].
+    fn prediction_impl(&mut self, p: &Prediction, now: f64) -> Vec<Output> {
+        if p.history_len as usize != self.history.len() {
+            return vec![]; // about another history (stale or ahead): ignore
+        }
+        self.prediction = p.next.clone();
+        self.maybe_pretrigger(now)
+    }
+
+    fn maybe_pretrigger(&mut self, now: f64) -> Vec<Output> {
+        if self.cfg.mode != Mode::Anticipative || self.phase != Phase::Rest || self.recog.is_some() {
+            return vec![];
+        }
+        let Some(part) = self.prediction.as_deref().and_then(|l| self.part(l)) else { return vec![] };
+        match self.pregrasp(&part, now) {
+            Ok(out) => {
+                let step = self.history.len() as u32;
+                self.current.get_or_insert_with(|| Step::new(step)).pretriggered = Some(part.label);
+                out
+            }
+            Err(e) => {
+                tracing::warn!(part = %part.label, error = %e, "no pre-trigger");
+                vec![]
+            }
+        }
+    }
+
+    fn pregrasp(&mut self, part: &Part, now: f64) -> Result<Vec<Output>, String> {
+        let target = self.layout.pregrasp(&part.ty)?;
+        let d = self.timings.pregrasp_of(&part.ty)?;
+        let id = self.id();
+        let c = self.go(self.what(id, Purpose::PreGrasp, &part.label, now, Some(false)), &target, d);
+        self.phase = Phase::PreGrasp { id, part: part.clone() };
+        Ok(vec![Output::Command(c)])
+    }
+
+    fn grasp(&mut self, part: &Part, now: f64) -> Vec<Output> {
+        let (target, d) = match (grasp_posture(&self.layout, &part.ty, &self.q), self.timings.handover_of(&part.ty)) {
+            (Ok(t), Ok(d)) => (t, d),
+            (Err(e), _) | (_, Err(e)) => {
+                tracing::warn!(part = %part.label, error = %e, "no grasp");
+                return vec![];
+            }
+        };
+        let id = self.id();
+        let c = self.go(self.what(id, Purpose::Handover, &part.label, now, Some(true)), &target, d * HANDOVER_SPLIT[0]);
+        self.phase = Phase::Grasp { id, part: part.clone() };
+        vec![Output::Command(c)]
+    }
+
+    /// Back off to rest (the contingency), with `label` in the hand or not.
+    fn back_off(&mut self, label: &str, now: f64) -> Output {
+        let id = self.id();
+        let c = back_off(&self.layout, id, self.step(), label, now, &self.q, &self.timings);
+        self.phase = Phase::BackOff { id };
+        Output::Command(c)
+    }
+
+    /// The label to bring for a recognised type: the nearest row of the table (eq. 1) whose
+    /// next label has the type, or the toolbox's first label of the type.
+    fn label_for(&self, ty: &str) -> String {
+        let tb = &self.layout.toolbox;
+        match self.table.predict_where(&self.history, |l| tb.interaction_of(l) == Some(ty)) {
+            Ok(aip_core::Prediction { next: Some(next), .. }) => next,
+            _ => tb.labels().into_iter().find(|l| tb.interaction_of(l) == Some(ty)).unwrap_or_default(),
+        }
+    }
+
+    /// See [`Executive::on_wrist`].
+    fn wrist_impl(&mut self, w: &WristSample) -> Vec<Output> {
+        let mut out = vec![];
+        if let Phase::Offer(o) = &self.phase
+            && w.stamp > o.until
+        {
+            out = self.refused(w.stamp);
+        }
+        out.extend(self.watch(w));
+        if let Some(c) = self.revise_offer(w.stamp) {
+            out.push(Output::Command(c));
+        }
+        out
+    }
+
+    /// The human did not take the offered part: recognition was wrong. Back off with it (it goes
+    /// back to its fixture), switch to the most likely interaction not yet refused, correct the
+    /// confirmed action (the sequencer recomputes), and bring that part.
+    fn refused(&mut self, now: f64) -> Vec<Output> {
+        let Some(step) = self.current.as_ref().map(|c| c.step) else { return vec![] };
+        let Some(next) = self.recog.as_mut().and_then(|r| r.switch()) else { return vec![] };
+        let ty = self.model.interactions[next].name.clone();
+        let previous = self.current.as_ref().and_then(|c| c.confirmed.as_ref()).map(|p| p.label.clone());
+        self.history.truncate(step as usize);
+        let label = self.label_for(&ty);
+        self.history.push(label.clone());
+        if let Some(cur) = self.current.as_mut() {
+            cur.confirmed = Some(Part { label: label.clone(), ty: ty.clone() });
+        }
+        let back = self.back_off(previous.as_deref().unwrap_or(""), now);
+        vec![Output::Action(TaskAction { stamp: now, step, label, interaction: ty, predicted: previous }), back]
+    }
+
+    /// A wrist sample: detect the reach's onset, then recognise it.
+    fn watch(&mut self, w: &WristSample) -> Vec<Output> {
+        let p = Vector3::from(w.position);
+        self.buffer.push((w.stamp, p));
+        let keep = self.buffer.len().saturating_sub(WRIST_BUFFER);
+        self.buffer.drain(..keep);
+        if self.recog.is_some() {
+            return self.recognise(w.stamp, p);
+        }
+        let Some(onset) = self.detector.push(w.stamp, p) else { return vec![] };
+        // only a request when the robot is not busy handing over
+        if !self.phase.takes_requests() || self.current.as_ref().is_some_and(|c| c.requested_at.is_some()) {
+            return vec![];
+        }
+        self.recog = Some(Recognizer::new(&self.model, self.cfg.duration_scales.len(), onset));
+        let step = self.history.len() as u32;
+        self.current.get_or_insert_with(|| Step::new(step)).requested_at = Some(onset);
+        let backlog: Vec<(f64, Vector3<f64>)> = self.buffer.iter().filter(|(t, _)| *t >= onset).cloned().collect();
+        let mut out = vec![];
+        for (t, p) in backlog {
+            out.extend(self.recognise(t, p));
+        }
+        out
+    }
+
+    fn recognise(&mut self, t: f64, p: Vector3<f64>) -> Vec<Output> {
+        let Some(r) = self.recog.as_mut() else { return vec![] };
+        let Some(u) = r.update(&self.model, &self.cfg.duration_scales, self.cfg.observation_noise, t, p) else { return vec![] };
+        let longest = self.model.interactions.iter().map(|m| m.duration.mean).fold(0.0, f64::max);
+        let rec = Recognition {
+            stamp: t,
+            step: self.history.len() as u32,
+            observed_fraction: u.fraction.min(1.0),
+            samples: r.samples.len() as u32,
+            scores: self
+                .model
+                .interactions
+                .iter()
+                .zip(u.posterior.iter().zip(&u.log_likelihood))
+                .map(|(m, (p, l))| InteractionScore { name: m.name.clone(), posterior: *p, log_likelihood: *l })
+                .collect(),
+        };
+        let mut out = vec![Output::Recognition(rec)];
+        if should_decide(&self.cfg, r.samples.len(), &u, t - r.onset, longest) {
+            r.decided = Some(u.best);
+            out.extend(self.decided(self.model.interactions[u.best].name.clone(), t));
+        }
+        out
+    }
+
+    /// Recognition said `ty`: confirm the label and act (eq. 6 then Figure 2's match / mismatch).
+    fn decided(&mut self, ty: String, now: f64) -> Vec<Output> {
+        let predicted = self.current.as_ref().and_then(|c| c.pretriggered.clone()).or(self.prediction.clone());
+        let label = match &predicted {
+            Some(l) if self.layout.toolbox.interaction_of(l) == Some(ty.as_str()) => l.clone(),
+            _ => self.label_for(&ty),
+        };
+        let part = Part { label: label.clone(), ty: ty.clone() };
+        let mut out =
+            vec![Output::Action(TaskAction { stamp: now, step: self.step(), label: label.clone(), interaction: ty.clone(), predicted })];
+        if let Some(c) = self.current.as_mut() {
+            c.confirmed = Some(part.clone());
+        }
+        // the confirmed history grows now: the sequencer's next prediction is about the step
+        // after this one
+        self.history.push(label.clone());
+        self.prediction = None;
+        match self.phase.clone() {
+            Phase::AtPreGrasp { part: at } if at.ty == ty => out.extend(self.grasp(&part, now)),
+            Phase::PreGrasp { part: going, .. } if going.ty == ty => {} // grasp when the pre-grasp is reached
+            Phase::PreGrasp { .. } | Phase::AtPreGrasp { .. } => out.push(self.back_off(&label, now)), // mismatch
+            Phase::Rest => match self.pregrasp(&part, now) {
+                Ok(o) => out.extend(o),
+                Err(e) => tracing::warn!(%ty, error = %e, "no pre-grasp"),
+            },
+            _ => {}
+        }
+        out
+    }
+
+    /// The approach to the human's hand, from where the arm is (`from`), `elapsed` s into a
+    /// motion of `duration` s: eq. (7) conditioned on the hand's position now ([`offer`]),
+    /// spliced onto the motion.
+    fn conditioned_offer(&self, ty: &str, duration: f64, elapsed: f64, from: &[f64]) -> Option<(Vec<f64>, Vec<Vec<f64>>)> {
+        let p = self.model.get(ty)?;
+        let hand = offer::hand_position(&self.buffer)?;
+        let k = ((duration * self.cfg.trajectory_rate).ceil() as usize).max(2);
+        let mean = offer::conditioned_mean(p, &hand, k)?;
+        offer::splice(&mean, duration, elapsed, from)
+    }
+
+    fn offer_command(&self, id: u64, revision: u32, part: &str, now: f64, ts: Vec<f64>, qs: Vec<Vec<f64>>) -> RobotCommand {
+        let points = ts.into_iter().zip(qs).map(|(t, q)| TrajectoryPoint { t, q, qdot: vec![] }).collect();
+        RobotCommand {
+            id,
+            revision,
+            purpose: Purpose::Handover,
+            step: self.step(),
+            part: part.to_string(),
+            start: now,
+            trajectory: JointTrajectory { joints: self.layout.arm_joints(), points },
+            grasp: Some(false),
+        }
+    }
+
+    /// While approaching the human's hand: a new revision of the handover command, conditioned
+    /// on the latest wrist samples, when `revision_period` has passed and enough of the motion
+    /// is left to change.
+    fn revise_offer(&mut self, now: f64) -> Option<RobotCommand> {
+        let Phase::Offer(o) = &self.phase else { return None };
+        let offer_start = self.current.as_ref().and_then(|c| c.offer_start)?;
+        let duration = o.cmd.trajectory.points.last()?.t + (o.cmd.start - offer_start);
+        let elapsed = now - offer_start;
+        if now - o.revised_at < self.cfg.revision_period || elapsed < 0.0 || duration - elapsed < MIN_POINTS_LEFT / self.cfg.trajectory_rate
+        {
+            return None;
+        }
+        // where the arm is told to be now: the revision starts there
+        let dof = self.layout.dof();
+        let idx: Vec<usize> = (0..dof).collect();
+        let mut from = vec![0.0; dof];
+        aip_cell::trajectory::sample(&o.cmd.trajectory, &idx, now - o.cmd.start, &mut from);
+        let (ts, qs) = self.conditioned_offer(&o.part.ty, duration, elapsed, &from)?;
+        let c = self.offer_command(o.id, o.cmd.revision + 1, &o.part.label, now, ts, qs);
+        if let Phase::Offer(o) = &mut self.phase {
+            o.cmd = c.clone();
+            o.revised_at = now;
+        }
+        Some(c)
+    }
+
+    /// See [`Executive::on_status`].
+    fn status_impl(&mut self, s: &RobotStatus) -> Vec<Output> {
+        let now = s.stamp;
+        // a revision of the handover: the arm follows the newest it accepted
+        if let Phase::Offer(o) = &mut self.phase
+            && o.id == s.id
+        {
+            match &s.state {
+                CommandState::Accepted if o.cmd.revision == s.revision => {
+                    o.base = o.cmd.clone();
+                    return vec![];
+                }
+                CommandState::Rejected { .. } if s.revision > 0 => {
+                    tracing::debug!(id = s.id, revision = s.revision, "revision rejected; the arm keeps the previous one");
+                    o.cmd = o.base.clone();
+                    return vec![];
+                }
+                _ => {}
+            }
+        }
+        if let CommandState::Rejected { reason } = &s.state {
+            tracing::warn!(id = s.id, revision = s.revision, %reason, "command rejected");
+            // the arm has not moved since (it holds on a rejection): the same motion, stamped
+            // from now, starts where it is; a few tries, then give up loudly
+            if let Some((c, tries)) = self.active.as_mut()
+                && c.id == s.id
+                && *tries < MAX_RESENDS
+            {
+                *tries += 1;
+                c.revision = c.revision.max(s.revision) + 1;
+                c.start = now;
+                return vec![Output::Command(c.clone())];
+            }
+            return vec![];
+        }
+        if self.phase.command() != Some(s.id) {
+            return vec![];
+        }
+        match (&s.state, self.phase.clone()) {
+            // no such part at the station: what was recognised cannot be what is wanted
+            (CommandState::Aborted { .. }, Phase::Grasp { .. }) => self.refused(now),
+            (CommandState::Done, phase) => self.done(phase, now),
+            _ => vec![],
+        }
+    }
+
+    /// The motion of `phase` is done.
+    fn done(&mut self, phase: Phase, now: f64) -> Vec<Output> {
+        match phase {
+            Phase::PreGrasp { part, .. } => {
+                self.phase = Phase::AtPreGrasp { part: part.clone() };
+                match self.current.as_ref().and_then(|c| c.confirmed.clone()) {
+                    Some(want) if want.ty == part.ty => self.grasp(&want, now),
+                    Some(want) => vec![self.back_off(&want.label, now)],
+                    None => vec![],
+                }
+            }
+            Phase::BackOff { .. } => {
+                self.phase = Phase::Rest;
+                match self.current.as_ref().and_then(|c| c.confirmed.clone()) {
+                    Some(want) => self.pregrasp(&want, now).unwrap_or_else(|e| {
+                        tracing::warn!(part = %want.label, error = %e, "no pre-grasp");
+                        vec![]
+                    }),
+                    None => vec![],
+                }
+            }
+            Phase::Grasp { part, .. } => {
+                let (Some(p), Ok(d)) = (self.model.get(&part.ty), self.timings.handover_of(&part.ty)) else { return vec![] };
+                // lift to where the handover primitive starts: its prior mean at phase 0
+                let z0 = p.robot_mean(&p.prior.prior_latent(), 2);
+                let target: Vec<f64> = (0..self.layout.dof()).map(|j| z0[(0, j)]).collect();
+                let id = self.id();
+                let c = self.go(self.what(id, Purpose::Handover, &part.label, now, None), &target, d * HANDOVER_SPLIT[1]);
+                self.phase = Phase::Lift { id, part };
+                vec![Output::Command(c)]
+            }
+            Phase::Lift { part, .. } => {
+                let Ok(d) = self.timings.handover_of(&part.ty) else { return vec![] };
+                let d = d * HANDOVER_SPLIT[2];
+                let Some((ts, qs)) = self.conditioned_offer(&part.ty, d, 0.0, &self.q) else { return vec![] };
+                let id = self.id();
+                let cmd = self.offer_command(id, 0, &part.label, now, ts, qs);
+                if let Some(c) = self.current.as_mut() {
+                    c.offer_start = Some(now);
+                }
+                let until = now + d + self.cfg.offer_timeout;
+                self.phase = Phase::Offer(Box::new(Offer { id, part, until, cmd: cmd.clone(), revised_at: now, base: cmd.clone() }));
+                vec![Output::Command(cmd)]
+            }
+            Phase::Offer(o) => {
+                // the part is in the human's hand
+                let mut out = vec![];
+                match self.current.take() {
+                    Some(c) => out.push(Output::Handover(self.report(&c, &o.part, now))),
+                    None => tracing::warn!(id = o.id, "a part was handed over outside a step; not reported"),
+                }
+                self.recog = None;
+                let id = self.id();
+                let home = self.layout.home().to_vec();
+                out.push(Output::Command(self.go(self.what(id, Purpose::Home, "", now, None), &home, self.timings.home)));
+                self.phase = Phase::Home { id };
+                out
+            }
+            Phase::Home { .. } => {
+                self.phase = Phase::Rest;
+                self.maybe_pretrigger(now)
+            }
+            Phase::Rest | Phase::AtPreGrasp { .. } => vec![],
+        }
+    }
+
+    /// The handover report of a step: right when the pre-grasp was of the type handed over
+    /// (the pre-grasp is per station, that is per type); which part of the type it was is the
+    /// table's guess.
+    fn report(&self, c: &Step, part: &Part, now: f64) -> Handover {
+        let requested_at = c.requested_at.unwrap_or_else(|| {
+            tracing::warn!(step = c.step, "a handover without a detected request: its wait counts from the delivery");
+            now
+        });
+        let pre_ty = c.pretriggered.as_deref().and_then(|l| self.layout.toolbox.interaction_of(l));
+        let confirmed = c.confirmed.clone().unwrap_or_else(|| part.clone());
+        Handover {
+            step: c.step,
+            label: confirmed.label,
+            interaction: confirmed.ty.clone(),
+            requested_at,
+            delivered_at: now,
+            wait_s: now - requested_at,
+            pretriggered: c.pretriggered.is_some(),
+            correct: pre_ty == Some(confirmed.ty.as_str()),
+            true_label: None,
+        }
+    }
+}

@@ -1,0 +1,260 @@
+//! What `aip eval` measures, as data: Table 1 over many users, eq. (1)'s accuracy by step,
+//! recognition and coordination by observed fraction, the time to a confident decision, speed,
+//! the timeline of one assembly; and the metrics that compute them from runs and held-out
+//! demonstrations. `results.json` is [`Results`] (`docs/formats.md`).
+
+use std::collections::BTreeMap;
+
+use aip_cell::CellLayout;
+use aip_core::eval::{HeldOut, StepAccuracy, median, next_action_loo};
+use aip_core::lookup::{Init, LookupTable};
+use nalgebra::Vector3;
+use serde::Serialize;
+
+use crate::record::RunOut;
+use crate::table1::{Summary, TypeSummary, summarize};
+
+/// The paper's saving per toolbox (s), for the side-by-side (its reductions per type are
+/// [`crate::table1::PAPER_REDUCTION`]).
+pub const PAPER_SAVED_S: f64 = 180.0;
+/// The paper's time for recognition + conditioning: "usually less than 0.5 seconds".
+pub const PAPER_SPEED_S: f64 = 0.5;
+/// A decision is confident when the true interaction's posterior exceeds this.
+pub const CONFIDENT: f64 = 0.9;
+
+/// Table 1 over many users, one predictor.
+#[derive(Debug, Clone, Serialize)]
+pub struct Table1 {
+    /// Users assembled.
+    pub users: usize,
+    /// Per part type, pooled over the users (as `aip cell --summary`'s `per_type`).
+    pub per_type: BTreeMap<String, TypeSummary>,
+    /// Waiting saved per toolbox (mean over users), seconds.
+    pub saved_per_toolbox_s: Option<f64>,
+    /// 1 - anticipative / reactive total waiting.
+    pub net_reduction: Option<f64>,
+    /// Pre-triggers of the wrong type per assembly (mean).
+    pub mismatches_per_assembly: f64,
+    /// Handovers where the human got another part of the wanted type.
+    pub wrong_parts: usize,
+    /// Assemblies that did not finish (should be 0).
+    pub unfinished: usize,
+}
+
+/// Next-action accuracy of eq. (1) at one step.
+#[derive(Debug, Clone, Serialize)]
+pub struct StepScore {
+    pub k: usize,
+    pub accuracy: f64,
+    pub type_accuracy: f64,
+    pub predicted: usize,
+    pub total: usize,
+}
+
+/// Eq. (1) for one initialisation.
+#[derive(Debug, Clone, Serialize)]
+pub struct SequenceScores {
+    pub init: String,
+    pub by_step: Vec<StepScore>,
+    /// Mean over steps.
+    pub accuracy: f64,
+    /// Predicted steps whose type was wrong, per user's assembly (mean, and per user).
+    pub mismatches_per_assembly: f64,
+    pub mismatches: Vec<usize>,
+}
+
+/// Recognition and coordination at one observed fraction.
+#[derive(Debug, Clone, Serialize)]
+pub struct FractionScore {
+    pub fraction: f64,
+    /// Held-out demonstrations recognised correctly (eq. 6), all interactions.
+    pub accuracy: f64,
+    /// ... per interaction.
+    pub accuracy_by_interaction: BTreeMap<String, f64>,
+    /// Median distance (m) of the robot's grasp frame at the end of the posterior-mean
+    /// handover (eq. 7) from where the human's wrist really ended (plus the cell's handover offset).
+    pub posterior_error_m: f64,
+    /// The same for the prior mean (nothing observed).
+    pub prior_error_m: f64,
+    /// The same conditioned on the latest wrist position as the movement's end (the executive's
+    /// online rule while it approaches the hand).
+    pub latest_error_m: f64,
+    /// Held-out cases.
+    pub n: usize,
+}
+
+/// Time to a confident decision.
+#[derive(Debug, Clone, Serialize)]
+pub struct Decision {
+    /// Median fraction of the movement observed at the first confident (> 0.9) correct posterior.
+    pub median_fraction: Option<f64>,
+    /// ... in seconds of the movement.
+    pub median_s: Option<f64>,
+    /// Held-out demonstrations never confidently recognised.
+    pub never: usize,
+    /// Fractions at which a wrong interaction had > 0.9.
+    pub wrong_confident: usize,
+    pub n: usize,
+}
+
+/// Speed of recognition + conditioning.
+#[derive(Debug, Clone, Serialize)]
+pub struct Speed {
+    /// Median of `speed_reps` runs of eq. (4)-(6) over all interactions plus the robot's
+    /// 100-step posterior-mean trajectory (eq. 7, 3), measured here.
+    pub median_us: f64,
+    pub p90_us: f64,
+    pub reps: usize,
+    /// Human samples observed.
+    pub samples: usize,
+    /// criterion's median of the same work (`cargo bench -p aip-core --bench ipromp`), if its
+    /// results are in target/criterion (or $CARGO_TARGET_DIR/criterion).
+    pub criterion_median_us: Option<f64>,
+    /// The paper: "usually less than 0.5 seconds".
+    pub paper_s: f64,
+}
+
+/// `results.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct Results {
+    pub format: String,
+    pub setting: serde_json::Value,
+    pub table1_oracle: Table1,
+    pub table1_nearest_neighbour: Table1,
+    pub paper: serde_json::Value,
+    pub sequence: Vec<SequenceScores>,
+    pub recognition: Vec<FractionScore>,
+    pub decision: Decision,
+    pub speed: Speed,
+    pub timeline_user: usize,
+    pub timeline: Vec<TimelineRun>,
+    pub wall_s: BTreeMap<String, f64>,
+}
+
+/// One lane segment of the timeline.
+#[derive(Debug, Clone, Serialize)]
+pub struct Segment {
+    pub lane: String,
+    pub kind: String,
+    pub start: f64,
+    pub end: f64,
+    pub label: String,
+}
+
+/// The timeline of one assembly.
+#[derive(Debug, Clone, Serialize)]
+pub struct TimelineRun {
+    pub mode: String,
+    pub segments: Vec<Segment>,
+    pub total_wait_s: f64,
+    pub end_s: f64,
+}
+
+/// Pools runs of many users into one (keys user * 1000 + step) for `summarize`.
+pub fn pool(runs: &[RunOut]) -> RunOut {
+    let mut p = RunOut { mode: runs.first().and_then(|r| r.mode), finished: true, ..RunOut::default() };
+    for (u, r) in runs.iter().enumerate() {
+        for (k, s) in &r.steps {
+            p.steps.insert(u as u32 * 1000 + k, s.clone());
+        }
+        p.pregrasp.extend(r.pregrasp.iter().cloned());
+        p.handover.extend(r.handover.iter().cloned());
+        p.finished &= r.finished;
+        p.cell_s += r.cell_s;
+    }
+    p
+}
+
+pub fn table1(main: &[RunOut], baseline: &[RunOut], layout: &CellLayout) -> Table1 {
+    let s: Summary = summarize(&pool(main), Some(&pool(baseline)), &[], layout);
+    let users = main.len();
+    Table1 {
+        users,
+        per_type: s.per_type,
+        saved_per_toolbox_s: s.saved_s.map(|v| v / users.max(1) as f64),
+        net_reduction: s.net_reduction,
+        mismatches_per_assembly: s.mismatches as f64 / users.max(1) as f64,
+        wrong_parts: s.wrong_parts,
+        unfinished: main.iter().chain(baseline).filter(|r| !r.finished).count(),
+    }
+}
+
+pub fn sequence_scores(table: &LookupTable, init: Init, layout: &CellLayout) -> Result<SequenceScores, String> {
+    let (by, mism): (Vec<StepAccuracy>, Vec<usize>) = next_action_loo(table, init, |l| layout.toolbox.interaction_of(l).map(String::from))?;
+    let by_step: Vec<StepScore> = by
+        .iter()
+        .map(|s| StepScore {
+            k: s.k,
+            accuracy: s.correct as f64 / s.total as f64,
+            type_accuracy: s.type_correct as f64 / s.total as f64,
+            predicted: s.predicted,
+            total: s.total,
+        })
+        .collect();
+    Ok(SequenceScores {
+        init: init.to_string(),
+        accuracy: by_step.iter().map(|s| s.accuracy).sum::<f64>() / by_step.len().max(1) as f64,
+        mismatches_per_assembly: mism.iter().sum::<usize>() as f64 / mism.len().max(1) as f64,
+        mismatches: mism,
+        by_step,
+    })
+}
+
+/// The grasp frame's distance from where it should meet the human's real final wrist position.
+pub fn handover_error(layout: &CellLayout, interaction: &str, q_final: &[f64], wrist_final: &[f64]) -> f64 {
+    let p = layout.arm.forward(q_final).translation.vector;
+    let target = Vector3::new(wrist_final[0], wrist_final[1], wrist_final[2])
+        + layout.handover_offset(interaction).unwrap_or_else(|_| Vector3::zeros());
+    (p - target).norm()
+}
+
+pub fn fraction_scores(held: &[HeldOut], fractions: &[f64], layout: &CellLayout) -> Vec<FractionScore> {
+    fractions
+        .iter()
+        .map(|&f| {
+            let at: Vec<&HeldOut> = held.iter().filter(|h| (h.fraction - f).abs() < 1e-12).collect();
+            let mut by: BTreeMap<String, (usize, usize)> = BTreeMap::new();
+            for h in &at {
+                let e = by.entry(h.interaction.clone()).or_default();
+                e.1 += 1;
+                if h.recognised == h.interaction {
+                    e.0 += 1;
+                }
+            }
+            let post: Vec<f64> =
+                at.iter().map(|h| handover_error(layout, &h.interaction, &h.robot_final_posterior, &h.human_final)).collect();
+            let prior: Vec<f64> = at.iter().map(|h| handover_error(layout, &h.interaction, &h.robot_final_prior, &h.human_final)).collect();
+            let latest: Vec<f64> =
+                at.iter().map(|h| handover_error(layout, &h.interaction, &h.robot_final_latest, &h.human_final)).collect();
+            FractionScore {
+                fraction: f,
+                accuracy: at.iter().filter(|h| h.recognised == h.interaction).count() as f64 / at.len().max(1) as f64,
+                accuracy_by_interaction: by.into_iter().map(|(k, (c, n))| (k, c as f64 / n.max(1) as f64)).collect(),
+                posterior_error_m: median(&post).unwrap_or(f64::NAN),
+                prior_error_m: median(&prior).unwrap_or(f64::NAN),
+                latest_error_m: median(&latest).unwrap_or(f64::NAN),
+                n: at.len(),
+            }
+        })
+        .collect()
+}
+
+pub fn decision(held: &[HeldOut]) -> Decision {
+    let mut by_demo: BTreeMap<(String, usize), Vec<&HeldOut>> = BTreeMap::new();
+    for h in held {
+        by_demo.entry((h.interaction.clone(), h.demo)).or_default().push(h);
+    }
+    let (mut fr, mut secs, mut never, mut wrong) = (vec![], vec![], 0, 0);
+    for v in by_demo.values_mut() {
+        v.sort_by(|a, b| a.fraction.total_cmp(&b.fraction));
+        wrong += v.iter().filter(|h| h.recognised != h.interaction && 1.0 - h.posterior_true > CONFIDENT).count();
+        match v.iter().find(|h| h.posterior_true > CONFIDENT) {
+            Some(h) => {
+                fr.push(h.fraction);
+                secs.push(h.observed_s);
+            }
+            None => never += 1,
+        }
+    }
+    Decision { median_fraction: median(&fr), median_s: median(&secs), never, wrong_confident: wrong, n: by_demo.len() }
+}
