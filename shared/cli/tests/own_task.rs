@@ -46,3 +46,26 @@ fn a_toolbox_with_a_third_part_type_runs_end_to_end_in_aip_sim() {
     let err = String::from_utf8_lossy(&r.stderr);
     assert!(err.contains("no interaction handle") && err.contains("aip data demos --toolbox"), "{err}");
 }
+
+#[test]
+fn the_robot_comes_from_urdf_and_a_robot_without_a_grasp_frame_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let urdf = concat!(env!("CARGO_MANIFEST_DIR"), "/../../robots/lwr4_hand.urdf");
+    let out = dir.path().join("demos");
+    let log = aip(&["data", "demos", "--urdf", urdf, "--per-interaction", "2", "--out", out.to_str().unwrap()]);
+    assert!(log.contains("robot: lwr_a1,lwr_a2,lwr_a3,lwr_a4,lwr_a5,lwr_a6,lwr_a7"), "{log}");
+    let bad = dir.path().join("gripperless.urdf");
+    std::fs::write(
+        &bad,
+        r#"<robot name="r"><link name="base"/><link name="l1"/>
+           <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>
+           <limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>"#,
+    )
+    .unwrap();
+    for cmd in [&["sim", "--fidelity", "kinematic"][..], &["data", "demos", "--per-interaction", "1", "--out", out.to_str().unwrap()][..]] {
+        let r = Command::new(env!("CARGO_BIN_EXE_aip")).args(cmd).args(["--urdf", bad.to_str().unwrap()]).output().unwrap();
+        assert!(!r.status.success(), "{cmd:?}");
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert!(err.contains("gripperless.urdf") && err.contains("grasp_frame"), "{cmd:?}: {err}");
+    }
+}

@@ -1,7 +1,7 @@
 //! The assembly task: the toolbox's parts, which label each has, what may come before what, and
 //! a seeded generator of users' preferred sequences (the rows of the lookup table, eq. 1).
 //!
-//! Format (`aip-toolbox` v1, TOML) in `docs/formats.md`; the default is `robots/toolbox.toml`,
+//! Format (`aip-toolbox` v2, TOML; v1 still read) in `docs/formats.md`; the default is `robots/toolbox.toml`,
 //! embedded in the binary.
 
 use std::collections::{BTreeMap, HashSet};
