@@ -301,6 +301,9 @@ impl World {
 
     /// A world of a cell (its robot's URDF, its toolbox); the human follows `scenario` (labels).
     pub fn with_layout(layout: CellLayout, cfg: WorldConfig, scenario: Vec<String>) -> Result<Self, String> {
+        if scenario.is_empty() {
+            return Err("scenario: the human's sequence has no labels".into());
+        }
         layout.toolbox.check_prefix(&scenario).map_err(|e| format!("scenario: {e}"))?;
         let movable = layout.model.movable_joints();
         let joint_names: Vec<String> = movable.iter().map(|&j| layout.model.joints[j].name.clone()).collect();

@@ -66,6 +66,9 @@ fn kinematic_and_physics_fidelity_give_the_same_handover_timings() {
 fn bad_scenarios_are_rejected() {
     let e = World::new(WorldConfig::default(), labels("SC FP")).err().unwrap();
     assert!(e.contains("scenario: step 1"), "{e}");
+    // an empty scenario is an error, not a world that panics at its first request
+    let e = World::new(WorldConfig::default(), vec![]).err().unwrap();
+    assert!(e.contains("no labels"), "{e}");
 }
 
 #[test]

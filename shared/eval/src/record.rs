@@ -208,11 +208,6 @@ impl RunRecorder {
     pub fn commands(&self) -> &BTreeMap<u64, RobotCommand> {
         &self.motions.cmds
     }
-
-    /// Handovers with both the simulation's delivery and the executive's report.
-    pub fn reported(&self) -> usize {
-        self.out.steps.values().filter(|s| s.delivered.is_some() && s.report_wait_s.is_some()).count()
-    }
 }
 
 /// One progress line per handover, as `aip cell` and `aip sim` print them.
@@ -238,4 +233,92 @@ pub fn progress_line(r: &StepRecord, n: usize) -> String {
         o(&r.delivered),
         r.wait_s.map(|w| format!("{w:.2}")).unwrap_or_else(|| "-".into()),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use aip_msgs::InteractionScore;
+
+    fn prediction(k: u32, next: &str) -> Prediction {
+        Prediction { stamp: 0.0, history_len: k, next: Some(next.into()), sequence: vec![], row: None, distance: None, confidence: None }
+    }
+
+    fn event(stamp: f64, event: SimEventKind) -> SimEvent {
+        SimEvent { stamp, seq: 0, event }
+    }
+
+    fn action(step: u32, ty: &str, predicted: Option<&str>) -> TaskAction {
+        TaskAction { stamp: 0.0, step, label: "x".into(), interaction: ty.into(), predicted: predicted.map(String::from) }
+    }
+
+    #[test]
+    fn a_step_is_put_together_from_the_cell_s_messages() {
+        let mut r = RunRecorder::new(Mode::Anticipative);
+        // the prediction that counts is the newest about this step's history
+        r.prediction(&prediction(0, "FP"));
+        r.prediction(&prediction(1, "SC"));
+        r.prediction(&prediction(0, "SP"));
+        r.event(&event(20.0, SimEventKind::ReachStarted { step: 0, label: "FP".into(), interaction: "plate".into() }));
+        let scores = vec![
+            InteractionScore { name: "plate".into(), posterior: 0.8, log_likelihood: -1.0 },
+            InteractionScore { name: "screw".into(), posterior: 0.2, log_likelihood: -2.0 },
+        ];
+        r.recognition(&Recognition { stamp: 20.4, step: 0, observed_fraction: 0.3, samples: 30, scores });
+        // a history sent again to a returning sequencer does not overwrite the recognised type;
+        // a correction after a refusal (it names what was predicted) does
+        r.action(&action(0, "plate", None));
+        r.action(&action(0, "screw", None));
+        r.action(&action(0, "screw", Some("FP")));
+        r.event(&event(38.0, SimEventKind::Delivered { step: 0, label: "FP".into(), wanted: "FP".into(), requested_at: 20.0 }));
+        r.handover(&Handover {
+            step: 0,
+            label: "FP".into(),
+            interaction: "plate".into(),
+            requested_at: 20.1,
+            delivered_at: 38.0,
+            wait_s: 17.9,
+            pretriggered: true,
+            correct: true,
+            true_label: None,
+        });
+        let s = &r.out.steps[&0];
+        assert_eq!(s.predicted.as_deref(), Some("SP"));
+        assert_eq!((s.posterior, s.observed_fraction), (Some(0.8), Some(0.3)));
+        assert_eq!(s.recognised.as_deref(), Some("screw"));
+        assert_eq!((s.wanted.as_deref(), s.delivered.as_deref(), s.wait_s), (Some("FP"), Some("FP"), Some(18.0)));
+        assert_eq!((s.pretriggered, s.correct, s.report_wait_s, s.report_requested_at), (true, true, Some(17.9), Some(20.1)));
+        r.event(&event(500.0, SimEventKind::Finished));
+        assert!(r.out.finished);
+    }
+
+    #[test]
+    fn table_1_durations_count_a_command_s_first_done_from_its_earliest_start() {
+        use aip_msgs::{JointTrajectory, TrajectoryPoint};
+        let cmd = |id: u64, purpose: Purpose, grasp: Option<bool>, start: f64| RobotCommand {
+            id,
+            revision: 0,
+            purpose,
+            step: 0,
+            part: "FP".into(),
+            start,
+            trajectory: JointTrajectory { joints: vec!["a".into()], points: vec![TrajectoryPoint { t: 0.0, q: vec![0.0], qdot: vec![] }] },
+            grasp,
+        };
+        let done = |id: u64, stamp: f64| RobotStatus { stamp, id, revision: 0, state: CommandState::Done };
+        let ty = |_: &str| "plate".to_string();
+        let mut r = RunRecorder::new(Mode::Anticipative);
+        r.command(&cmd(1, Purpose::PreGrasp, Some(false), 0.0));
+        r.status(&done(1, 10.0), ty);
+        r.status(&done(1, 10.5), ty); // the arm re-announces: not counted again
+        r.command(&cmd(2, Purpose::Handover, Some(true), 20.0));
+        r.status(&done(2, 23.4), ty);
+        r.command(&cmd(3, Purpose::Handover, Some(false), 30.0));
+        r.command(&RobotCommand { revision: 1, ..cmd(3, Purpose::Handover, Some(false), 31.0) }); // a revision
+        r.status(&done(3, 37.0), ty);
+        assert_eq!(r.out.pregrasp, vec![("plate".to_string(), 10.0)]);
+        assert_eq!(r.out.handover, vec![("plate".to_string(), 17.0)], "grasp start to the part taken");
+        assert_eq!(r.commands()[&3].start, 30.0, "the earliest start of its revisions");
+        assert_eq!(r.ends[&1], 10.0);
+    }
 }

@@ -173,3 +173,53 @@ pub fn print_table(s: &Summary) {
     );
     println!("(the anticipative wait and the reduction count the handovers whose pre-trigger was right, as the paper's Table 1 does)");
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rec(step: u32, ty: &str, wait: f64, pretriggered: bool, correct: bool) -> StepRecord {
+        StepRecord {
+            step,
+            interaction: Some(ty.into()),
+            wanted: Some("x".into()),
+            delivered: Some("x".into()),
+            wait_s: Some(wait),
+            pretriggered,
+            correct,
+            ..StepRecord::default()
+        }
+    }
+
+    fn run(mode: Mode, steps: Vec<StepRecord>) -> RunOut {
+        RunOut { mode: Some(mode), steps: steps.into_iter().map(|s| (s.step, s)).collect(), finished: true, ..RunOut::default() }
+    }
+
+    #[test]
+    fn the_reduction_counts_the_right_pre_triggers_against_the_reactive_run() {
+        let layout = CellLayout::default_cell();
+        let base = run(
+            Mode::Reactive,
+            vec![rec(0, "plate", 27.0, false, false), rec(1, "plate", 27.0, false, false), rec(2, "screw", 31.0, false, false)],
+        );
+        let main = run(
+            Mode::Anticipative,
+            vec![rec(0, "plate", 17.0, true, true), rec(1, "plate", 33.0, true, false), rec(2, "screw", 20.0, true, true)],
+        );
+        let s = summarize(&main, Some(&base), &["FP".into(), "SP".into(), "SC".into()], &layout);
+        let plate = &s.per_type["plate"];
+        assert_eq!((plate.count, plate.correct), (2, 1));
+        assert_eq!((plate.wait_s, plate.reactive_wait_s, plate.mismatch_wait_s), (Some(17.0), Some(27.0), Some(33.0)));
+        assert!((plate.reduction.unwrap() - (1.0 - 17.0 / 27.0)).abs() < 1e-12);
+        assert!((s.per_type["screw"].reduction.unwrap() - (1.0 - 20.0 / 31.0)).abs() < 1e-12);
+        assert_eq!((s.mismatches, s.delivered, s.steps), (1, 3, 3));
+        // every handover counts in the net figures
+        assert!((s.saved_s.unwrap() - (85.0 - 70.0)).abs() < 1e-12);
+        assert!((s.net_reduction.unwrap() - (1.0 - 70.0 / 85.0)).abs() < 1e-12);
+        // without a baseline nothing is compared
+        let alone = summarize(&main, None, &[], &layout);
+        assert_eq!((alone.saved_s, alone.per_type["plate"].reduction), (None, None));
+        assert_eq!(paper_reduction("plate"), Some(0.37));
+        assert_eq!(paper_reduction("handle"), None);
+    }
+}
