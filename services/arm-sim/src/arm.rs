@@ -2,7 +2,7 @@
 //! `aip_cell::trajectory`'s). [`KinematicArm`] is the kinematic fidelity mode: the joints follow the commanded
 //! trajectory exactly (no contact dynamics), for fast evaluation runs and for demonstrations.
 
-use aip_cell::trajectory::{ArmJoint, movable_joints, sample, validate};
+use aip_cell::trajectory::{ArmJoint, movable_joints, sample, validate, validate_start};
 use aip_core::kinematics::RobotModel;
 use aip_msgs::RobotCommand;
 
@@ -32,6 +32,7 @@ impl Tracker {
     /// be now (its first point if it starts later, a later point if it was sent a little late,
     /// as a revision of a running command is) must be within 0.05 rad of where the arm is.
     pub fn accept(&mut self, joints: &[ArmJoint], q: &[f64], cmd: RobotCommand) -> Result<(), String> {
+        validate_start(cmd.start, self.now)?;
         let idx = validate(joints, &cmd.trajectory)?;
         let mut want = q.to_vec();
         sample(&cmd.trajectory, &idx, (self.now - cmd.start).max(0.0), &mut want);

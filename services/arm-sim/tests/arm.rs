@@ -79,6 +79,11 @@ fn limit_violating_and_nan_commands_are_rejected_and_the_arm_holds_its_pose() {
     assert!(
         arm.command(cmd(min_jerk_trajectory(&joints, &off, &off, 1.0, 10.0), 0.0)).unwrap_err().contains("away from the current position")
     );
+    // a start that is not a time near the arm's clock: it would never begin nor end
+    for start in [f64::NAN, f64::INFINITY, 1e300] {
+        let e = arm.command(cmd(min_jerk_trajectory(&joints, &HOME, &HOME, 1.0, 10.0), start)).unwrap_err();
+        assert!(e.contains("start"), "{start}: {e}");
+    }
     // nothing moved
     for k in 0..100 {
         assert_eq!(arm.step(k as f64 * 1e-3, 1e-3), Progress::Idle);

@@ -21,6 +21,86 @@ use crate::executive::{Executive, Mode, Output};
 /// Wall seconds after which a command the arm has not reported on counts as lost.
 pub const LOST_AFTER_S: f64 = 1.5;
 
+/// A wrist marker farther than this from the robot's base (m) is not a human in the cell.
+pub const WRIST_RANGE_M: f64 = 5.0;
+/// A wrist faster than this (m/s) between two samples is a glitch of the marker, not a hand.
+pub const WRIST_SPEED_M_S: f64 = 10.0;
+/// After this many samples in a row refused as too fast, the marker has really moved (or the
+/// sample before was the glitch): the next one is taken as the new reference.
+pub const WRIST_JUMP_RESET: u32 = 10;
+/// A wrist sample stamped more than this (s) off the robot's newest joint state is refused.
+pub const WRIST_STAMP_SKEW_S: f64 = 5.0;
+/// Refused samples are logged at most once per this many wall seconds (with their count).
+pub const WARN_EVERY_S: f64 = 1.0;
+
+/// Why a wrist sample was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BadWrist {
+    /// A stamp or a coordinate is NaN or infinite.
+    NotFinite,
+    /// Farther than [`WRIST_RANGE_M`] from the base.
+    OutOfRange,
+    /// Older than the newest sample taken.
+    Backwards,
+    /// More than [`WRIST_STAMP_SKEW_S`] off the robot's clock.
+    Skewed,
+    /// Faster than [`WRIST_SPEED_M_S`] from the last sample taken.
+    Jump,
+}
+
+/// Checks wrist samples before they reach recognition: a single NaN, infinite, far-away,
+/// backwards, mis-stamped or impossibly fast sample would otherwise make every later
+/// likelihood of the reach `-inf` or start a phantom reach.
+#[derive(Debug, Default, Clone, PartialEq)]
+pub struct WristGate {
+    last: Option<(f64, [f64; 3])>,
+    jumps: u32,
+    /// Samples refused so far.
+    pub refused: u64,
+    warned_at: Option<f64>,
+    since_warned: u64,
+}
+
+impl WristGate {
+    /// Whether `w` may be used, given the robot's newest joint-state stamp (if any).
+    pub fn check(&mut self, w: &WristSample, robot_clock: Option<f64>) -> Result<(), BadWrist> {
+        if !w.stamp.is_finite() || w.position.iter().any(|x| !x.is_finite()) {
+            return Err(BadWrist::NotFinite);
+        }
+        if w.position.iter().map(|x| x * x).sum::<f64>().sqrt() > WRIST_RANGE_M {
+            return Err(BadWrist::OutOfRange);
+        }
+        if robot_clock.is_some_and(|t| (w.stamp - t).abs() > WRIST_STAMP_SKEW_S) {
+            return Err(BadWrist::Skewed);
+        }
+        if let Some((t0, p0)) = self.last {
+            if w.stamp < t0 {
+                return Err(BadWrist::Backwards);
+            }
+            let d = p0.iter().zip(&w.position).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
+            let dt = (w.stamp - t0).max(1e-3);
+            if d / dt > WRIST_SPEED_M_S && self.jumps < WRIST_JUMP_RESET {
+                self.jumps += 1;
+                return Err(BadWrist::Jump);
+            }
+        }
+        self.jumps = 0;
+        self.last = Some((w.stamp, w.position));
+        Ok(())
+    }
+
+    /// Counts a refusal; true when it is time to log (at most once per [`WARN_EVERY_S`]).
+    fn count(&mut self, wall: f64) -> bool {
+        self.refused += 1;
+        self.since_warned += 1;
+        if self.warned_at.is_none_or(|t| wall - t >= WARN_EVERY_S) {
+            self.warned_at = Some(wall);
+            return true;
+        }
+        false
+    }
+}
+
 /// What the primitives service receives.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Input {
@@ -87,6 +167,9 @@ pub struct ExecutiveNode {
     robot_seen: bool,
     held: Option<Prediction>,
     lost: LostCommand,
+    wrist: WristGate,
+    /// The stamp of the robot's newest joint state.
+    robot_clock: Option<f64>,
     /// The newest cell time seen.
     now: f64,
 }
@@ -97,7 +180,18 @@ impl ExecutiveNode {
         let configured = exec.mode();
         exec.set_mode(Mode::Reactive);
         let arm = exec.layout().arm_joints();
-        ExecutiveNode { exec, configured, arm, arm_idx: None, robot_seen: false, held: None, lost: LostCommand::default(), now: 0.0 }
+        ExecutiveNode {
+            exec,
+            configured,
+            arm,
+            arm_idx: None,
+            robot_seen: false,
+            held: None,
+            lost: LostCommand::default(),
+            wrist: WristGate::default(),
+            robot_clock: None,
+            now: 0.0,
+        }
     }
 
     /// The executive inside.
@@ -110,6 +204,11 @@ impl ExecutiveNode {
         self.configured
     }
 
+    /// Wrist samples refused so far (see [`WristGate`]).
+    pub fn refused_wrist_samples(&self) -> u64 {
+        self.wrist.refused
+    }
+
     /// Whether the robot has been seen (a joint state with the arm's joints arrived).
     pub fn robot_seen(&self) -> bool {
         self.robot_seen
@@ -118,10 +217,19 @@ impl ExecutiveNode {
     /// One input at wall time `wall` (s, monotonic); what to publish.
     pub fn handle(&mut self, input: Input, wall: f64) -> Vec<Output> {
         let out = match input {
-            Input::Wrist(w) => {
-                self.now = self.now.max(w.stamp);
-                self.exec.on_wrist(&w)
-            }
+            Input::Wrist(w) => match self.wrist.check(&w, self.robot_clock) {
+                Ok(()) => {
+                    self.now = self.now.max(w.stamp);
+                    self.exec.on_wrist(&w)
+                }
+                Err(why) => {
+                    if self.wrist.count(wall) {
+                        let n = std::mem::take(&mut self.wrist.since_warned);
+                        tracing::warn!(?why, stamp = w.stamp, position = ?w.position, refused = self.wrist.refused, since_last_warning = n, "wrist sample refused");
+                    }
+                    vec![]
+                }
+            },
             Input::Status(s) => {
                 self.now = self.now.max(s.stamp);
                 let mut o = self.exec.on_status(&s);
@@ -164,6 +272,11 @@ impl ExecutiveNode {
             return vec![];
         }
         let q: Vec<f64> = idx.iter().map(|&i| j.q[i]).collect();
+        if !j.stamp.is_finite() || q.iter().any(|x| !x.is_finite()) {
+            tracing::warn!(stamp = j.stamp, "robot/joint_state with a value that is not finite; ignored");
+            return vec![];
+        }
+        self.robot_clock = Some(self.robot_clock.map_or(j.stamp, |t| t.max(j.stamp)));
         self.exec.on_joints(&q);
         if self.robot_seen {
             return vec![];
@@ -220,6 +333,35 @@ impl ExecutiveNode {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn w(stamp: f64, position: [f64; 3]) -> WristSample {
+        WristSample { stamp, seq: 0, position }
+    }
+
+    #[test]
+    fn the_wrist_gate_refuses_what_no_hand_does() {
+        let mut g = WristGate::default();
+        assert_eq!(g.check(&w(1.0, [1.2, 0.3, 0.1]), Some(1.0)), Ok(()));
+        assert_eq!(g.check(&w(1.01, [f64::NAN, f64::NAN, f64::NAN]), Some(1.0)), Err(BadWrist::NotFinite));
+        assert_eq!(g.check(&w(f64::INFINITY, [1.2, 0.3, 0.1]), Some(1.0)), Err(BadWrist::NotFinite));
+        assert_eq!(g.check(&w(1.01, [f64::INFINITY, 0.0, 0.0]), Some(1.0)), Err(BadWrist::NotFinite));
+        assert_eq!(g.check(&w(1.01, [1e160, 0.0, 0.0]), Some(1.0)), Err(BadWrist::OutOfRange));
+        assert_eq!(g.check(&w(1e9, [1.2, 0.3, 0.1]), Some(1.0)), Err(BadWrist::Skewed));
+        assert_eq!(g.check(&w(0.5, [1.2, 0.3, 0.1]), Some(1.0)), Err(BadWrist::Backwards));
+        // 1 m in 10 ms
+        assert_eq!(g.check(&w(1.02, [0.2, 0.3, 0.1]), Some(1.0)), Err(BadWrist::Jump));
+        // a hand that moves, at a hand's speed
+        assert_eq!(g.check(&w(1.03, [1.21, 0.3, 0.1]), Some(1.0)), Ok(()));
+        // a marker that really moved far: after the resets, the new place is taken
+        for k in 0..WRIST_JUMP_RESET {
+            assert_eq!(g.check(&w(1.04 + 0.01 * k as f64, [0.2, 0.3, 0.1]), Some(1.0)), Err(BadWrist::Jump));
+        }
+        assert_eq!(g.check(&w(1.2, [0.2, 0.3, 0.1]), Some(1.0)), Ok(()));
+        // logging: once per WARN_EVERY_S
+        assert!(g.count(0.0));
+        assert!(!g.count(0.5));
+        assert!(g.count(1.0));
+    }
 
     fn st(id: u64, state: CommandState) -> RobotStatus {
         RobotStatus { stamp: 0.0, id, revision: 0, state }

@@ -205,3 +205,34 @@ fn a_right_pre_grasp_goes_on_to_grasp_lift_and_offer_and_the_handover_is_reporte
     assert!((report.wait_s - (33.9 - report.requested_at)).abs() < 1e-12);
     assert_eq!(commands(&out)[0].purpose, Purpose::Home);
 }
+
+#[test]
+fn a_bad_wrist_sample_mid_reach_changes_nothing() {
+    let layout = CellLayout::default_cell();
+    let confirmed = |bad: bool| {
+        let exec = Executive::new(ExecConfig { mode: Mode::Reactive, ..ExecConfig::default() }, layout.clone(), model(), table()).unwrap();
+        let mut n = ExecutiveNode::new(exec);
+        n.handle(Input::Joints(joints(&layout, 11.0)), 0.0);
+        let mut out = vec![];
+        for (i, s) in reach("screw", 12.0).into_iter().enumerate() {
+            if bad && i == 110 {
+                // during the reach: NaN, infinite, far away, from the future, a 1 m glitch
+                for p in [[f64::NAN; 3], [f64::INFINITY, 0.0, 0.0], [1e160, 0.0, 0.0], [0.0, 0.0, 0.0]] {
+                    out.extend(n.handle(Input::Wrist(aip_msgs::WristSample { position: p, ..s.clone() }), 1.0));
+                }
+                out.extend(n.handle(Input::Wrist(aip_msgs::WristSample { stamp: 1e300, ..s.clone() }), 1.0));
+            }
+            out.extend(n.handle(Input::Wrist(s), 1.0));
+        }
+        let a: Vec<(String, f64)> =
+            out.iter().filter_map(|o| if let Output::Action(a) = o { Some((a.interaction.clone(), a.stamp)) } else { None }).collect();
+        (a, n.refused_wrist_samples())
+    };
+    let (clean, none) = confirmed(false);
+    let (dirty, refused) = confirmed(true);
+    assert_eq!(none, 0);
+    assert_eq!(refused, 5);
+    assert_eq!(clean.len(), 1);
+    assert_eq!(clean[0].0, "screw");
+    assert_eq!(dirty, clean, "the same decision at the same time");
+}

@@ -81,6 +81,21 @@ pub fn validate(joints: &[ArmJoint], traj: &JointTrajectory) -> Result<Vec<usize
     Ok(idx)
 }
 
+/// A command may start at most this far from the arm's clock (cell s), before or after.
+pub const MAX_START_SKEW_S: f64 = 10.0;
+
+/// Checks a command's start time against the arm's clock `now`: a finite cell time within
+/// [`MAX_START_SKEW_S`] (a start of NaN, infinity or 1e300 would never begin nor end).
+pub fn validate_start(start: f64, now: f64) -> Result<(), String> {
+    if !start.is_finite() {
+        return Err(format!("start {start} is not a finite cell time"));
+    }
+    if (start - now).abs() > MAX_START_SKEW_S {
+        return Err(format!("start {start} is {:.1} s from the arm's clock ({now:.3}); at most {MAX_START_SKEW_S} s", (start - now).abs()));
+    }
+    Ok(())
+}
+
 /// Linear interpolation of a validated trajectory at `t` seconds from its start (held at the
 /// ends). Writes the positions into `out[idx[c]]`.
 pub fn sample(traj: &JointTrajectory, idx: &[usize], t: f64, out: &mut [f64]) {
@@ -137,6 +152,17 @@ mod tests {
         assert_eq!(validate(&j, &traj(&["a"], &[(0.0, &[f64::NAN])])).unwrap_err(), "point 0: a position is NaN");
         assert!(validate(&j, &traj(&["a"], &[(0.0, &[0.0]), (0.1, &[0.9])])).unwrap_err().contains("over its limit"));
         assert!(validate(&j, &traj(&["a"], &[(f64::INFINITY, &[0.0])])).unwrap_err().contains("not a finite number"));
+    }
+
+    #[test]
+    fn a_start_must_be_a_finite_time_near_the_arm_s_clock() {
+        assert_eq!(validate_start(12.0, 12.3), Ok(()));
+        assert_eq!(validate_start(20.0, 12.0), Ok(()));
+        for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            assert!(validate_start(bad, 12.0).unwrap_err().contains("not a finite cell time"), "{bad}");
+        }
+        assert!(validate_start(1e300, 12.0).unwrap_err().contains("from the arm's clock"));
+        assert!(validate_start(-30.0, 12.0).is_err());
     }
 
     #[test]
