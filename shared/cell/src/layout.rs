@@ -68,8 +68,8 @@ impl CellLayout {
 
     /// A cell from a robot (and the URDF text it was read from) and a toolbox; the robot needs
     /// a [`GRASP_LINK`] on a chain of movable joints. The rest posture is [`HOME`] when the arm
-    /// has 7 joints and it is within their limits, the middle of each joint's range otherwise.
-    /// Every station must be within reach.
+    /// has 7 joints and it is within their limits, the middle of each joint's range otherwise
+    /// (0 for a continuous joint).
     fn new(model: RobotModel, urdf: String, toolbox: Toolbox) -> Result<Self, String> {
         let arm = model.chain(GRASP_LINK)?;
         if arm.dof() == 0 {
@@ -79,7 +79,7 @@ impl CellLayout {
         let home = if arm.dof() == HOME.len() && HOME.iter().zip(&lim).all(|(q, l)| *q >= l.lower && *q <= l.upper) {
             HOME.to_vec()
         } else {
-            lim.iter().map(|l| 0.5 * (l.lower + l.upper)).collect()
+            lim.iter().map(|l| if l.lower.is_finite() && l.upper.is_finite() { 0.5 * (l.lower + l.upper) } else { 0.0 }).collect()
         };
         Ok(CellLayout { model, urdf, arm, toolbox, home })
     }
@@ -198,5 +198,27 @@ impl CellLayout {
     /// Where the human's wrist rests while working: the mean start of the first type's reach.
     pub fn human_rest(&self) -> Vector3<f64> {
         self.toolbox.types.values().next().map(|t| Vector3::from(t.reach.start)).unwrap_or_else(Vector3::zeros)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn another_arm_rests_mid_range_and_its_dof_come_from_the_chain() {
+        let urdf = r#"<robot name="two"><link name="base"/><link name="l1"/><link name="grasp_frame"/>
+            <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>
+              <limit lower="-1" upper="2" effort="1" velocity="1"/></joint>
+            <joint name="j2" type="continuous"><parent link="l1"/><child link="grasp_frame"/><origin xyz="0.3 0 0"/><axis xyz="0 1 0"/></joint>
+            </robot>"#;
+        let c = CellLayout::from_urdf(urdf, "two.urdf", Toolbox::default_toolbox()).unwrap();
+        assert_eq!(c.dof(), 2);
+        assert_eq!(c.arm_joints(), vec!["j1", "j2"]);
+        assert_eq!(c.home(), &[0.5, 0.0]);
+        let shipped = CellLayout::default_cell();
+        assert_eq!((shipped.dof(), shipped.home()), (7, &HOME[..]));
+        let e = CellLayout::from_urdf("<robot name=\"r\"><link name=\"base\"/></robot>", "r.urdf", Toolbox::default_toolbox()).unwrap_err();
+        assert!(e.starts_with("r.urdf") && e.contains(GRASP_LINK), "{e}");
     }
 }
