@@ -7,9 +7,10 @@
 
 use aip_arm_sim::service::sim_event;
 use aip_arm_sim::world::{Event, World};
-use aip_msgs::{CommandState, Prediction, RobotCommand, RobotStatus, SimEvent};
+use aip_msgs::{CommandState, RobotCommand, RobotStatus, SimEvent};
 use aip_primitives::executive::{Executive, Output};
 use aip_primitives::node::{ExecutiveNode, Input};
+use aip_sequencer::{History, to_wire};
 
 use crate::record::{RunOut, RunRecorder};
 
@@ -53,19 +54,6 @@ pub struct RunResult {
     pub ends: std::collections::BTreeMap<u64, f64>,
 }
 
-/// The wire form of an eq. (1) result after a history of `k` labels.
-pub fn wire(p: &aip_core::Prediction, k: usize, stamp: f64) -> Prediction {
-    Prediction {
-        stamp,
-        history_len: k as u32,
-        next: p.next.clone(),
-        sequence: p.sequence.clone(),
-        row: p.row.map(|r| r as u64),
-        distance: p.distance.map(|d| d as u64),
-        confidence: p.confidence,
-    }
-}
-
 /// The sequencer's part: the prediction after a confirmed history (`None`: no prediction).
 pub type Predictor<'a> = &'a mut dyn FnMut(&[String]) -> Option<aip_core::Prediction>;
 
@@ -86,8 +74,8 @@ pub fn run(
     let mut node = ExecutiveNode::new(exec);
     let mut rec = RunRecorder::new(mode);
     let mut rejected = vec![];
-    // the sequencer's confirmed history, from the confirmed actions (as aip-sequencer keeps it)
-    let mut history: Vec<String> = vec![];
+    // the sequencer's confirmed history, kept from the confirmed actions by its own code
+    let mut history = History::default();
     let ty = |tb: &aip_core::task::Toolbox, l: &str| tb.interaction_of(l).unwrap_or("?").to_string();
     let toolbox = world.layout.toolbox.clone();
     let state_every = ((1.0 / opts.state_rate) / world.dt()).round().max(1.0) as u64;
@@ -98,7 +86,7 @@ pub fn run(
         inputs.push(Input::SequencerUp);
         // the sequencer's first prediction (K = 0), published when it starts
         if let Some(p) = predict.as_mut().and_then(|f| f(&[])) {
-            let p = wire(&p, 0, 0.0);
+            let p = to_wire(&p, 0, 0.0);
             rec.prediction(&p);
             inputs.push(Input::Prediction(p));
         }
@@ -123,19 +111,19 @@ pub fn run(
                     }
                     Output::Action(a) => {
                         rec.action(&a);
-                        if (a.step as usize) <= history.len() {
-                            history.truncate(a.step as usize);
-                            history.push(a.label.clone());
+                        if let Err(e) = history.apply(a.step as usize, &a.label) {
+                            tracing::warn!(error = %e, "ignored task/action");
                         }
-                        if let Some(p) = predict.as_mut().and_then(|f| f(&history)) {
-                            let p = wire(&p, history.len(), a.stamp);
+                        let h = history.labels();
+                        if let Some(p) = predict.as_mut().and_then(|f| f(h)) {
+                            let p = to_wire(&p, h.len(), a.stamp);
                             rec.prediction(&p);
                             inputs.push(Input::Prediction(p));
                         }
                     }
                     Output::AskPrediction(h) => {
                         if let Some(p) = predict.as_mut().and_then(|f| f(&h)) {
-                            inputs.push(Input::Prediction(wire(&p, h.len(), now)));
+                            inputs.push(Input::Prediction(to_wire(&p, h.len(), now)));
                         }
                     }
                     Output::Recognition(r) => rec.recognition(&r),

@@ -5,8 +5,9 @@
 //! [`results`] holds what `aip eval` measures and the metrics behind it, [`plots`] draws it
 //! (PNG and SVG) and [`report`] writes it up as Markdown.
 //!
-//! It sits on the simulation side: it links the simulator (`aip-arm-sim`) and the executive
-//! (`aip-primitives`), which link neither each other nor it.
+//! It sits on the simulation side: it links the simulator (`aip-arm-sim`), the executive
+//! (`aip-primitives`) and the sequencer's logic (`aip-sequencer`), which link neither each
+//! other nor it.
 
 pub mod harness;
 pub mod plots;
