@@ -7,8 +7,12 @@ use nalgebra::Vector3;
 /// The detector arms itself once the wrist has stayed within `still_radius` of one place for
 /// `still_time` (that place becomes the rest position). Then a reach is detected when the
 /// average of the last `window` samples is more than `threshold` from rest; its start is dated
-/// back to the last sample that was within `start_radius` of rest (so that the phase of the
-/// movement starts where the movement does, not where it was noticed).
+/// back (so that the phase of the movement starts where the movement does, not where it was
+/// noticed): a reach leaves rest smoothly, its displacement growing as `(t - t0)³` (the start of
+/// a minimum-jerk profile, and of any movement whose velocity and acceleration start at 0), so
+/// the cube root of the displacements since the hand left `start_radius` is fitted by a line
+/// in time, whose zero is `t0`; it is kept between half a second before the last sample within
+/// `start_radius` of rest and that sample.
 #[derive(Debug, Clone)]
 pub struct ReachDetector {
     /// Displacement that counts as a reach (m).
@@ -25,6 +29,8 @@ pub struct ReachDetector {
     rest: Option<Vector3<f64>>,
     still_since: Option<(f64, Vector3<f64>, usize)>,
     last_at_rest: Option<f64>,
+    /// Time and displacement of the samples since the last one at rest.
+    leaving: Vec<(f64, f64)>,
 }
 
 impl Default for ReachDetector {
@@ -39,8 +45,30 @@ impl Default for ReachDetector {
             rest: None,
             still_since: None,
             last_at_rest: None,
+            leaving: vec![],
         }
     }
+}
+
+/// Samples kept while the hand leaves rest (at 100 Hz, two seconds).
+const MAX_LEAVING: usize = 200;
+
+/// The zero `t0` of `d(t) ≈ c (t - t0)³`: a least-squares line through `(t, d^⅓)`. `None` with
+/// fewer than two samples or no rise.
+pub fn cubic_start(samples: &[(f64, f64)]) -> Option<f64> {
+    if samples.len() < 2 {
+        return None;
+    }
+    let n = samples.len() as f64;
+    let (st, sy) = samples.iter().fold((0.0, 0.0), |(a, b), (t, d)| (a + t, b + d.cbrt()));
+    let (mt, my) = (st / n, sy / n);
+    let (mut sxy, mut sxx) = (0.0, 0.0);
+    for (t, d) in samples {
+        sxy += (t - mt) * (d.cbrt() - my);
+        sxx += (t - mt) * (t - mt);
+    }
+    let slope = sxy / sxx;
+    (sxx > 0.0 && slope > 0.0 && slope.is_finite()).then(|| mt - my / slope)
 }
 
 impl ReachDetector {
@@ -72,11 +100,16 @@ impl ReachDetector {
                 let d = (avg - rest).norm();
                 if d <= self.start_radius {
                     self.last_at_rest = Some(t);
+                    self.leaving.clear();
+                } else if self.leaving.len() < MAX_LEAVING {
+                    self.leaving.push((t, (p - rest).norm()));
                 }
                 if d > self.threshold {
-                    let start = self.last_at_rest.unwrap_or(t);
+                    let at_rest = self.last_at_rest.unwrap_or(t);
+                    let start = cubic_start(&self.leaving).map_or(at_rest, |t0| t0.clamp(at_rest - 0.5, at_rest));
                     self.rest = None;
                     self.still_since = None;
+                    self.leaving.clear();
                     return Some(start);
                 }
                 None
@@ -99,7 +132,8 @@ mod tests {
     #[test]
     fn detects_a_reach_soon_after_it_starts_and_dates_it_back() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-        for kind in Toolbox::default_toolbox().types.values().map(|t| t.reach.clone()) {
+        let kinds: Vec<_> = Toolbox::default_toolbox().types.values().map(|t| t.reach.clone()).collect();
+        for kind in kinds.iter().cycle().take(40) {
             let reach = kind.sample(&mut rng);
             let mut d = ReachDetector::default();
             let start = 2.0;
@@ -117,8 +151,16 @@ mod tests {
             }
             let (noticed, s) = found.expect("a reach is detected");
             assert!(noticed - start < 0.45, "noticed {:.2} s after the start", noticed - start);
-            assert!((s - start).abs() < 0.2, "dated to {s:.2}, started at {start}");
+            assert!((s - start).abs() < 0.1, "dated to {s:.3}, started at {start} ({} s reach)", reach.duration);
         }
+    }
+
+    #[test]
+    fn the_start_of_a_cubic_rise_is_its_zero() {
+        let s: Vec<(f64, f64)> = (0..10).map(|i| (1.0 + 0.01 * i as f64, 2.0 * (0.3 + 0.01 * i as f64).powi(3))).collect();
+        assert!((cubic_start(&s).unwrap() - 0.7).abs() < 1e-9);
+        assert_eq!(cubic_start(&s[..1]), None);
+        assert_eq!(cubic_start(&[(1.0, 0.1), (2.0, 0.1)]), None, "no rise");
     }
 
     #[test]

@@ -4,8 +4,9 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use aip_core::demos::{Trajectory, read_demo_dir};
-use aip_core::ipromp::{self, HumanObservation, TrainOptions};
+use aip_core::ipromp::{HumanObservation, TrainOptions};
 use aip_core::model::Model;
+use aip_core::phase::{self, PhaseCandidates, PhaseTracker};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 
@@ -37,9 +38,17 @@ pub struct TrainArgs {
     /// Ridge lambda of the per-DoF regression.
     #[arg(long, default_value_t = 1e-8)]
     ridge: f64,
-    /// Observation noise variance of the human DoFs; default: estimated from the fit residuals.
+    /// Observation noise variance of the human DoFs; default: cross-validated over the
+    /// demonstrations (the held-out likelihood's best), or the fit residuals with fewer than 3.
     #[arg(long)]
     obs_noise: Option<f64>,
+    /// Shrinkage (0..1) of the weight covariance's eigenvalues towards their mean; default:
+    /// cross-validated together with the observation noise.
+    #[arg(long)]
+    shrinkage: Option<f64>,
+    /// Folds of the cross-validation.
+    #[arg(long, default_value_t = 10)]
+    folds: usize,
 }
 
 pub fn train(a: TrainArgs) -> Result<()> {
@@ -55,20 +64,33 @@ pub fn train(a: TrainArgs) -> Result<()> {
     if robot.is_empty() {
         bail!("no robot DoFs: the demonstrations have no column besides t and --human-dofs");
     }
-    let opts = TrainOptions { basis: a.basis, width: a.width, normalized: a.normalized, ridge: a.ridge, obs_noise: a.obs_noise };
+    let opts = TrainOptions {
+        basis: a.basis,
+        width: a.width,
+        normalized: a.normalized,
+        ridge: a.ridge,
+        obs_noise: a.obs_noise,
+        shrinkage: a.shrinkage,
+        folds: a.folds,
+    };
     let model = Model::train(&sets, &human, &robot, &opts).map_err(anyhow::Error::msg)?;
     for (i, (p, s)) in model.interactions.iter().zip(&sets).enumerate() {
         eprintln!(
-            "[{}/{}] {}: {} demonstrations, duration {:.3} ± {:.3} s, {} weights, covariance rank {}, obs noise {:.3e}",
+            "[{}/{}] {}: {} demonstrations, duration {:.3} ± {:.3} s ({:.3} .. {:.3}), {} weights, covariance rank {}, obs noise {:.3e} and shrinkage {} ({}; marker noise {:.3e})",
             i + 1,
             sets.len(),
             p.name,
             s.demos.len(),
             p.duration.mean,
             p.duration.std,
+            p.duration.min,
+            p.duration.max,
             p.mean.len(),
             p.prior.rank(),
-            p.obs_noise
+            p.obs_noise,
+            p.shrinkage,
+            p.calibration.method,
+            p.calibration.residual_noise
         );
     }
     write_atomic(&a.out, &model.to_json())?;
@@ -84,13 +106,19 @@ pub struct RecognizeArgs {
     /// Observed human movement: CSV t,<human dofs>, t in seconds from the start of the movement.
     #[arg(long)]
     observation: PathBuf,
-    /// Duration of the whole movement (s); default: each interaction's demonstrated mean.
+    /// Duration of the whole movement (s); default: estimated per interaction (phase
+    /// estimation over candidate durations covering the demonstrated ones and a human 0.7-1.4x
+    /// their mean speed) and reported.
     #[arg(long)]
     duration: Option<f64>,
+    /// Candidate durations per interaction when the duration is estimated.
+    #[arg(long, default_value_t = aip_core::phase::DEFAULT_CANDIDATES)]
+    candidates: usize,
     /// Prior p(n) as name=weight,... (normalised); default uniform.
     #[arg(long)]
     prior: Option<String>,
-    /// Print JSON: {"posterior":{name:p},"log_likelihood":{name:l}}.
+    /// Print JSON: {"posterior":{name:p},"log_likelihood":{name:l},"recognized","samples",
+    /// "duration":{name:{"mean_s","std_s","phase","estimated"}}}.
     #[arg(long)]
     json: bool,
 }
@@ -112,6 +140,18 @@ fn load(model: &Path, observation: &Path, duration: Option<f64>) -> Result<(Mode
     Ok((model, obs))
 }
 
+/// The candidate durations: the one given, or the covering grid.
+fn candidates(
+    p: &aip_core::InteractionPrimitive,
+    duration: Option<f64>,
+    n: usize,
+) -> Result<PhaseCandidates, aip_core::ipromp::PrimitiveError> {
+    match duration {
+        Some(d) => PhaseCandidates::known(d),
+        None => PhaseCandidates::covering(&p.duration, n),
+    }
+}
+
 fn warn_clamped(model: &Model, obs: &HumanObservation, duration: Option<f64>) {
     for p in &model.interactions {
         let (_, clamped) = p.observation(obs, duration);
@@ -127,7 +167,12 @@ fn warn_clamped(model: &Model, obs: &HumanObservation, duration: Option<f64>) {
 
 pub fn recognize(a: RecognizeArgs) -> Result<()> {
     let (model, obs) = load(&a.model, &a.observation, a.duration)?;
-    warn_clamped(&model, &obs, a.duration);
+    if a.candidates == 0 || a.candidates > 1000 {
+        bail!("--candidates {}: use 1 to 1000", a.candidates);
+    }
+    if a.duration.is_some() {
+        warn_clamped(&model, &obs, a.duration);
+    }
     let prior = match &a.prior {
         None => None,
         Some(s) => {
@@ -139,32 +184,58 @@ pub fn recognize(a: RecognizeArgs) -> Result<()> {
                     .iter()
                     .position(|p| p.name == name.trim())
                     .with_context(|| format!("--prior: no interaction {:?} in the model", name.trim()))?;
-                w[i] = v.trim().parse().with_context(|| format!("--prior: {v:?} is not a number"))?;
+                let x: f64 = v.trim().parse().with_context(|| format!("--prior: {v:?} is not a number"))?;
+                if !(x.is_finite() && x >= 0.0) {
+                    bail!("--prior: {}={x}: a weight must be a finite number >= 0", name.trim());
+                }
+                w[i] = x;
             }
             Some(w)
         }
     };
-    let r = ipromp::recognize(&model.interactions, &obs, a.duration, prior.as_deref())?;
+    let ph = phase::recognize(&model.interactions, &obs, prior.as_deref(), |p| candidates(p, a.duration, a.candidates))
+        .map_err(|e| anyhow::anyhow!("{}: {e}", a.observation.display()))?;
+    let r = &ph.recognition;
+    if let Some(i) = (0..r.names.len()).find(|&i| !r.posterior[i].is_finite() || r.log_likelihood[i].is_nan()) {
+        bail!(
+            "{}: the posterior of {:?} is not a number: the observation's values are out of any usable range",
+            a.observation.display(),
+            r.names[i]
+        );
+    }
     if a.json {
         let mut post = serde_json::Map::new();
         let mut ll = serde_json::Map::new();
+        let mut dur = serde_json::Map::new();
         for i in 0..r.names.len() {
             post.insert(r.names[i].clone(), r.posterior[i].into());
-            ll.insert(r.names[i].clone(), r.log_likelihood[i].into());
+            // -inf (an impossible observation) is written as a string: JSON has no infinities
+            ll.insert(r.names[i].clone(), json_number(r.log_likelihood[i]));
+            let e = &ph.estimates[i];
+            dur.insert(
+                r.names[i].clone(),
+                serde_json::json!({"mean_s": e.duration, "std_s": e.duration_std, "phase": e.phase, "estimated": a.duration.is_none()}),
+            );
         }
         let out = serde_json::json!({
             "posterior": post,
             "log_likelihood": ll,
             "recognized": r.names[r.best],
             "samples": obs.t.len(),
+            "duration": dur,
         });
         println!("{out}");
     } else {
-        println!("{:<16} {:>10} {:>16}", "interaction", "posterior", "log-likelihood");
+        println!("{:<16} {:>10} {:>16} {:>16} {:>8}", "interaction", "posterior", "log-likelihood", "duration (s)", "phase");
         for i in 0..r.names.len() {
-            println!("{:<16} {:>10.4} {:>16.3}", r.names[i], r.posterior[i], r.log_likelihood[i]);
+            let e = &ph.estimates[i];
+            println!(
+                "{:<16} {:>10.4} {:>16.3} {:>9.3} ± {:<5.3} {:>7.3}",
+                r.names[i], r.posterior[i], r.log_likelihood[i], e.duration, e.duration_std, e.phase
+            );
         }
-        println!("recognized: {} (from {} samples)", r.names[r.best], obs.t.len());
+        let how = if a.duration.is_some() { "given" } else { "estimated" };
+        println!("recognized: {} (from {} samples; duration {how})", r.names[r.best], obs.t.len());
     }
     Ok(())
 }
@@ -180,9 +251,13 @@ pub struct ConditionArgs {
     /// Observed human movement: CSV t,<human dofs>.
     #[arg(long)]
     observation: PathBuf,
-    /// Duration of the whole movement (s); default: the interaction's demonstrated mean.
+    /// Duration of the whole movement (s); default: estimated from the observation (phase
+    /// estimation), and the trajectory written for the estimated duration.
     #[arg(long)]
     duration: Option<f64>,
+    /// Candidate durations when the duration is estimated.
+    #[arg(long, default_value_t = aip_core::phase::DEFAULT_CANDIDATES)]
+    candidates: usize,
     /// Number of evenly spaced samples to write over the duration.
     #[arg(long, default_value_t = 100)]
     samples: usize,
@@ -203,10 +278,32 @@ pub fn condition(a: ConditionArgs) -> Result<()> {
         let names: Vec<&str> = model.interactions.iter().map(|p| p.name.as_str()).collect();
         bail!("--interaction {:?}: the model has {}", a.interaction, names.join(", "));
     };
-    warn_clamped(&Model::new(vec![p.clone()]).map_err(anyhow::Error::msg)?, &obs, a.duration);
-    let (_, post) = p.condition(&obs, a.duration)?;
-    let dur = a.duration.unwrap_or(p.duration.mean);
+    if a.candidates == 0 || a.candidates > 1000 {
+        bail!("--candidates {}: use 1 to 1000", a.candidates);
+    }
+    if a.duration.is_some() {
+        warn_clamped(&Model::new(vec![p.clone()]).map_err(anyhow::Error::msg)?, &obs, a.duration);
+    }
+    let tracker = PhaseTracker::batch(p, candidates(p, a.duration, a.candidates)?, &obs, p.obs_noise)?;
+    let post = tracker.mixture();
+    let est = tracker.estimate();
+    let dur = a.duration.unwrap_or(est.duration);
     let traj = p.robot_trajectory(&post, dur, a.samples);
+    if let Some((i, j)) = (0..traj.t.len()).flat_map(|i| (0..traj.dofs.len()).map(move |j| (i, j))).find(|&(i, j)| {
+        let v = traj.mean[(i, j)];
+        !v.is_finite() || v.abs() > 1e6
+    }) {
+        bail!(
+            "{}: the conditioned {} at t = {:.3} s is {}: the observation is far outside anything demonstrated",
+            a.observation.display(),
+            traj.dofs[j],
+            traj.t[i],
+            traj.mean[(i, j)]
+        );
+    }
+    if a.duration.is_none() {
+        eprintln!("estimated duration {:.3} ± {:.3} s (latest sample at phase {:.3})", est.duration, est.duration_std, est.phase);
+    }
     let mut out = String::from("t");
     for d in &traj.dofs {
         write!(out, ",{d}").unwrap();
@@ -232,4 +329,10 @@ pub fn condition(a: ConditionArgs) -> Result<()> {
     write_atomic(&a.out, &out)?;
     eprintln!("wrote {} ({} samples over {:.3} s, conditioned on {} human samples)", a.out.display(), traj.t.len(), dur, obs.t.len());
     Ok(())
+}
+
+/// A number for JSON: finite values as numbers, infinities and NaN as their names (JSON has
+/// neither).
+fn json_number(v: f64) -> serde_json::Value {
+    if v.is_finite() { v.into() } else { v.to_string().into() }
 }

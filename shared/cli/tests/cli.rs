@@ -116,6 +116,62 @@ fn train_recognize_condition_round_trip() {
     assert!(ps > 0.9 && (ps + pp - 1.0).abs() < 1e-9, "{v}");
     assert!(v["log_likelihood"]["screw"].as_f64().unwrap() > v["log_likelihood"]["plate"].as_f64().unwrap());
     assert!(ok(&["recognize", "--model", model.to_str().unwrap(), "--observation", obs.to_str().unwrap()]).contains("recognized: screw"));
+    // without --duration the duration is estimated and reported per interaction
+    let e = &v["duration"]["screw"];
+    assert_eq!(e["estimated"], true);
+    let est = e["mean_s"].as_f64().unwrap();
+    assert!((est - tr.duration()).abs() < 0.15 * tr.duration(), "estimated {est} s for {} s", tr.duration());
+    assert!(e["std_s"].as_f64().unwrap() >= 0.0 && (e["phase"].as_f64().unwrap() - 0.4).abs() < 0.1, "{e}");
+    let given: serde_json::Value = serde_json::from_str(&ok(&[
+        "recognize",
+        "--model",
+        model.to_str().unwrap(),
+        "--observation",
+        obs.to_str().unwrap(),
+        "--duration",
+        "1.1",
+        "--json",
+    ]))
+    .unwrap();
+    assert_eq!(given["duration"]["screw"]["mean_s"], 1.1);
+    assert_eq!(given["duration"]["screw"]["estimated"], false);
+    // absurd priors and observations are errors, not NaN posteriors
+    for prior in ["plate=inf,screw=1", "plate=-1,screw=1", "plate=1e308,screw=1e308"] {
+        let e = fails(&["recognize", "--model", model.to_str().unwrap(), "--observation", obs.to_str().unwrap(), "--prior", prior]);
+        assert!(e.contains("--prior") || e.contains("prior"), "{prior}: {e}");
+    }
+    let huge = d.path().join("huge.csv");
+    std::fs::write(&huge, "t,hx,hy,hz\n0,1e160,0,0\n0.1,1e160,0,0\n").unwrap();
+    let e = fails(&["recognize", "--model", model.to_str().unwrap(), "--observation", huge.to_str().unwrap()]);
+    assert!(e.contains("out of any"), "{e}");
+    let e = fails(&[
+        "condition",
+        "--model",
+        model.to_str().unwrap(),
+        "--interaction",
+        "screw",
+        "--observation",
+        huge.to_str().unwrap(),
+        "--out",
+        d.path().join("h.csv").to_str().unwrap(),
+    ]);
+    assert!(e.contains("huge.csv") && (e.contains("far outside") || e.contains("not positive definite")), "{e}");
+    assert!(!d.path().join("h.csv").exists());
+    let e =
+        fails(&["train", "--demos", demos.to_str().unwrap(), "--human-dofs", "hx,hx", "--out", d.path().join("m3.json").to_str().unwrap()]);
+    assert!(e.contains("appears twice"), "{e}");
+    let e = fails(&[
+        "train",
+        "--demos",
+        demos.to_str().unwrap(),
+        "--human-dofs",
+        "hx,hy,hz",
+        "--basis",
+        "100000",
+        "--out",
+        d.path().join("m3.json").to_str().unwrap(),
+    ]);
+    assert!(e.contains("100000 basis functions"), "{e}");
 
     let out = d.path().join("robot.csv");
     let dur = tr.duration().to_string();
@@ -158,6 +214,9 @@ fn train_recognize_condition_round_trip() {
     let robot = aip_core::demos::Trajectory::read_csv(&out).unwrap();
     assert_eq!(robot.columns.len(), 14);
     assert_eq!(robot.columns[7], "q1_std");
+    // no --duration: written over the estimated duration
+    let end = *robot.t.last().unwrap();
+    assert!((end - tr.duration()).abs() < 0.15 * tr.duration(), "written over {end} s for a {} s movement", tr.duration());
 
     // errors
     let e = fails(&[

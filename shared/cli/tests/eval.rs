@@ -66,10 +66,12 @@ fn eval_on_a_small_setting_writes_results_figures_and_report() {
     assert!(rec.iter().all(|f| f["n"] == 40));
     let full = &rec[1];
     assert!(full["accuracy"].as_f64().unwrap() > 0.8, "{full}");
-    assert!(
-        full["posterior_error_m"].as_f64().unwrap() < full["prior_error_m"].as_f64().unwrap(),
-        "conditioning on the whole movement helps: {full}"
-    );
+    // with the human's speed varying 0.65-1.35x, the paper's phase (the mean duration) no
+    // longer helps; with the phase estimated, conditioning on the whole movement does, and beats it
+    let f = |k: &str| full[k].as_f64().unwrap();
+    assert!(f("phase_error_m") < 0.5 * f("prior_error_m"), "conditioning on the whole movement helps: {full}");
+    assert!(f("phase_error_m") < f("posterior_error_m"), "phase estimation beats the mean duration: {full}");
+    assert!(f("accuracy_phase") >= f("accuracy") && f("duration_rel_error") < 0.05, "{full}");
     assert!(r["speed"]["median_us"].as_f64().unwrap() > 0.0);
     // the timeline: both runs of user 0, human and robot lanes
     let tl = r["timeline"].as_array().unwrap();

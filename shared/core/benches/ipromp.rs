@@ -56,6 +56,37 @@ fn bench(c: &mut Criterion) {
             criterion::BatchSize::SmallInput,
         )
     });
+    // phase estimation (aip_core::phase), the default 15 candidates per interaction: one new
+    // wrist sample folded into both interactions' trackers (every candidate), and the batch
+    // recognition + mixture conditioning over 30 samples
+    let cands = |p: &InteractionPrimitive| aip_core::phase::PhaseCandidates::covering(&p.duration, aip_core::phase::DEFAULT_CANDIDATES);
+    let mut trackers: Vec<aip_core::phase::PhaseTracker> =
+        prims.iter().map(|p| aip_core::phase::PhaseTracker::new(p, cands(p).unwrap())).collect();
+    for i in 0..29 {
+        let v: Vec<f64> = obs.values.row(i).iter().copied().collect();
+        for (t, p) in trackers.iter_mut().zip(&prims) {
+            t.update(p, obs.t[i], &v, p.obs_noise).unwrap();
+        }
+    }
+    c.bench_function("phase_update_one_sample_2_interactions_15_candidates", |b| {
+        b.iter_batched_ref(
+            || trackers.clone(),
+            |ts| {
+                for (t, p) in ts.iter_mut().zip(&prims) {
+                    t.update(p, obs.t[29], &v29, p.obs_noise).unwrap();
+                }
+                black_box(ts[0].log_likelihood())
+            },
+            criterion::BatchSize::SmallInput,
+        )
+    });
+    c.bench_function("phase_recognize_2_and_condition_mean_30obs", |b| {
+        b.iter(|| {
+            let r = aip_core::phase::recognize(black_box(&prims), black_box(&obs), None, cands).unwrap();
+            let best = r.recognition.best;
+            black_box(prims[best].prior.weight_mean(&r.recognition.conditioned[best]))
+        })
+    });
     // the dense, literal eq. (5) + (7) for comparison (H as a full 90 x 200 matrix)
     let ht = promp::observation_matrix(&p.basis, 10, &o.dofs, &o.phases);
     let y = o.stacked();

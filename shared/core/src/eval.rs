@@ -102,6 +102,24 @@ pub struct HeldOut {
     pub robot_final_latest: Vec<f64>,
     /// The human DoFs at the demonstration's end (where the hand really went).
     pub human_final: Vec<f64>,
+    /// With phase estimation (the duration unknown, [`crate::phase`]): the interaction
+    /// recognised.
+    pub recognised_phase: String,
+    /// With phase estimation: the posterior of the true interaction.
+    pub posterior_true_phase: f64,
+    /// With phase estimation: the robot's final posture under the true interaction's mixture
+    /// posterior (eq. 7 with the phase integrated out).
+    pub robot_final_phase: Vec<f64>,
+    /// The demonstration's real duration (s).
+    pub duration_true: f64,
+    /// The true interaction's estimated duration (posterior mean, s) and its spread.
+    pub duration_estimated: f64,
+    /// Its posterior standard deviation (s).
+    pub duration_std: f64,
+    /// The real phase of the latest observed sample.
+    pub phase_true: f64,
+    /// Its estimated phase.
+    pub phase_estimated: f64,
 }
 
 /// `k`-fold cross-validated recognition and conditioning: for every fold, the primitives are
@@ -150,6 +168,11 @@ pub fn cross_validate(
                     let end = HumanObservation { t: vec![prim.duration.mean], values: obs.values.rows(last, 1).into_owned() };
                     let (_, at_end) = prim.condition(&end, None).map_err(|e| e.to_string())?;
                     let true_idx = model.interactions.iter().position(|p| p.name == s.name).expect("trained");
+                    let ph = crate::phase::recognize(&model.interactions, &obs, None, |p| {
+                        crate::phase::PhaseCandidates::covering(&p.duration, crate::phase::DEFAULT_CANDIDATES)
+                    })
+                    .map_err(|e| e.to_string())?;
+                    let est = ph.estimates[true_idx];
                     out.push(HeldOut {
                         interaction: s.name.clone(),
                         demo: i,
@@ -161,6 +184,14 @@ pub fn cross_validate(
                         robot_final_prior: prior_final.clone(),
                         robot_final_latest: final_row(&prim.robot_mean(&at_end, 2)),
                         human_final: human_final.clone(),
+                        recognised_phase: ph.recognition.names[ph.recognition.best].clone(),
+                        posterior_true_phase: ph.recognition.posterior[true_idx],
+                        robot_final_phase: final_row(&prim.robot_mean(&ph.recognition.conditioned[true_idx], 2)),
+                        duration_true: demo.duration(),
+                        duration_estimated: est.duration,
+                        duration_std: est.duration_std,
+                        phase_true: (obs.t.last().copied().unwrap_or(0.0) / demo.duration()).clamp(0.0, 1.0),
+                        phase_estimated: est.phase,
                     });
                 }
             }

@@ -122,7 +122,11 @@ mod tests {
         let mid = r.position(r.duration / 2.0);
         assert!(mid.z > (r.start.z + r.end.z) / 2.0 + 0.05);
         let s = tb.types["screw"].reach.sample(&mut rng);
-        assert!(s.duration < r.duration);
+        // screws are quicker on average; every draw is within the spread
+        let (pm, sm) = (&tb.types["plate"].reach, &tb.types["screw"].reach);
+        assert!(sm.duration < pm.duration);
+        assert!((s.duration - sm.duration).abs() <= sm.duration * sm.duration_spread + 1e-12);
+        assert!((r.duration - pm.duration).abs() <= pm.duration * pm.duration_spread + 1e-12);
         let mid = s.position(s.duration / 2.0);
         assert!(mid.y < (s.start.y + s.end.y) / 2.0 - 0.02);
     }

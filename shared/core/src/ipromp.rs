@@ -18,6 +18,40 @@ pub struct Duration {
     pub mean: f64,
     /// Sample standard deviation.
     pub std: f64,
+    /// Shortest demonstration.
+    pub min: f64,
+    /// Longest demonstration.
+    pub max: f64,
+}
+
+impl Duration {
+    /// The statistics of some durations (`None` when there are none or one is not a positive
+    /// finite number).
+    pub fn of(durations: &[f64]) -> Option<Self> {
+        if durations.is_empty() || durations.iter().any(|d| !(d.is_finite() && *d > 0.0)) {
+            return None;
+        }
+        let (mean, std) = stats::mean_std(durations);
+        let min = durations.iter().copied().fold(f64::INFINITY, f64::min);
+        let max = durations.iter().copied().fold(0.0, f64::max);
+        Some(Duration { mean, std, min, max })
+    }
+}
+
+/// How the observation noise `σ²` and the prior's shrinkage `ρ` were chosen (recorded in the
+/// model file, version 2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Calibration {
+    /// `cross-validated` (both chosen by held-out likelihood), `given` (both set by the user),
+    /// `partly given` (one set, the other cross-validated), `residual` (σ² from the fit
+    /// residuals, ρ = 0: too few demonstrations to cross-validate, or a version 1 file).
+    pub method: String,
+    /// Folds of the cross-validation (0 when none).
+    pub folds: usize,
+    /// Mean held-out log-likelihood per observed value at the chosen `σ²` and `ρ`, or `None`.
+    pub held_out_log_likelihood: Option<f64>,
+    /// The `σ²` the fit residuals alone would give (marker noise), for comparison.
+    pub residual_noise: f64,
 }
 
 /// How to train a primitive.
@@ -31,14 +65,19 @@ pub struct TrainOptions {
     pub normalized: bool,
     /// Ridge `λ` of the per-DoF regression.
     pub ridge: f64,
-    /// Observation noise variance `σ²` of the human DoFs; `None` estimates it from the residuals
-    /// of the human DoFs' ridge fits (floored at `1e-6`).
+    /// Observation noise variance `σ²` of the human DoFs; `None` chooses it by cross-validation
+    /// (see [`calibrate`]), or from the fit residuals with fewer than 3 demonstrations.
     pub obs_noise: Option<f64>,
+    /// Shrinkage `ρ` of `Σ_w`'s eigenvalues ([`LowRankGaussian::shrunk`]); `None` chooses it by
+    /// cross-validation together with `σ²`.
+    pub shrinkage: Option<f64>,
+    /// Folds of the cross-validation (at most one per demonstration).
+    pub folds: usize,
 }
 
 impl Default for TrainOptions {
     fn default() -> Self {
-        TrainOptions { basis: 20, width: None, normalized: false, ridge: 1e-8, obs_noise: None }
+        TrainOptions { basis: 20, width: None, normalized: false, ridge: 1e-8, obs_noise: None, shrinkage: None, folds: 10 }
     }
 }
 
@@ -61,6 +100,10 @@ pub struct InteractionPrimitive {
     pub cov: DMatrix<f64>,
     /// `σ²` of eq. (5) and (7), per observed human value.
     pub obs_noise: f64,
+    /// Shrinkage `ρ` applied to `Σ_w` (already in `cov`; kept for the record).
+    pub shrinkage: f64,
+    /// How `obs_noise` and `shrinkage` were chosen.
+    pub calibration: Calibration,
     /// Demonstrated durations.
     pub duration: Duration,
     /// Number of demonstrations it was trained on (0 if unknown).
@@ -117,7 +160,9 @@ pub enum PrimitiveError {
 
 impl InteractionPrimitive {
     /// Trains one primitive from demonstrations (eq. 2 and 3). Each demonstration is time
-    /// normalised to phase `[0, 1]`; their durations are kept as mean and std.
+    /// normalised to phase `[0, 1]`; their durations are kept (mean, std, range). The
+    /// observation noise `σ²` and the shrinkage `ρ` of `Σ_w` are cross-validated ([`calibrate`])
+    /// unless `opts` gives them.
     pub fn train(
         name: &str,
         human_dofs: &[String],
@@ -128,6 +173,10 @@ impl InteractionPrimitive {
         if demos.is_empty() {
             return Err(PrimitiveError::Numeric(format!("interaction {name:?} has no demonstrations")));
         }
+        check_dofs(human_dofs, robot_dofs)?;
+        if opts.basis == 0 || opts.basis > MAX_BASIS {
+            return Err(PrimitiveError::Numeric(format!("{} basis functions: use 1 to {MAX_BASIS}", opts.basis)));
+        }
         let basis = GaussianBasis::linspace(
             opts.basis,
             opts.width.unwrap_or_else(|| GaussianBasis::default_width(opts.basis, opts.normalized)),
@@ -137,9 +186,15 @@ impl InteractionPrimitive {
         if !(opts.ridge >= 0.0 && opts.ridge.is_finite()) {
             return Err(PrimitiveError::Numeric(format!("ridge {} must be a finite number >= 0", opts.ridge)));
         }
+        if let Some(v) = opts.obs_noise
+            && !(v > 0.0 && v.is_finite())
+        {
+            return Err(PrimitiveError::Numeric(format!("observation noise {v} must be a positive finite variance")));
+        }
         let dofs: Vec<String> = human_dofs.iter().chain(robot_dofs).cloned().collect();
         let mut weights = Vec::with_capacity(demos.len());
         let mut durations = Vec::with_capacity(demos.len());
+        let mut observed = Vec::with_capacity(demos.len());
         let mut sq_res = 0.0;
         let mut n_res = 0usize;
         for d in demos {
@@ -152,7 +207,7 @@ impl InteractionPrimitive {
             let z = d.phases();
             let w = promp::stack_weights(&basis, &z, &y, opts.ridge)
                 .ok_or_else(|| PrimitiveError::Numeric(format!("{}: the ridge regression is singular; raise --ridge", d.source)))?;
-            // residuals of the human DoFs, for the default observation noise
+            // residuals of the human DoFs: the marker noise, for comparison and for the fallback
             let phi = basis.design(&z);
             let k = basis.len();
             for h in 0..human_dofs.len() {
@@ -160,12 +215,25 @@ impl InteractionPrimitive {
                 sq_res += (fit - y.column(h)).norm_squared();
                 n_res += z.len();
             }
+            observed.push(Observation {
+                phases: z,
+                dofs: (0..human_dofs.len()).collect(),
+                values: y.columns(0, human_dofs.len()).into_owned(),
+            });
             weights.push(w);
             durations.push(d.duration());
         }
+        let duration = Duration::of(&durations)
+            .ok_or_else(|| PrimitiveError::Numeric(format!("interaction {name:?}: every demonstration must last a positive time")))?;
         let (mean, cov) = promp::weight_statistics(&weights);
-        let (dm, ds) = stats::mean_std(&durations);
-        let obs_noise = opts.obs_noise.unwrap_or_else(|| (sq_res / n_res.max(1) as f64).max(1e-6));
+        let residual_noise = (sq_res / n_res.max(1) as f64).max(1e-12);
+        let cal = calibrate(&basis, &weights, &observed, opts, residual_noise)?;
+        let prior = LowRankGaussian::from_covariance(mean.clone(), &cov, basis.len(), 1e-12)
+            .map_err(PrimitiveError::Numeric)?
+            .shrunk(cal.shrinkage)
+            .map_err(PrimitiveError::Numeric)?;
+        let mut cov = prior.covariance();
+        promp::symmetrize(&mut cov);
         Self::new(
             name.to_string(),
             human_dofs.to_vec(),
@@ -174,10 +242,18 @@ impl InteractionPrimitive {
             opts.ridge,
             mean,
             cov,
-            obs_noise,
-            Duration { mean: dm, std: ds },
+            cal.obs_noise,
+            duration,
             demos.len(),
         )
+        .map(|p| p.with_calibration(cal.shrinkage, cal.record))
+    }
+
+    /// The same primitive with its calibration record.
+    pub fn with_calibration(mut self, shrinkage: f64, calibration: Calibration) -> Self {
+        self.shrinkage = shrinkage;
+        self.calibration = calibration;
+        self
     }
 
     /// Builds a primitive from its parameters (as read from a model file), checking them.
@@ -195,9 +271,7 @@ impl InteractionPrimitive {
         demonstrations: usize,
     ) -> Result<Self, PrimitiveError> {
         basis.validate().map_err(PrimitiveError::Numeric)?;
-        if human_dofs.is_empty() {
-            return Err(PrimitiveError::Numeric("no human DoFs".into()));
-        }
+        check_dofs(&human_dofs, &robot_dofs)?;
         let n = (human_dofs.len() + robot_dofs.len()) * basis.len();
         if mean.len() != n {
             return Err(PrimitiveError::Numeric(format!("mean has {} entries, expected {n} ((human + robot DoFs) x basis)", mean.len())));
@@ -205,10 +279,16 @@ impl InteractionPrimitive {
         if !(obs_noise > 0.0 && obs_noise.is_finite()) {
             return Err(PrimitiveError::Numeric(format!("obs_noise {obs_noise} must be positive")));
         }
-        if !(duration.mean > 0.0 && duration.mean.is_finite() && duration.std >= 0.0) {
+        if !(duration.mean > 0.0 && duration.mean.is_finite() && duration.std >= 0.0 && duration.std.is_finite()) {
             return Err(PrimitiveError::Numeric(format!(
                 "duration mean {} / std {} must be positive / non-negative",
                 duration.mean, duration.std
+            )));
+        }
+        if !(duration.min > 0.0 && duration.min <= duration.mean && duration.mean <= duration.max && duration.max.is_finite()) {
+            return Err(PrimitiveError::Numeric(format!(
+                "duration range {} .. {} s must be positive and contain the mean {} s",
+                duration.min, duration.max, duration.mean
             )));
         }
         let prior = LowRankGaussian::from_covariance(mean.clone(), &cov, basis.len(), 1e-12).map_err(PrimitiveError::Numeric)?;
@@ -221,6 +301,8 @@ impl InteractionPrimitive {
             mean,
             cov,
             obs_noise,
+            shrinkage: 0.0,
+            calibration: Calibration { method: "given".into(), folds: 0, held_out_log_likelihood: None, residual_noise: obs_noise },
             duration,
             demonstrations,
             prior,
@@ -319,19 +401,7 @@ pub fn recognize(
     if primitives.is_empty() {
         return Err(PrimitiveError::Numeric("no primitives to recognise from".into()));
     }
-    let log_prior: Vec<f64> = match prior {
-        Some(p) if p.len() == primitives.len() && p.iter().all(|v| *v >= 0.0) && p.iter().sum::<f64>() > 0.0 => {
-            let s: f64 = p.iter().sum();
-            p.iter().map(|v| (v / s).ln()).collect()
-        }
-        Some(p) => {
-            return Err(PrimitiveError::Numeric(format!(
-                "prior {p:?} must have one non-negative entry per primitive ({}) and a positive sum",
-                primitives.len()
-            )));
-        }
-        None => vec![-(primitives.len() as f64).ln(); primitives.len()],
-    };
+    let log_prior = log_prior(prior, primitives.len())?;
     let mut ll = Vec::with_capacity(primitives.len());
     let mut conditioned = Vec::with_capacity(primitives.len());
     for p in primitives {
@@ -339,7 +409,199 @@ pub fn recognize(
         ll.push(l);
         conditioned.push(post);
     }
+    if let Some((i, l)) = ll.iter().enumerate().find(|(_, l)| l.is_nan()) {
+        return Err(PrimitiveError::Numeric(format!(
+            "the likelihood of {:?} is {l}: the observation's values are out of any numeric range",
+            primitives[i].name
+        )));
+    }
     let posterior = stats::posterior_from_log(&ll, &log_prior);
     let best = (0..posterior.len()).fold(0, |b, i| if posterior[i] > posterior[b] { i } else { b });
     Ok(Recognition { names: primitives.iter().map(|p| p.name.clone()).collect(), log_likelihood: ll, posterior, best, conditioned })
+}
+
+/// `log p(n)` from a prior given per primitive (normalised; uniform when `None`). Every entry
+/// must be finite and non-negative and their sum positive.
+pub fn log_prior(prior: Option<&[f64]>, n: usize) -> Result<Vec<f64>, PrimitiveError> {
+    if n == 0 {
+        return Err(PrimitiveError::Numeric("no primitives to recognise from".into()));
+    }
+    match prior {
+        Some(p) if p.len() == n && p.iter().all(|v| v.is_finite() && *v >= 0.0) && p.iter().sum::<f64>() > 0.0 => {
+            let s: f64 = p.iter().sum();
+            if !s.is_finite() {
+                return Err(PrimitiveError::Numeric(format!("prior {p:?}: the entries' sum overflows")));
+            }
+            Ok(p.iter().map(|v| (v / s).ln()).collect())
+        }
+        Some(p) => Err(PrimitiveError::Numeric(format!(
+            "prior {p:?} must have one finite non-negative entry per primitive ({n}) and a positive sum"
+        ))),
+        None => Ok(vec![-(n as f64).ln(); n]),
+    }
+}
+
+/// The most basis functions per DoF a primitive may have (a model of 10 DoFs then has 10,000
+/// weights and a 800 MB covariance: far beyond any movement's need).
+pub const MAX_BASIS: usize = 1000;
+
+/// DoF names must be non-empty, distinct, and a human DoF never also a robot DoF.
+fn check_dofs(human: &[String], robot: &[String]) -> Result<(), PrimitiveError> {
+    if human.is_empty() {
+        return Err(PrimitiveError::Numeric("no human DoFs".into()));
+    }
+    let all: Vec<&String> = human.iter().chain(robot).collect();
+    if let Some(e) = all.iter().find(|n| n.trim().is_empty()) {
+        return Err(PrimitiveError::Numeric(format!("a DoF name is empty ({e:?})")));
+    }
+    for (i, a) in all.iter().enumerate() {
+        if all[..i].contains(a) {
+            let which = if human.contains(a) && robot.contains(a) { "is both a human and a robot DoF" } else { "appears twice" };
+            return Err(PrimitiveError::Numeric(format!("DoF {a:?} {which}")));
+        }
+    }
+    Ok(())
+}
+
+/// What [`calibrate`] chose.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Calibrated {
+    /// `σ²`.
+    pub obs_noise: f64,
+    /// `ρ`.
+    pub shrinkage: f64,
+    /// The record for the model file.
+    pub record: Calibration,
+}
+
+/// Candidate shrinkages tried by [`calibrate`].
+pub const SHRINKAGE_GRID: [f64; 7] = [0.0, 0.05, 0.1, 0.2, 0.35, 0.5, 0.75];
+
+/// Observation noise `σ²` and shrinkage `ρ` by `k`-fold cross-validation over the
+/// demonstrations: for every fold the prior (eq. 3) is estimated from the other demonstrations,
+/// shrunk by `ρ`, and the held-out demonstrations' human trajectories (at their own phases) are
+/// scored by eq. (5); the pair with the highest total held-out log-likelihood wins (a proper
+/// scoring rule, so the predictive distributions of eq. 4-7 are calibrated on data the prior
+/// has not seen). `σ²` is searched on a log grid from the marker noise to the data's variance,
+/// then refined by golden section. The fit residuals alone (`residual_noise`, the marker noise)
+/// are far too small: a held-out movement is not in the span of the demonstrations, and eq. (7)
+/// would trust every misfit. Fewer than 3 demonstrations: `σ²` from the residuals, `ρ = 0`.
+pub fn calibrate(
+    basis: &GaussianBasis,
+    weights: &[DVector<f64>],
+    observed: &[Observation],
+    opts: &TrainOptions,
+    residual_noise: f64,
+) -> Result<Calibrated, PrimitiveError> {
+    if let Some(r) = opts.shrinkage
+        && !(0.0..=1.0).contains(&r)
+    {
+        return Err(PrimitiveError::Numeric(format!("shrinkage {r} must be in [0, 1]")));
+    }
+    let record = |method: &str, folds: usize, ll: Option<f64>| Calibration {
+        method: method.into(),
+        folds,
+        held_out_log_likelihood: ll,
+        residual_noise,
+    };
+    if let (Some(noise), Some(rho)) = (opts.obs_noise, opts.shrinkage) {
+        return Ok(Calibrated { obs_noise: noise, shrinkage: rho, record: record("given", 0, None) });
+    }
+    if weights.len() < 3 {
+        return Ok(Calibrated {
+            obs_noise: opts.obs_noise.unwrap_or(residual_noise),
+            shrinkage: opts.shrinkage.unwrap_or(0.0),
+            record: record("residual", 0, None),
+        });
+    }
+    let folds = crate::eval::folds(weights.len(), opts.folds.max(2));
+    // sufficient statistics of each held-out demonstration under its fold's prior: GᵀG, Gᵀr,
+    // rᵀr, n, and the fold's eigenvalues (the columns' squared norms)
+    struct Held {
+        gtg: DMatrix<f64>,
+        gtr: DVector<f64>,
+        rr: f64,
+        n: usize,
+        lambdas: Vec<f64>,
+    }
+    let mut held = vec![];
+    for f in &folds {
+        let train: Vec<DVector<f64>> = weights.iter().enumerate().filter(|(i, _)| !f.contains(i)).map(|(_, w)| w.clone()).collect();
+        let (mean, cov) = promp::weight_statistics(&train);
+        let prior = LowRankGaussian::from_covariance(mean, &cov, basis.len(), 1e-12).map_err(PrimitiveError::Numeric)?;
+        let lambdas: Vec<f64> = (0..prior.rank()).map(|c| prior.factor.column(c).norm_squared()).collect();
+        for &i in f {
+            let (g, res) = prior.project(basis, &observed[i]);
+            held.push(Held { gtg: g.tr_mul(&g), gtr: g.tr_mul(&res), rr: res.dot(&res), n: res.len(), lambdas: lambdas.clone() });
+        }
+    }
+    let total_n: usize = held.iter().map(|h| h.n).sum();
+    let score = |rho: f64, noise: f64| -> f64 {
+        let mut total = 0.0;
+        for h in &held {
+            let r = h.lambdas.len();
+            let mean_l = if r == 0 { 0.0 } else { h.lambdas.iter().sum::<f64>() / r as f64 };
+            let s: Vec<f64> =
+                h.lambdas.iter().map(|l| if *l > 0.0 { (((1.0 - rho) * l + rho * mean_l) / l).sqrt() } else { 1.0 }).collect();
+            let mut lambda = DMatrix::from_fn(r, r, |a, b| s[a] * h.gtg[(a, b)] * s[b] / noise);
+            for a in 0..r {
+                lambda[(a, a)] += 1.0;
+            }
+            let b = DVector::from_fn(r, |a, _| s[a] * h.gtr[a]);
+            let Some(ch) = lambda.cholesky() else { return f64::NEG_INFINITY };
+            let lb = ch.solve(&b);
+            let logdet: f64 = 2.0 * ch.l().diagonal().iter().map(|v| v.ln()).sum::<f64>();
+            let quad = (h.rr - b.dot(&lb) / noise) / noise;
+            total += -0.5 * (h.n as f64 * (2.0 * std::f64::consts::PI).ln() + h.n as f64 * noise.ln() + logdet + quad);
+        }
+        total
+    };
+    // σ² from the marker noise up to the held-out residuals' own variance (the prior explains nothing)
+    let top = held.iter().map(|h| h.rr).sum::<f64>() / total_n.max(1) as f64;
+    let (lo, hi) = (residual_noise.min(top) * 0.1, top.max(residual_noise) * 10.0);
+    let noises: Vec<f64> = match opts.obs_noise {
+        Some(v) => vec![v],
+        None => (0..=40).map(|i| lo * (hi / lo).powf(i as f64 / 40.0)).collect(),
+    };
+    let rhos: Vec<f64> = match opts.shrinkage {
+        Some(r) => vec![r],
+        None => SHRINKAGE_GRID.to_vec(),
+    };
+    let mut best = (f64::NEG_INFINITY, rhos[0], noises[0], 0usize);
+    for &rho in &rhos {
+        for (i, &v) in noises.iter().enumerate() {
+            let sc = score(rho, v);
+            if sc > best.0 {
+                best = (sc, rho, v, i);
+            }
+        }
+    }
+    if !best.0.is_finite() {
+        return Err(PrimitiveError::Numeric("cross-validation of the observation noise failed: no held-out likelihood is finite".into()));
+    }
+    let (mut sc, rho, mut noise) = (best.0, best.1, best.2);
+    if opts.obs_noise.is_none() {
+        // golden section on log σ² between the grid neighbours of the best
+        let (mut a, mut b) = (noises[best.3.saturating_sub(1)].ln(), noises[(best.3 + 1).min(noises.len() - 1)].ln());
+        let g = (5f64.sqrt() - 1.0) / 2.0;
+        for _ in 0..30 {
+            let (c, d) = (b - g * (b - a), a + g * (b - a));
+            if score(rho, c.exp()) > score(rho, d.exp()) {
+                b = d;
+            } else {
+                a = c;
+            }
+        }
+        let v = ((a + b) / 2.0).exp();
+        let s2 = score(rho, v);
+        if s2 > sc {
+            sc = s2;
+            noise = v;
+        }
+    }
+    let method = match (opts.obs_noise, opts.shrinkage) {
+        (None, None) => "cross-validated",
+        _ => "partly given",
+    };
+    Ok(Calibrated { obs_noise: noise, shrinkage: rho, record: record(method, folds.len(), Some(sc / total_n.max(1) as f64)) })
 }

@@ -18,6 +18,7 @@ pub mod ipromp;
 pub mod kinematics;
 pub mod lookup;
 pub mod model;
+pub mod phase;
 pub mod promp;
 pub mod stats;
 pub mod task;

@@ -1,5 +1,5 @@
-//! The Interaction ProMP model file (`aip-ipromp`, version 1), documented in
-//! `docs/formats.md`. Everything needed to recompute every prediction is in the file.
+//! The Interaction ProMP model file (`aip-ipromp`, version 2; version 1 is still read), documented
+//! in `docs/formats.md`. Everything needed to recompute every prediction is in the file.
 
 use std::path::Path;
 
@@ -7,12 +7,15 @@ use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
 use crate::basis::GaussianBasis;
-use crate::ipromp::{Duration, InteractionPrimitive};
+use crate::ipromp::{Calibration, Duration, InteractionPrimitive};
 
 /// The `format` string of a model file.
 pub const FORMAT: &str = "aip-ipromp";
-/// The only version this reader understands.
-pub const VERSION: u32 = 1;
+/// The version this writer writes.
+pub const VERSION: u32 = 2;
+/// The versions this reader reads: 1 (no shrinkage, no calibration record, duration mean and
+/// std only) and 2.
+pub const READS: [u32; 2] = [1, 2];
 
 /// A set of Interaction ProMPs sharing the same human DoFs.
 #[derive(Debug, Clone, PartialEq)]
@@ -64,9 +67,27 @@ struct FileInteraction {
     mean: Vec<f64>,
     cov: Vec<Vec<f64>>,
     obs_noise: f64,
-    duration: Duration,
+    duration: FileDuration,
     #[serde(default)]
     demonstrations: usize,
+    /// Version 2.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    shrinkage: Option<f64>,
+    /// Version 2.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    calibration: Option<Calibration>,
+}
+
+#[derive(Serialize, Deserialize)]
+struct FileDuration {
+    mean: f64,
+    std: f64,
+    /// Version 2.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    min: Option<f64>,
+    /// Version 2.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    max: Option<f64>,
 }
 
 impl Model {
@@ -139,8 +160,15 @@ impl Model {
                     mean: p.mean.iter().copied().collect(),
                     cov: (0..p.cov.nrows()).map(|r| p.cov.row(r).iter().copied().collect()).collect(),
                     obs_noise: p.obs_noise,
-                    duration: p.duration,
+                    duration: FileDuration {
+                        mean: p.duration.mean,
+                        std: p.duration.std,
+                        min: Some(p.duration.min),
+                        max: Some(p.duration.max),
+                    },
                     demonstrations: p.demonstrations,
+                    shrinkage: Some(p.shrinkage),
+                    calibration: Some(p.calibration.clone()),
                 })
                 .collect(),
         };
@@ -172,13 +200,13 @@ impl Model {
             Some(other) => return Err(e("format", format!("is {other:?}, expected {FORMAT:?}"))),
             None => return Err(e("format", format!("missing; expected {FORMAT:?}"))),
         }
-        match header.version {
-            Some(serde_json::Value::Number(n)) if n.as_u64() == Some(VERSION as u64) => {}
-            Some(v) => return Err(e("version", format!("{v} is not supported; this reader knows version {VERSION}"))),
+        let version = match header.version {
+            Some(serde_json::Value::Number(n)) if n.as_u64().is_some_and(|v| READS.contains(&(v as u32))) => n.as_u64().unwrap_or(0) as u32,
+            Some(v) => return Err(e("version", format!("{v} is not supported; this reader knows versions {READS:?}"))),
             None => return Err(e("version", "missing".into())),
-        }
+        };
         let fm: FileModel =
-            serde_json::from_str(text).map_err(|err| e("(file)", format!("does not match format {FORMAT} v{VERSION}: {err}")))?;
+            serde_json::from_str(text).map_err(|err| e("(file)", format!("does not match format {FORMAT} v{version}: {err}")))?;
         let mut out = Vec::new();
         for (i, fi) in fm.interactions.into_iter().enumerate() {
             let key = |k: &str| format!("interactions[{i}].{k}");
@@ -194,6 +222,24 @@ impl Model {
             }
             let cov = DMatrix::from_fn(n, n, |r, c| fi.cov[r][c]);
             let basis = GaussianBasis { centers: fi.basis.centers, width: fi.basis.width, normalized: fi.basis.normalized };
+            let d = &fi.duration;
+            let (min, max) = match (version, d.min, d.max) {
+                (2, Some(lo), Some(hi)) => (lo, hi),
+                (2, _, _) => {
+                    return Err(e(&key("duration"), "version 2 needs min and max (the shortest and longest demonstration)".into()));
+                }
+                // version 1 kept mean and std: the range two deviations either side
+                _ => ((d.mean - 2.0 * d.std).max(0.5 * d.mean), d.mean + 2.0 * d.std),
+            };
+            let duration = Duration { mean: d.mean, std: d.std, min, max };
+            let (shrinkage, calibration) = match (version, fi.shrinkage, fi.calibration) {
+                (2, Some(s), Some(c)) if (0.0..=1.0).contains(&s) => (s, c),
+                (2, Some(s), Some(_)) => return Err(e(&key("shrinkage"), format!("{s} must be in [0, 1]"))),
+                (2, _, _) => return Err(e(&key("calibration"), "version 2 needs shrinkage and calibration".into())),
+                _ => {
+                    (0.0, Calibration { method: "residual".into(), folds: 0, held_out_log_likelihood: None, residual_noise: fi.obs_noise })
+                }
+            };
             let p = InteractionPrimitive::new(
                 fi.name,
                 fi.human_dofs,
@@ -203,10 +249,11 @@ impl Model {
                 DVector::from_vec(fi.mean),
                 cov,
                 fi.obs_noise,
-                fi.duration,
+                duration,
                 fi.demonstrations,
             )
-            .map_err(|err| e(&format!("interactions[{i}]"), err.to_string()))?;
+            .map_err(|err| e(&format!("interactions[{i}]"), err.to_string()))?
+            .with_calibration(shrinkage, calibration);
             out.push(p);
         }
         Model::new(out).map_err(|m| e("interactions", m))

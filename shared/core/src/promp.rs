@@ -270,7 +270,7 @@ impl LowRankGaussian {
 
     /// `G = Hᵀ F` (`n × r`) and the residual `y - Hᵀ μ_w` for an observation, using the block
     /// structure of `Hᵀ`.
-    fn project(&self, basis: &GaussianBasis, obs: &Observation) -> (DMatrix<f64>, DVector<f64>) {
+    pub(crate) fn project(&self, basis: &GaussianBasis, obs: &Observation) -> (DMatrix<f64>, DVector<f64>) {
         let p = obs.dofs.len();
         let n = obs.len() * p;
         let r = self.rank();
@@ -341,27 +341,89 @@ impl LowRankGaussian {
     /// earlier ones, which `post.log_likelihood` accumulates (the prediction-error decomposition of
     /// eq. 5). Equal to the batch result to rounding.
     pub fn update(&self, basis: &GaussianBasis, post: &mut LatentPosterior, dofs: &[usize], z: f64, values: &[f64], noise_var: f64) -> f64 {
+        let mut scratch = UpdateScratch::new(self);
+        self.update_with(basis, post, dofs, z, values, noise_var, &mut scratch)
+    }
+
+    /// [`LowRankGaussian::update`] without allocating: `scratch` holds the work buffers (made
+    /// once per primitive by [`UpdateScratch::new`]). What an online recogniser calls per sample.
+    #[allow(clippy::too_many_arguments)]
+    pub fn update_with(
+        &self,
+        basis: &GaussianBasis,
+        post: &mut LatentPosterior,
+        dofs: &[usize],
+        z: f64,
+        values: &[f64],
+        noise_var: f64,
+        scratch: &mut UpdateScratch,
+    ) -> f64 {
         assert_eq!(dofs.len(), values.len());
         let r = self.rank();
-        let mut phi = vec![0.0; self.k];
-        basis.eval_into(z, &mut phi);
-        let mut g = vec![0.0; r];
-        let mut pg = DVector::zeros(r);
+        debug_assert_eq!(post.mean.len(), r);
+        let UpdateScratch { phi, g, pg } = scratch;
+        basis.eval_into(z, phi);
         let mut ll = 0.0;
         for (&d, &y) in dofs.iter().zip(values) {
-            let m = self.projected_row(&phi, d, &mut g);
-            let gv = DVector::from_column_slice(&g);
-            // innovation and its variance
-            let e = y - m - gv.dot(&post.mean);
-            pg.gemv(1.0, &post.cov, &gv, 0.0);
-            let s = gv.dot(&pg) + noise_var;
+            let m = self.projected_row(phi, d, g);
+            // innovation e and its variance s; P g by columns (P is symmetric, column-major)
+            let mut e = y - m;
+            pg.iter_mut().for_each(|v| *v = 0.0);
+            let cov = post.cov.as_slice();
+            for (j, &gj) in g.iter().enumerate() {
+                e -= gj * post.mean[j];
+                for (o, c) in pg.iter_mut().zip(&cov[j * r..(j + 1) * r]) {
+                    *o += gj * c;
+                }
+            }
+            let s = g.iter().zip(pg.iter()).map(|(a, b)| a * b).sum::<f64>() + noise_var;
             ll += -0.5 * (LN_2PI + s.ln() + e * e / s);
-            post.mean.axpy(e / s, &pg, 1.0);
-            post.cov.ger(-1.0 / s, &pg, &pg, 1.0);
+            let gain = e / s;
+            for (m, p) in post.mean.iter_mut().zip(pg.iter()) {
+                *m += gain * p;
+            }
+            let cov = post.cov.as_mut_slice();
+            for (j, &pj) in pg.iter().enumerate() {
+                let f = -pj / s;
+                for (c, p) in cov[j * r..(j + 1) * r].iter_mut().zip(pg.iter()) {
+                    *c += f * p;
+                }
+            }
             post.observed += 1;
         }
         post.log_likelihood += ll;
         ll
+    }
+
+    /// The prior with its eigenvalues shrunk towards their mean, `λᵢ' = (1 - ρ) λᵢ + ρ λ̄`, in the
+    /// subspace the demonstrations span (the factor's columns are the scaled eigenvectors, so the
+    /// rank, and with it the speed of inference, is kept). With few demonstrations the sample
+    /// covariance's large eigenvalues come out too large and its small ones too small (the bias
+    /// that Ledoit and Wolf's shrinkage towards `λ̄ I` corrects); this is that correction
+    /// restricted to the span. `ρ = 0` is the sample covariance; `ρ = 1` makes every
+    /// demonstrated direction equally likely.
+    pub fn shrunk(&self, rho: f64) -> Result<LowRankGaussian, String> {
+        if !(0.0..=1.0).contains(&rho) {
+            return Err(format!("shrinkage {rho} must be in [0, 1]"));
+        }
+        let r = self.rank();
+        let lambdas: Vec<f64> = (0..r).map(|c| self.factor.column(c).norm_squared()).collect();
+        let mean_l = if r == 0 { 0.0 } else { lambdas.iter().sum::<f64>() / r as f64 };
+        let mut f = self.factor.clone();
+        for (c, &l) in lambdas.iter().enumerate() {
+            if l > 0.0 {
+                let scale = (((1.0 - rho) * l + rho * mean_l) / l).sqrt();
+                f.column_mut(c).scale_mut(scale);
+            }
+        }
+        let n = f.nrows();
+        let mut factor_rows = vec![0.0; n * r];
+        for i in 0..n {
+            for c in 0..r {
+                factor_rows[i * r + c] = f[(i, c)];
+            }
+        }
+        Ok(LowRankGaussian { mean: self.mean.clone(), factor: f, k: self.k, factor_rows })
     }
 
     /// Posterior weight mean `μ_w + F z̄`.
@@ -435,6 +497,21 @@ pub struct LatentPosterior {
     pub log_likelihood: f64,
     /// Number of observed scalar values folded in.
     pub observed: usize,
+}
+
+/// Work buffers of [`LowRankGaussian::update_with`], sized for one prior.
+#[derive(Debug, Clone, PartialEq)]
+pub struct UpdateScratch {
+    phi: Vec<f64>,
+    g: Vec<f64>,
+    pg: Vec<f64>,
+}
+
+impl UpdateScratch {
+    /// Buffers for updates under `prior`.
+    pub fn new(prior: &LowRankGaussian) -> Self {
+        UpdateScratch { phi: vec![0.0; prior.k], g: vec![0.0; prior.rank()], pg: vec![0.0; prior.rank()] }
+    }
 }
 
 #[cfg(test)]
@@ -529,6 +606,27 @@ mod tests {
             assert!((&inc.mean - &post.mean).amax() < 1e-9);
             assert!((&inc.cov - &post.cov).amax() < 1e-9);
         }
+    }
+
+    #[test]
+    fn shrinkage_keeps_the_span_and_trace_and_pulls_eigenvalues_to_their_mean() {
+        let n = 12;
+        let cov = random_spd(n, 4, 7);
+        let lr = LowRankGaussian::from_covariance(DVector::zeros(n), &cov, 3, 1e-12).unwrap();
+        assert_eq!(lr.shrunk(0.0).unwrap(), lr);
+        let full = lr.shrunk(1.0).unwrap();
+        assert_eq!(full.rank(), lr.rank());
+        let c0 = lr.covariance();
+        let c1 = full.covariance();
+        assert!((c0.trace() - c1.trace()).abs() < 1e-12 * c0.trace());
+        // every non-zero eigenvalue equal to the mean; the null space unchanged
+        let mut ev: Vec<f64> = c1.clone().symmetric_eigen().eigenvalues.iter().copied().filter(|v| v.abs() > 1e-12).collect();
+        ev.sort_by(f64::total_cmp);
+        assert_eq!(ev.len(), 4);
+        assert!((ev[0] - ev[3]).abs() < 1e-10 * ev[3], "{ev:?}");
+        let half = lr.shrunk(0.5).unwrap().covariance();
+        assert!((half - (&c0 + &c1) * 0.5).amax() < 1e-12, "linear in rho");
+        assert!(lr.shrunk(1.5).is_err() && lr.shrunk(f64::NAN).is_err());
     }
 
     #[test]

@@ -188,19 +188,60 @@ fn model_file_round_trips_and_rejects_bad_files() {
         assert_eq!(a.basis, b.basis);
         assert_eq!(a.duration, b.duration);
         assert_eq!(a.obs_noise, b.obs_noise);
+        assert_eq!(a.shrinkage, b.shrinkage);
+        assert_eq!(a.calibration, b.calibration);
     }
     let v: serde_json::Value = serde_json::from_str(&json).unwrap();
     assert_eq!(v["format"], "aip-ipromp");
-    assert_eq!(v["version"], 1);
-    for key in ["name", "human_dofs", "robot_dofs", "basis", "ridge", "mean", "cov", "obs_noise", "duration"] {
+    assert_eq!(v["version"], 2);
+    for key in ["name", "human_dofs", "robot_dofs", "basis", "ridge", "mean", "cov", "obs_noise", "duration", "shrinkage", "calibration"] {
         assert!(v["interactions"][0].get(key).is_some(), "missing key {key}");
     }
     assert_eq!(v["interactions"][0]["basis"]["kind"], "gaussian");
+    assert_eq!(v["interactions"][0]["calibration"]["method"], "cross-validated");
+    for key in ["mean", "std", "min", "max"] {
+        assert!(v["interactions"][0]["duration"][key].as_f64().unwrap() > 0.0, "duration.{key}");
+    }
+
+    // a version 1 file (no shrinkage, no calibration, no duration range) is still read
+    let mut v1 = v.clone();
+    v1["version"] = 1.into();
+    for i in v1["interactions"].as_array_mut().unwrap() {
+        let o = i.as_object_mut().unwrap();
+        o.remove("shrinkage");
+        o.remove("calibration");
+        let d = o.get_mut("duration").unwrap().as_object_mut().unwrap();
+        d.remove("min");
+        d.remove("max");
+    }
+    let old = Model::from_json(&v1.to_string(), "v1.json").unwrap();
+    let (a, b) = (&old.interactions[0], &model.interactions[0]);
+    assert_eq!((a.mean.clone(), a.cov.clone(), a.obs_noise), (b.mean.clone(), b.cov.clone(), b.obs_noise));
+    assert_eq!(a.calibration.method, "residual");
+    assert!(a.duration.min < a.duration.mean && a.duration.max > a.duration.mean);
+    // ... but version 2 needs them
+    let mut bad = v.clone();
+    bad["interactions"][0].as_object_mut().unwrap().remove("calibration");
+    let e = Model::from_json(&bad.to_string(), "m.json").unwrap_err();
+    assert!(e.to_string().starts_with("m.json: interactions[0].calibration:"), "{e}");
+    let mut bad = v.clone();
+    bad["interactions"][0]["shrinkage"] = 1.5.into();
+    let e = Model::from_json(&bad.to_string(), "m.json").unwrap_err();
+    assert!(e.to_string().starts_with("m.json: interactions[0].shrinkage: 1.5"), "{e}");
+    // duplicate DoFs, and a DoF both human and robot
+    let mut bad = v.clone();
+    bad["interactions"][0]["human_dofs"][1] = bad["interactions"][0]["human_dofs"][0].clone();
+    let e = Model::from_json(&bad.to_string(), "m.json").unwrap_err();
+    assert!(e.to_string().contains("appears twice"), "{e}");
+    let mut bad = v.clone();
+    bad["interactions"][0]["robot_dofs"][0] = bad["interactions"][0]["human_dofs"][0].clone();
+    let e = Model::from_json(&bad.to_string(), "m.json").unwrap_err();
+    assert!(e.to_string().contains("is both a human and a robot DoF"), "{e}");
 
     let mut bad = v.clone();
-    bad["version"] = 2.into();
+    bad["version"] = 3.into();
     let e = Model::from_json(&bad.to_string(), "m.json").unwrap_err();
-    assert_eq!(e.to_string(), "m.json: version: 2 is not supported; this reader knows version 1");
+    assert_eq!(e.to_string(), "m.json: version: 3 is not supported; this reader knows versions [1, 2]");
     let mut bad = v.clone();
     bad["format"] = "something".into();
     assert!(Model::from_json(&bad.to_string(), "m.json").unwrap_err().to_string().contains("format: is \"something\""));

@@ -275,22 +275,28 @@ fn draw_recognition<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, rec: &[Fr
         dotted_line(&mut c, &pts, colors[i % colors.len()], 2, n)?;
     }
     let all: Vec<(f64, f64)> = rec.iter().map(|r| (r.fraction, r.accuracy)).collect();
-    dotted_line(&mut c, &all, RGBColor(0, 0, 0), 3, "all")?;
+    dotted_line(&mut c, &all, RGBColor(0, 0, 0), 3, "all, mean duration")?;
+    let all: Vec<(f64, f64)> = rec.iter().map(|r| (r.fraction, r.accuracy_phase)).collect();
+    dotted_line(&mut c, &all, BLUE_, 3, "all, phase estimated")?;
     legend(&mut c, SeriesLabelPosition::LowerRight)?;
 
-    let top = rec.iter().map(|r| r.prior_error_m.max(r.posterior_error_m).max(r.latest_error_m)).fold(0.0, f64::max) * 100.0 * 1.1 + 0.1;
+    let top = rec.iter().map(|r| r.prior_error_m.max(r.posterior_error_m).max(r.latest_error_m).max(r.phase_error_m)).fold(0.0, f64::max)
+        * 100.0
+        * 1.1
+        + 0.1;
     let mut c = chart(&halves[1], "Handover position error (eq. 7), held-out demonstrations", 0.0..1.05, 0.0..top, 55)?;
     c.configure_mesh().x_desc(x_desc).y_desc("median error (cm)").draw().map_err(e)?;
     let curve = |f: fn(&FractionScore) -> f64| rec.iter().map(|r| (r.fraction, f(r) * 100.0)).collect::<Vec<_>>();
-    dotted_line(&mut c, &curve(|r| r.posterior_error_m), BLUE_, 2, "posterior mean (eq. 7 on the observed part)")?;
+    dotted_line(&mut c, &curve(|r| r.phase_error_m), BLUE_, 3, "eq. 7, phase estimated (the executive)")?;
+    dotted_line(&mut c, &curve(|r| r.posterior_error_m), ORANGE_, 2, "eq. 7, mean duration (the paper)")?;
     dotted_line(&mut c, &curve(|r| r.prior_error_m), GRAY_, 2, "prior mean (not conditioned)")?;
-    dotted_line(&mut c, &curve(|r| r.latest_error_m), GREEN_, 2, "latest wrist as the end (the executive online)")?;
+    dotted_line(&mut c, &curve(|r| r.latest_error_m), GREEN_, 2, "latest wrist as the end")?;
     legend(&mut c, SeriesLabelPosition::UpperRight)
 }
 
 /// Recognition accuracy and handover error versus the observed fraction.
 pub fn recognition_figure(dir: &Path, rec: &[FractionScore]) -> Result<Figure> {
-    let caption = "Left: recognition accuracy of eq. (4)-(6) versus the observed fraction of the human's movement (cross-validated). Right: distance of the robot's grasp frame at the end of the handover from where the human's wrist really ended: posterior mean (eq. 7 on the observed part), prior mean, and eq. 7 on the latest wrist sample taken as the end of the movement (what the executive streams).";
+    let caption = "Left: recognition accuracy of eq. (4)-(6) versus the observed fraction of the human's movement (cross-validated). Right: distance of the robot's grasp frame at the end of the handover from where the human's wrist really ended: eq. 7 on the observed part with the phase estimated (what the executive plans the handover with), eq. 7 with the demonstrated mean duration (the paper), the prior mean, and eq. 7 on the latest wrist sample taken as the end of the movement.";
     render!(dir, "recognition", caption, (1400, 520), draw_recognition(rec))
 }
 

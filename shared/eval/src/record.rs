@@ -261,10 +261,24 @@ mod tests {
         r.prediction(&prediction(0, "SP"));
         r.event(&event(20.0, SimEventKind::ReachStarted { step: 0, label: "FP".into(), interaction: "plate".into() }));
         let scores = vec![
-            InteractionScore { name: "plate".into(), posterior: 0.8, log_likelihood: -1.0 },
-            InteractionScore { name: "screw".into(), posterior: 0.2, log_likelihood: -2.0 },
+            InteractionScore {
+                name: "plate".into(),
+                posterior: 0.8,
+                log_likelihood: -1.0,
+                duration_s: Some(1.7),
+                duration_std_s: Some(0.1),
+                phase: Some(0.3),
+            },
+            InteractionScore {
+                name: "screw".into(),
+                posterior: 0.2,
+                log_likelihood: -2.0,
+                duration_s: Some(1.2),
+                duration_std_s: Some(0.1),
+                phase: Some(0.4),
+            },
         ];
-        r.recognition(&Recognition { stamp: 20.4, step: 0, observed_fraction: 0.3, samples: 30, scores });
+        r.recognition(&Recognition { stamp: 20.4, step: 0, observed_fraction: 0.3, samples: 30, scores, phase: Some(0.3) });
         // a history sent again to a returning sequencer does not overwrite the recognised type;
         // a correction after a refusal (it names what was predicted) does
         r.action(&action(0, "plate", None));

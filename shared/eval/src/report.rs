@@ -159,10 +159,10 @@ pub fn markdown(r: &Results, figures: &[Figure], path: &Path, out: &Path, users:
     let _ = writeln!(o, "## Recognition (eq. 4-6) and coordination (eq. 7)\n");
     let _ = writeln!(
         o,
-        "Held-out demonstrations observed up to a fraction of the movement (phase from the demonstrated mean duration, as online). \
+        "Held-out demonstrations observed up to a fraction of the movement (phase from the demonstrated mean duration, as the paper does). \
          Handover error: distance of the robot's grasp frame at the end of the mean handover trajectory from where it should meet the human's real final wrist position \
          (the wrist plus the cell's designed handover offset), median, for the posterior (eq. 7 on the observed part of the movement), the prior, \
-         and eq. 7 on the latest wrist sample taken as the end of the movement (the executive's online rule while it approaches the hand).\n"
+         and eq. 7 on the latest wrist sample taken as the end of the movement (the paper's rule for the handover; the executive now uses eq. 7 with phase estimation, below).\n"
     );
     let names: Vec<String> = r.recognition.first().map(|f| f.accuracy_by_interaction.keys().cloned().collect()).unwrap_or_default();
     let mut head = String::from("| observed | accuracy |");
@@ -184,6 +184,40 @@ pub fn markdown(r: &Results, figures: &[Figure], path: &Path, out: &Path, users:
             f.posterior_error_m * 100.0,
             f.prior_error_m * 100.0,
             f.latest_error_m * 100.0,
+            f.n
+        );
+    }
+    let _ = writeln!(
+        o,
+        "\n### With phase estimation (the duration unknown)\n\n\
+         The same held-out demonstrations, now with the movement's duration estimated (`aip_core::phase`, Maeda et al. 2017): {} candidate durations per interaction \
+         covering its demonstrated durations and a human 0.7-1.4x its mean speed, recognition marginalising them, eq. (7) on the mixture over them; \
+         the observation noise and the prior's shrinkage cross-validated by `aip train`. The demonstrations' speeds vary 0.65-1.35x the mean. \
+         Ratio: the median over cases of the conditioned end posture's error divided by the prior's (the issue's goal: at most 0.5 at 30 %, 0.3 at 50 %, 0.1 at 80 %).\n",
+        aip_core::phase::DEFAULT_CANDIDATES
+    );
+    let mut head = String::from("| observed | accuracy |");
+    let mut sep = String::from("|---|---|");
+    for nme in &names {
+        let _ = write!(head, " {nme} |");
+        sep.push_str("---|");
+    }
+    let _ = writeln!(
+        o,
+        "{head} error, posterior (cm) | ratio to the prior | phase error | duration error | cases |\n{sep}---|---|---|---|---|"
+    );
+    for f in &r.recognition {
+        let mut row = format!("| {:.0} % | {:.2} |", f.fraction * 100.0, f.accuracy_phase);
+        for nme in &names {
+            let _ = write!(row, " {:.2} |", f.accuracy_phase_by_interaction.get(nme).copied().unwrap_or(f64::NAN));
+        }
+        let _ = writeln!(
+            o,
+            "{row} {:.1} | {:.2} | {:.3} | {:.1} % | {} |",
+            f.phase_error_m * 100.0,
+            f.phase_error_ratio,
+            f.phase_abs_error,
+            f.duration_rel_error * 100.0,
             f.n
         );
     }

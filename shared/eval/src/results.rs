@@ -79,6 +79,18 @@ pub struct FractionScore {
     /// The same conditioned on the latest wrist position as the movement's end (the executive's
     /// online rule while it approaches the hand).
     pub latest_error_m: f64,
+    /// With phase estimation (duration unknown): recognition accuracy.
+    pub accuracy_phase: f64,
+    /// ... per interaction.
+    pub accuracy_phase_by_interaction: BTreeMap<String, f64>,
+    /// With phase estimation: median handover error of eq. (7) with the phase integrated out.
+    pub phase_error_m: f64,
+    /// Median ratio of that error to the prior's, per held-out case.
+    pub phase_error_ratio: f64,
+    /// Median absolute error of the estimated phase of the latest sample.
+    pub phase_abs_error: f64,
+    /// Median relative error of the estimated duration, `|d̂ - d| / d`.
+    pub duration_rel_error: f64,
     /// Held-out cases.
     pub n: usize,
 }
@@ -226,6 +238,17 @@ pub fn fraction_scores(held: &[HeldOut], fractions: &[f64], layout: &CellLayout)
             let prior: Vec<f64> = at.iter().map(|h| handover_error(layout, &h.interaction, &h.robot_final_prior, &h.human_final)).collect();
             let latest: Vec<f64> =
                 at.iter().map(|h| handover_error(layout, &h.interaction, &h.robot_final_latest, &h.human_final)).collect();
+            let with_phase: Vec<f64> =
+                at.iter().map(|h| handover_error(layout, &h.interaction, &h.robot_final_phase, &h.human_final)).collect();
+            let ratio: Vec<f64> = with_phase.iter().zip(&prior).map(|(a, b)| a / b.max(1e-9)).collect();
+            let mut by_phase: BTreeMap<String, (usize, usize)> = BTreeMap::new();
+            for h in &at {
+                let e = by_phase.entry(h.interaction.clone()).or_default();
+                e.1 += 1;
+                if h.recognised_phase == h.interaction {
+                    e.0 += 1;
+                }
+            }
             FractionScore {
                 fraction: f,
                 accuracy: at.iter().filter(|h| h.recognised == h.interaction).count() as f64 / at.len().max(1) as f64,
@@ -233,6 +256,16 @@ pub fn fraction_scores(held: &[HeldOut], fractions: &[f64], layout: &CellLayout)
                 posterior_error_m: median(&post).unwrap_or(f64::NAN),
                 prior_error_m: median(&prior).unwrap_or(f64::NAN),
                 latest_error_m: median(&latest).unwrap_or(f64::NAN),
+                accuracy_phase: at.iter().filter(|h| h.recognised_phase == h.interaction).count() as f64 / at.len().max(1) as f64,
+                accuracy_phase_by_interaction: by_phase.into_iter().map(|(k, (c, n))| (k, c as f64 / n.max(1) as f64)).collect(),
+                phase_error_m: median(&with_phase).unwrap_or(f64::NAN),
+                phase_error_ratio: median(&ratio).unwrap_or(f64::NAN),
+                phase_abs_error: median(&at.iter().map(|h| (h.phase_estimated - h.phase_true).abs()).collect::<Vec<_>>())
+                    .unwrap_or(f64::NAN),
+                duration_rel_error: median(
+                    &at.iter().map(|h| (h.duration_estimated - h.duration_true).abs() / h.duration_true).collect::<Vec<_>>(),
+                )
+                .unwrap_or(f64::NAN),
                 n: at.len(),
             }
         })

@@ -143,7 +143,15 @@ pub fn decode<M: Message>(encoding: &str, bytes: &[u8]) -> Result<M, DecodeError
         return Err(DecodeError::WrongSchema { expected: M::SCHEMA, found: format!("{}/{}", enc.schema, enc.version) });
     }
     if enc.version != M::VERSION {
-        return Err(DecodeError::UnknownVersion { schema: enc.schema, found: enc.version, supported: M::VERSION });
+        return match M::decode_version(enc.version, bytes, enc.codec) {
+            Some(r) => r.map_err(|message| DecodeError::Malformed {
+                schema: M::SCHEMA.to_string(),
+                version: enc.version,
+                codec: enc.codec,
+                message,
+            }),
+            None => Err(DecodeError::UnknownVersion { schema: enc.schema, found: enc.version, supported: M::VERSION }),
+        };
     }
     decode_bytes(bytes, enc.codec).map_err(|message| DecodeError::Malformed {
         schema: M::SCHEMA.to_string(),
@@ -153,7 +161,7 @@ pub fn decode<M: Message>(encoding: &str, bytes: &[u8]) -> Result<M, DecodeError
     })
 }
 
-fn decode_bytes<T: DeserializeOwned>(bytes: &[u8], codec: Codec) -> Result<T, String> {
+pub fn decode_bytes<T: DeserializeOwned>(bytes: &[u8], codec: Codec) -> Result<T, String> {
     match codec {
         Codec::Postcard => {
             let (v, rest) = postcard::take_from_bytes::<T>(bytes).map_err(|e| e.to_string())?;

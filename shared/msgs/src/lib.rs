@@ -20,6 +20,12 @@ pub trait Message: serde::Serialize + serde::de::DeserializeOwned {
     const SCHEMA: &'static str;
     /// Schema version; bumped on any change to the type's fields.
     const VERSION: u32;
+
+    /// Decodes a payload of an earlier `version` that this type still reads, converting it;
+    /// `None` when that version is not read (the default: only [`Message::VERSION`] is).
+    fn decode_version(_version: u32, _bytes: &[u8], _codec: Codec) -> Option<Result<Self, String>> {
+        None
+    }
 }
 
 /// Calls `$m!(T1, T2, ...)` with every message type.

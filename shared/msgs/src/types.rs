@@ -207,6 +207,16 @@ pub struct InteractionScore {
     pub posterior: f64,
     /// `log p(y* | n)`, eq. (5).
     pub log_likelihood: f64,
+    /// Version 2: the movement's duration estimated under this interaction (posterior mean, s;
+    /// phase estimation), `None` when not estimated (a version 1 sender).
+    #[serde(default)]
+    pub duration_s: Option<f64>,
+    /// Version 2: its posterior standard deviation (s).
+    #[serde(default)]
+    pub duration_std_s: Option<f64>,
+    /// Version 2: the estimated phase (0..1) of the latest sample under this interaction.
+    #[serde(default)]
+    pub phase: Option<f64>,
 }
 
 /// `primitives/recognition`: eq. (4)–(6) as samples arrive.
@@ -222,8 +232,55 @@ pub struct Recognition {
     pub samples: u32,
     /// One score per interaction.
     pub scores: Vec<InteractionScore>,
+    /// Version 2: the estimated phase (0..1) of the latest sample under the most probable
+    /// interaction; `None` from a version 1 sender.
+    #[serde(default)]
+    pub phase: Option<f64>,
 }
-message!(Recognition, "aip.Recognition", 1);
+
+impl Message for Recognition {
+    const SCHEMA: &'static str = "aip.Recognition";
+    const VERSION: u32 = 2;
+
+    /// Version 1 (no phase estimation) is read, its new fields `None`.
+    fn decode_version(version: u32, bytes: &[u8], codec: crate::Codec) -> Option<Result<Self, String>> {
+        #[derive(Deserialize)]
+        struct ScoreV1 {
+            name: String,
+            posterior: f64,
+            log_likelihood: f64,
+        }
+        #[derive(Deserialize)]
+        struct V1 {
+            stamp: f64,
+            step: u32,
+            observed_fraction: f64,
+            samples: u32,
+            scores: Vec<ScoreV1>,
+        }
+        (version == 1).then(|| {
+            crate::codec::decode_bytes::<V1>(bytes, codec).map(|v| Recognition {
+                stamp: v.stamp,
+                step: v.step,
+                observed_fraction: v.observed_fraction,
+                samples: v.samples,
+                scores: v
+                    .scores
+                    .into_iter()
+                    .map(|s| InteractionScore {
+                        name: s.name,
+                        posterior: s.posterior,
+                        log_likelihood: s.log_likelihood,
+                        duration_s: None,
+                        duration_std_s: None,
+                        phase: None,
+                    })
+                    .collect(),
+                phase: None,
+            })
+        })
+    }
+}
 
 /// `task/handover`: one handover, the waiting-time metric.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]

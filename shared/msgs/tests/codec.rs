@@ -43,7 +43,15 @@ fn samples() -> (Prediction, RobotCommand, Handover, Recognition) {
         step: 2,
         observed_fraction: 0.3,
         samples: 30,
-        scores: vec![InteractionScore { name: "plate".into(), posterior: 0.9, log_likelihood: -3.0 }],
+        scores: vec![InteractionScore {
+            name: "plate".into(),
+            posterior: 0.9,
+            log_likelihood: -3.0,
+            duration_s: Some(1.6),
+            duration_std_s: Some(0.1),
+            phase: Some(0.31),
+        }],
+        phase: Some(0.31),
     };
     (p, c, h, r)
 }
@@ -159,12 +167,52 @@ fn every_topic_has_a_json_schema_and_a_known_version() {
         let v: serde_json::Value = serde_json::from_str(&text).unwrap();
         assert_eq!(v["$schema"], "https://json-schema.org/draft/2020-12/schema", "{}", t.schema());
         assert!(v["properties"].is_object() || v["oneOf"].is_array(), "{}: {v}", t.schema());
-        assert_eq!(aip_msgs::schema_version(t.schema()), Some(1));
+        let want = if t.schema() == "aip.Recognition" { 2 } else { 1 };
+        assert_eq!(aip_msgs::schema_version(t.schema()), Some(want), "{}", t.schema());
     }
     assert_eq!(aip_msgs::json_schema("aip.Nothing"), None);
     // a schema names the fields of its type
     let h: serde_json::Value = serde_json::from_str(&aip_msgs::json_schema("aip.Handover").unwrap()).unwrap();
     for f in ["step", "label", "requested_at", "delivered_at", "wait_s", "pretriggered", "correct"] {
         assert!(h["properties"][f].is_object(), "{f}");
+    }
+}
+
+/// A version 1 recognition (before phase estimation), as an old sender puts it, is still read
+/// in both codecs, its new fields `None`; version 3 is not.
+#[test]
+fn a_version_1_recognition_is_still_read() {
+    #[derive(serde::Serialize)]
+    struct ScoreV1 {
+        name: String,
+        posterior: f64,
+        log_likelihood: f64,
+    }
+    #[derive(serde::Serialize)]
+    struct V1 {
+        stamp: f64,
+        step: u32,
+        observed_fraction: f64,
+        samples: u32,
+        scores: Vec<ScoreV1>,
+    }
+    let v1 = V1 {
+        stamp: 2.0,
+        step: 1,
+        observed_fraction: 0.4,
+        samples: 12,
+        scores: vec![ScoreV1 { name: "screw".into(), posterior: 0.7, log_likelihood: -5.0 }],
+    };
+    for (codec, mime) in [(Codec::Postcard, "application/octet-stream"), (Codec::Json, "application/json")] {
+        let bytes = aip_msgs::codec::encode_bytes(&v1, codec);
+        let r: Recognition = decode(&format!("{mime};aip.Recognition/1"), &bytes).unwrap();
+        assert_eq!((r.stamp, r.step, r.samples, r.phase), (2.0, 1, 12, None));
+        assert_eq!(r.scores[0].name, "screw");
+        assert_eq!((r.scores[0].duration_s, r.scores[0].phase), (None, None));
+        let e = decode::<Recognition>(&format!("{mime};aip.Recognition/3"), &bytes).unwrap_err();
+        assert!(e.to_string().contains('3'), "{e}");
+        // a version 1 encoding with garbage is a clear error naming version 1
+        let e = decode::<Recognition>(&format!("{mime};aip.Recognition/1"), b"\xff\xff").unwrap_err();
+        assert!(matches!(e, aip_msgs::DecodeError::Malformed { version: 1, .. }), "{e:?}");
     }
 }

@@ -81,23 +81,23 @@ pub struct ExecConfig {
     pub max_fraction: f64,
     /// Points per second of the conditioned handover trajectory.
     pub trajectory_rate: f64,
-    /// Observation noise variance used by recognition and coordination (m²). The models'
-    /// own `obs_noise` is the marker noise of the demonstrations; online, the phase of the
-    /// movement is only estimated (from the detected onset and the mean duration), and a
-    /// larger variance keeps eq. (4)-(6) from being over-confident about an early guess.
+    /// Floor of the observation noise variance used by recognition and coordination (m²):
+    /// each interaction uses the larger of this and its model's `obs_noise` (cross-validated
+    /// over the demonstrations by `aip train`). 0 = the model's.
     pub observation_noise: f64,
     /// Fewest observed fraction (of the leading interaction's mean duration) before deciding.
     pub min_fraction: f64,
-    /// The movement's duration is not known online: recognition and coordination weigh
-    /// these multiples of each interaction's mean duration (a uniform prior over them) and
-    /// coordination conditions with the most likely one.
-    pub duration_scales: Vec<f64>,
+    /// The movement's duration is not known online: recognition and coordination estimate it
+    /// (`aip_core::phase`) over this many candidate durations per interaction, covering its
+    /// demonstrated durations and a human 0.7-1.4x its mean speed.
+    pub phase_candidates: usize,
     /// An offered part not taken within this many seconds after the approach ended was the
     /// wrong one (recognition erred): back off with it and bring the next most likely type.
     pub offer_timeout: f64,
     /// While the robot approaches the human's hand, the handover trajectory is conditioned
-    /// again on the latest wrist position (eq. 7) and sent as a new revision of the same
-    /// command at most this often (cell seconds); 0 = on every wrist sample; infinite = never.
+    /// again on every wrist sample so far at its estimated phase (eq. 7) and sent as a new
+    /// revision of the same command at most this often (cell seconds); 0 = on every wrist
+    /// sample; infinite = never.
     pub revision_period: f64,
 }
 
@@ -111,7 +111,7 @@ impl Default for ExecConfig {
             trajectory_rate: 20.0,
             observation_noise: 1e-4,
             min_fraction: 0.25,
-            duration_scales: (0..9).map(|i| 0.8 + 0.05 * i as f64).collect(),
+            phase_candidates: aip_core::phase::DEFAULT_CANDIDATES,
             offer_timeout: 4.0,
             revision_period: 0.05,
         }
@@ -417,7 +417,13 @@ impl Executive {
         if !self.phase.takes_requests() || self.current.as_ref().is_some_and(|c| c.requested_at.is_some()) {
             return vec![];
         }
-        self.recog = Some(Recognizer::new(&self.model, self.cfg.duration_scales.len(), onset));
+        match Recognizer::new(&self.model, self.cfg.phase_candidates, onset) {
+            Ok(r) => self.recog = Some(r),
+            Err(e) => {
+                tracing::warn!(error = %e, "cannot recognise this reach");
+                return vec![];
+            }
+        }
         let step = self.history.len() as u32;
         self.current.get_or_insert_with(|| Step::new(step)).requested_at = Some(onset);
         let backlog: Vec<(f64, Vector3<f64>)> = self.buffer.iter().filter(|(t, _)| *t >= onset).cloned().collect();
@@ -430,7 +436,7 @@ impl Executive {
 
     fn recognise(&mut self, t: f64, p: Vector3<f64>) -> Vec<Output> {
         let Some(r) = self.recog.as_mut() else { return vec![] };
-        let Some(u) = r.update(&self.model, &self.cfg.duration_scales, self.cfg.observation_noise, t, p) else { return vec![] };
+        let Some(u) = r.update(&self.model, self.cfg.observation_noise, t, p) else { return vec![] };
         let longest = self.model.interactions.iter().map(|m| m.duration.mean).fold(0.0, f64::max);
         let rec = Recognition {
             stamp: t,
@@ -442,8 +448,17 @@ impl Executive {
                 .interactions
                 .iter()
                 .zip(u.posterior.iter().zip(&u.log_likelihood))
-                .map(|(m, (p, l))| InteractionScore { name: m.name.clone(), posterior: *p, log_likelihood: *l })
+                .zip(&u.estimates)
+                .map(|((m, (p, l)), e)| InteractionScore {
+                    name: m.name.clone(),
+                    posterior: *p,
+                    log_likelihood: *l,
+                    duration_s: Some(e.duration),
+                    duration_std_s: Some(e.duration_std),
+                    phase: Some(e.phase),
+                })
                 .collect(),
+            phase: Some(u.fraction),
         };
         let mut out = vec![Output::Recognition(rec)];
         if should_decide(&self.cfg, r.samples.len(), &u, t - r.onset, longest) {
@@ -484,14 +499,24 @@ impl Executive {
     }
 
     /// The approach to the human's hand, from where the arm is (`from`), `elapsed` s into a
-    /// motion of `duration` s: eq. (7) conditioned on the hand's position now ([`offer`]),
-    /// spliced onto the motion.
+    /// motion of `duration` s: eq. (7) on every wrist sample of the reach so far at its
+    /// estimated phase (the recogniser's trackers), spliced onto the motion. Without a
+    /// recognised reach (no samples), eq. (7) on the hand's position now as the movement's end
+    /// ([`offer::conditioned_mean`]).
     fn conditioned_offer(&self, ty: &str, duration: f64, elapsed: f64, from: &[f64]) -> Option<(Vec<f64>, Vec<Vec<f64>>)> {
-        let p = self.model.get(ty)?;
-        let hand = offer::hand_position(&self.buffer)?;
+        let idx = self.model.interactions.iter().position(|m| m.name == ty)?;
+        let p = &self.model.interactions[idx];
         let k = ((duration * self.cfg.trajectory_rate).ceil() as usize).max(2);
-        let mean = offer::conditioned_mean(p, &hand, k)?;
-        offer::splice(&mean, duration, elapsed, from)
+        let mean = match self.recog.as_ref().and_then(|r| r.conditioned(idx)) {
+            Some(post) => p.robot_mean(&post, k + 1),
+            None => offer::conditioned_mean(p, &offer::hand_position(&self.buffer)?, k)?,
+        };
+        let (ts, mut qs) = offer::splice(&mean, duration, elapsed, from)?;
+        let moved = offer::clamp_to_limits(&mut qs, &self.layout.arm.limits());
+        if moved > 0 {
+            tracing::debug!(moved, "conditioned handover clamped to the joints' limits");
+        }
+        Some((ts, qs))
     }
 
     fn offer_command(&self, id: u64, revision: u32, part: &str, now: f64, ts: Vec<f64>, qs: Vec<Vec<f64>>) -> RobotCommand {

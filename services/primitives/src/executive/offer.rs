@@ -60,6 +60,23 @@ pub fn splice(mean: &DMatrix<f64>, duration: f64, elapsed: f64, from: &[f64]) ->
     Some((ts, qs))
 }
 
+/// Keeps every posture within the joints' position limits (`limits[j]` for joint `j`), returning
+/// how many values were moved. Eq. (7) extrapolates: a hand near the edge of the demonstrated
+/// range can condition a posture a little past a joint's limit, which the arm would reject.
+pub fn clamp_to_limits(qs: &mut [Vec<f64>], limits: &[aip_core::kinematics::Limits]) -> usize {
+    let mut moved = 0;
+    for q in qs.iter_mut() {
+        for (v, l) in q.iter_mut().zip(limits) {
+            let c = v.clamp(l.lower, l.upper);
+            if c != *v {
+                *v = c;
+                moved += 1;
+            }
+        }
+    }
+    moved
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -101,6 +118,15 @@ mod tests {
         assert!(splice(&ramp(), 2.0, 3.0, &[1.0, 0.5]).is_none());
         assert!(splice(&ramp(), 0.0, 0.0, &[1.0, 0.5]).is_none());
         assert!(splice(&ramp(), 2.0, 0.0, &[1.0]).is_none(), "too few joints");
+    }
+
+    #[test]
+    fn postures_past_a_limit_are_clamped_to_it() {
+        use aip_core::kinematics::Limits;
+        let l = Limits { lower: -1.0, upper: 1.0, velocity: 1.0, effort: 1.0 };
+        let mut qs = vec![vec![0.5, 1.2], vec![-1.5, 0.0]];
+        assert_eq!(clamp_to_limits(&mut qs, &[l, l]), 2);
+        assert_eq!(qs, vec![vec![0.5, 1.0], vec![-1.0, 0.0]]);
     }
 
     #[test]

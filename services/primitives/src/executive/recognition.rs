@@ -1,30 +1,39 @@
-//! Recognition of the current reach, sample by sample (eq. 4–6): for every interaction and
-//! every candidate duration an incremental eq. (7) update gives the sample's predictive
-//! likelihood; eq. (5) is marginalised over the candidate durations (a uniform prior), and the
-//! posterior over interactions is eq. (4) with a uniform prior. When to decide (eq. 6, with the
-//! executive's guards) is [`should_decide`].
+//! Recognition of the current reach, sample by sample (eq. 4–6) with the phase estimated
+//! (`aip_core::phase`): for every interaction a [`PhaseTracker`] folds each wrist sample into
+//! every candidate duration's posterior (incremental eq. 7) and its evidence (eq. 5);
+//! recognition marginalises the duration, and the posterior over interactions is eq. (4) with a
+//! uniform prior. When to decide (eq. 6, with the executive's guards) is [`should_decide`]. The
+//! trackers keep taking samples after the decision: the handover is planned from them.
 
 use aip_core::model::Model;
+use aip_core::phase::{PhaseCandidates, PhaseEstimate, PhaseTracker};
 use aip_core::promp::LatentPosterior;
-use aip_core::stats::{log_sum_exp, posterior_from_log};
+use aip_core::stats::posterior_from_log;
 use nalgebra::Vector3;
 
 use super::ExecConfig;
 
 /// After this many mean durations of the longest interaction the reach is over: the human
-/// holds still, and later samples are not part of it.
+/// holds still. Recognition decides by then ([`should_decide`]); later samples still inform the
+/// handover, thinned to one per [`REST_PERIOD`].
 pub const REACH_OVER: f64 = 1.5;
+
+/// While the hand rests after the reach, one sample per this many seconds is folded into the
+/// trackers (at their phase 1: where the hand is). Resting samples repeat the same position,
+/// and a few per second say as much as a hundred.
+pub const REST_PERIOD: f64 = 0.1;
 
 /// The recognition of one reach.
 #[derive(Debug, Clone)]
 pub struct Recognizer {
     /// The reach onset (cell s).
     pub onset: f64,
-    /// The wrist samples of the reach.
+    /// The wrist samples of the reach (until it is over).
     pub samples: Vec<(f64, Vector3<f64>)>,
-    /// Per interaction, per candidate duration: the incremental posterior (eq. 7) with its
-    /// log-likelihood (eq. 5).
-    posts: Vec<Vec<LatentPosterior>>,
+    /// Per interaction: the candidates' posteriors (eq. 7) and evidences (eq. 5).
+    trackers: Vec<PhaseTracker>,
+    /// Cell time of the latest sample folded into the trackers.
+    folded_at: Option<f64>,
     /// The interaction decided (index into the model), once decided.
     pub decided: Option<usize>,
     /// The latest posterior over the interactions (eq. 4).
@@ -42,50 +51,70 @@ pub struct Update {
     pub log_likelihood: Vec<f64>,
     /// The most probable interaction (the first of equals).
     pub best: usize,
-    /// The observed fraction of the best interaction's mean duration.
+    /// The estimated phase of the latest sample under the best interaction.
     pub fraction: f64,
+    /// Per interaction: the estimated duration and phase.
+    pub estimates: Vec<PhaseEstimate>,
 }
 
 impl Recognizer {
-    /// A recognition starting at `onset`, with `candidates` durations per interaction.
-    pub fn new(model: &Model, candidates: usize, onset: f64) -> Self {
-        let posts = model.interactions.iter().map(|m| vec![m.prior.prior_latent(); candidates]).collect();
-        Recognizer { onset, samples: vec![], posts, decided: None, posterior: vec![], refused: vec![] }
+    /// A recognition starting at `onset`, with `candidates` durations per interaction covering
+    /// each one's demonstrated durations and a human 0.7-1.4x their mean speed.
+    pub fn new(model: &Model, candidates: usize, onset: f64) -> Result<Self, String> {
+        let trackers = model
+            .interactions
+            .iter()
+            .map(|m| PhaseCandidates::covering(&m.duration, candidates).map(|c| PhaseTracker::new(m, c)))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| e.to_string())?;
+        Ok(Recognizer { onset, samples: vec![], trackers, folded_at: None, decided: None, posterior: vec![], refused: vec![] })
     }
 
-    /// Takes the sample `p` at `t`. `None` when it is past the reach or a decision is made
-    /// (it is kept with the reach's samples then, unless past it); otherwise the updated
-    /// posterior (eq. 4) and likelihoods (eq. 5). Candidate `k` of interaction `m` maps `t` to
-    /// phase `(t - onset) / (m.duration.mean * scales[k])`; the observation variance is the
-    /// larger of `obs_noise` and the model's own.
-    pub fn update(&mut self, model: &Model, scales: &[f64], obs_noise: f64, t: f64, p: Vector3<f64>) -> Option<Update> {
+    /// Takes the sample `p` at `t`: folds it into every interaction's tracker (every sample
+    /// during the reach, one per [`REST_PERIOD`] after it) with observation variance the larger
+    /// of `obs_noise` and the model's own. `None` when the reach is over or a decision is made;
+    /// otherwise the updated posterior (eq. 4), likelihoods (eq. 5) and phase estimates.
+    pub fn update(&mut self, model: &Model, obs_noise: f64, t: f64, p: Vector3<f64>) -> Option<Update> {
         let longest = model.interactions.iter().map(|m| m.duration.mean).fold(0.0, f64::max);
-        if t - self.onset > REACH_OVER * longest {
+        let elapsed = t - self.onset;
+        let over = elapsed > REACH_OVER * longest;
+        if elapsed < 0.0 || self.folded_at.is_some_and(|f| t < f) {
+            return None;
+        }
+        if !over || self.folded_at.is_none_or(|f| t - f >= REST_PERIOD) {
+            for (m, tr) in model.interactions.iter().zip(self.trackers.iter_mut()) {
+                if let Err(e) = tr.update(m, elapsed, p.as_slice(), obs_noise.max(m.obs_noise)) {
+                    tracing::debug!(error = %e, "wrist sample not folded in");
+                    return None;
+                }
+            }
+            self.folded_at = Some(t);
+        }
+        if over {
             return None;
         }
         self.samples.push((t, p));
         if self.decided.is_some() {
             return None;
         }
-        for (m, posts) in model.interactions.iter().zip(self.posts.iter_mut()) {
-            for (scale, post) in scales.iter().zip(posts.iter_mut()) {
-                let z = ((t - self.onset) / (m.duration.mean * scale)).clamp(0.0, 1.0);
-                m.prior.update(&m.basis, post, &m.human_indices(), z, p.as_slice(), obs_noise.max(m.obs_noise));
-            }
-        }
-        let log_likelihood: Vec<f64> = self
-            .posts
-            .iter()
-            .map(|posts| {
-                let l: Vec<f64> = posts.iter().map(|p| p.log_likelihood).collect();
-                log_sum_exp(&l) - (l.len() as f64).ln()
-            })
-            .collect();
+        let log_likelihood: Vec<f64> = self.trackers.iter().map(|t| t.log_likelihood()).collect();
         let posterior = posterior_from_log(&log_likelihood, &vec![0.0; log_likelihood.len()]);
         let best = (0..posterior.len()).fold(0, |b, i| if posterior[i] > posterior[b] { i } else { b });
         self.posterior = posterior.clone();
-        let fraction = (t - self.onset) / model.interactions[best].duration.mean;
-        Some(Update { posterior, log_likelihood, best, fraction })
+        let estimates: Vec<PhaseEstimate> = self.trackers.iter().map(|t| t.estimate()).collect();
+        Some(Update { posterior, log_likelihood, best, fraction: estimates[best].phase, estimates })
+    }
+
+    /// Eq. (7) for interaction `i` on every sample so far at its estimated phase (the mixture
+    /// over candidate durations); `None` before any sample.
+    pub fn conditioned(&self, i: usize) -> Option<LatentPosterior> {
+        let t = self.trackers.get(i)?;
+        (t.samples() > 0).then(|| t.mixture())
+    }
+
+    /// The phase estimate under interaction `i`.
+    pub fn estimate(&self, i: usize) -> Option<PhaseEstimate> {
+        self.trackers.get(i).map(|t| t.estimate())
     }
 
     /// After a refusal: the most probable interaction not yet refused (the decided one is
@@ -95,7 +124,7 @@ impl Recognizer {
             self.refused.push(d);
         }
         let post = &self.posterior;
-        let next = (0..self.posts.len())
+        let next = (0..self.trackers.len())
             .filter(|i| !self.refused.contains(i))
             .max_by(|a, b| post.get(*a).unwrap_or(&0.0).total_cmp(post.get(*b).unwrap_or(&0.0)))?;
         self.decided = Some(next);
@@ -120,7 +149,8 @@ mod tests {
     fn update(best: usize, p: f64, fraction: f64) -> Update {
         let mut posterior = vec![1.0 - p, 1.0 - p];
         posterior[best] = p;
-        Update { posterior, log_likelihood: vec![0.0, 0.0], best, fraction }
+        let e = PhaseEstimate { duration: 1.0, duration_std: 0.1, phase: fraction, map_duration: 1.0 };
+        Update { posterior, log_likelihood: vec![0.0, 0.0], best, fraction, estimates: vec![e, e] }
     }
 
     #[test]
@@ -141,15 +171,15 @@ mod tests {
         let layout = CellLayout::default_cell();
         let model = aip_cell::shipped::default_model(&layout).unwrap();
         let sets = aip_cell::shipped::default_demos().unwrap();
-        let scales = ExecConfig::default().duration_scales;
+        let candidates = ExecConfig::default().phase_candidates;
         for set in &sets {
             let want = model.interactions.iter().position(|m| m.name == set.name).unwrap();
             let d = &set.demos[0];
-            let mut r = Recognizer::new(&model, scales.len(), 0.0);
+            let mut r = Recognizer::new(&model, candidates, 0.0).unwrap();
             let mut last = None;
             for (i, t) in d.t.iter().enumerate() {
                 let p = Vector3::new(d.values[(i, 0)], d.values[(i, 1)], d.values[(i, 2)]);
-                if let Some(u) = r.update(&model, &scales, 1e-4, *t, p) {
+                if let Some(u) = r.update(&model, 0.0, *t, p) {
                     last = Some(u);
                 }
             }
@@ -157,9 +187,13 @@ mod tests {
             assert_eq!(u.best, want, "{}: posterior {:?}", set.name, u.posterior);
             assert!(u.posterior[want] > 0.99, "{}: {:?}", set.name, u.posterior);
             assert!((u.posterior.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+            // the whole movement seen: the phase is near its end and the duration near the truth
+            let e = r.estimate(want).unwrap();
+            assert!(u.fraction > 0.9, "{}: phase {}", set.name, u.fraction);
+            assert!((e.duration - d.duration()).abs() < 0.1 * d.duration(), "{}: {} s for {} s", set.name, e.duration, d.duration());
             // a sample past the reach is not part of it
             let n = r.samples.len();
-            assert!(r.update(&model, &scales, 1e-4, 10.0, Vector3::zeros()).is_none());
+            assert!(r.update(&model, 0.0, 10.0, Vector3::zeros()).is_none());
             assert_eq!(r.samples.len(), n);
         }
     }
@@ -167,7 +201,7 @@ mod tests {
     #[test]
     fn a_refusal_switches_to_the_most_probable_interaction_not_refused() {
         let model = aip_cell::shipped::default_model(&CellLayout::default_cell()).unwrap();
-        let mut r = Recognizer::new(&model, 1, 0.0);
+        let mut r = Recognizer::new(&model, 1, 0.0).unwrap();
         r.posterior = vec![0.7, 0.3];
         r.decided = Some(0);
         assert_eq!(r.switch(), Some(1));

@@ -76,3 +76,10 @@ pub fn final_robot(d: &Trajectory) -> Vec<f64> {
     let last = d.t.len() - 1;
     (3..10).map(|c| d.values[(last, c)]).collect()
 }
+
+/// A standard normal draw (Box-Muller).
+pub fn gauss(rng: &mut impl Rng) -> f64 {
+    let u1: f64 = rng.random_range(f64::MIN_POSITIVE..1.0);
+    let u2: f64 = rng.random_range(0.0..1.0);
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
