@@ -65,20 +65,58 @@ impl GaussianBasis {
     }
 
     /// Writes `φ(z)` into `out` (length `K`), without allocating.
+    ///
+    /// For evenly spaced centres (`linspace`) this takes four `exp` instead of `K`: from the
+    /// centre nearest `z` outwards, `φ_{k±1} = φ_k r_k` where the ratios of neighbouring
+    /// Gaussians form a geometric sequence, `r_{k+1} = r_k exp(-Δ²/h)`. The values agree with
+    /// `K` separate `exp` to 1e-12 relative (tested; closer for wide bases such as the default).
     pub fn eval_into(&self, z: f64, out: &mut [f64]) {
         debug_assert_eq!(out.len(), self.centers.len());
-        let inv = -0.5 / self.width;
-        let mut sum = 0.0;
-        for (o, c) in out.iter_mut().zip(&self.centers) {
-            let d = z - c;
-            *o = (d * d * inv).exp();
-            sum += *o;
-        }
-        if self.normalized && sum > 0.0 {
-            for o in out.iter_mut() {
-                *o /= sum;
+        let k = self.centers.len();
+        if k >= 3 && self.evenly_spaced() && z.is_finite() {
+            let c0 = self.centers[0];
+            let delta = (self.centers[k - 1] - c0) / (k - 1) as f64;
+            let k0 = (((z - c0) / delta).round().max(0.0) as usize).min(k - 1);
+            let a = delta / self.width;
+            let half = 0.5 * delta * a;
+            let q = (-delta * a).exp();
+            let d0 = z - self.centers[k0];
+            out[k0] = (-0.5 * d0 * d0 / self.width).exp();
+            // upwards: φ_{j+1} = φ_j exp(-a (c_j - z) - Δ²/2h)
+            let mut r = (a * d0 - half).exp();
+            for j in k0..k - 1 {
+                out[j + 1] = out[j] * r;
+                r *= q;
+            }
+            // downwards: φ_{j-1} = φ_j exp(-a (z - c_j) - Δ²/2h)
+            let mut r = (-a * d0 - half).exp();
+            for j in (1..=k0).rev() {
+                out[j - 1] = out[j] * r;
+                r *= q;
+            }
+        } else {
+            let inv = -0.5 / self.width;
+            for (o, c) in out.iter_mut().zip(&self.centers) {
+                let d = z - c;
+                *o = (d * d * inv).exp();
             }
         }
+        if self.normalized {
+            let sum: f64 = out.iter().sum();
+            if sum > 0.0 {
+                for o in out.iter_mut() {
+                    *o /= sum;
+                }
+            }
+        }
+    }
+
+    /// Are the centres evenly spaced and increasing (to `1e-12`)?
+    fn evenly_spaced(&self) -> bool {
+        let k = self.centers.len();
+        let c0 = self.centers[0];
+        let delta = (self.centers[k - 1] - c0) / (k - 1) as f64;
+        delta > 0.0 && self.centers.iter().enumerate().all(|(i, c)| (c - (c0 + delta * i as f64)).abs() <= 1e-12 * delta.max(1.0))
     }
 
     /// `φ(z)`, the activations of all `K` basis functions at phase `z`.
@@ -134,6 +172,30 @@ mod tests {
         assert!((v[1] - 1.0).abs() < 1e-15);
         // one centre spacing (0.25) away: exp(-0.0625 / 0.02)
         assert!((v[0] - (-0.0625f64 / 0.02).exp()).abs() < 1e-15);
+    }
+
+    #[test]
+    fn the_recurrence_equals_one_exp_per_centre() {
+        for (k, h) in [(20, GaussianBasis::default_width(20, false)), (7, 0.02), (50, 1e-4), (3, 0.5)] {
+            let b = GaussianBasis::linspace(k, h, false);
+            let mut fast = vec![0.0; k];
+            for i in -20..=220 {
+                let z = i as f64 / 200.0;
+                b.eval_into(z, &mut fast);
+                for (j, c) in b.centers.iter().enumerate() {
+                    let direct = (-(z - c).powi(2) / (2.0 * h)).exp();
+                    // a value below 1e-30 cannot matter next to the peak of 1: there, only the
+                    // exponent must agree (the direct exp of an argument of several hundred is
+                    // itself only good to ~1e-13 relative)
+                    let tol = if direct > 1e-30 { 1e-12 * direct } else { 1e-10 * direct + 1e-300 };
+                    assert!((fast[j] - direct).abs() <= tol, "K {k} h {h} z {z} k {j}: {} vs {direct}", fast[j]);
+                }
+            }
+        }
+        // unevenly spaced centres take the direct path
+        let b = GaussianBasis { centers: vec![0.0, 0.1, 0.5, 1.0], width: 0.05, normalized: false };
+        let v = b.eval(0.3);
+        assert!((v[2] - (-(0.2f64).powi(2) / 0.1).exp()).abs() < 1e-15);
     }
 
     #[test]
