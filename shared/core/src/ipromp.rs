@@ -583,13 +583,19 @@ pub fn calibrate(
     if opts.obs_noise.is_none() {
         // golden section on log σ² between the grid neighbours of the best
         let (mut a, mut b) = (noises[best.3.saturating_sub(1)].ln(), noises[(best.3 + 1).min(noises.len() - 1)].ln());
+        // each step keeps one interior point and its score, so it scores once
         let g = (5f64.sqrt() - 1.0) / 2.0;
+        let (mut c, mut d) = (b - g * (b - a), a + g * (b - a));
+        let (mut sc_c, mut sc_d) = (score(rho, c.exp()), score(rho, d.exp()));
         for _ in 0..30 {
-            let (c, d) = (b - g * (b - a), a + g * (b - a));
-            if score(rho, c.exp()) > score(rho, d.exp()) {
-                b = d;
+            if sc_c > sc_d {
+                (b, d, sc_d) = (d, c, sc_c);
+                c = b - g * (b - a);
+                sc_c = score(rho, c.exp());
             } else {
-                a = c;
+                (a, c, sc_c) = (c, d, sc_d);
+                d = a + g * (b - a);
+                sc_d = score(rho, d.exp());
             }
         }
         let v = ((a + b) / 2.0).exp();

@@ -224,13 +224,7 @@ impl LowRankGaussian {
             let s = eig.eigenvalues[i].sqrt();
             f.set_column(j, &(eig.eigenvectors.column(i) * s));
         }
-        let r = f.ncols();
-        let mut factor_rows = vec![0.0; n * r];
-        for i in 0..n {
-            for c in 0..r {
-                factor_rows[i * r + c] = f[(i, c)];
-            }
-        }
+        let factor_rows = row_major(&f);
         Ok(LowRankGaussian { mean, factor: f, k, factor_rows })
     }
 
@@ -416,13 +410,7 @@ impl LowRankGaussian {
                 f.column_mut(c).scale_mut(scale);
             }
         }
-        let n = f.nrows();
-        let mut factor_rows = vec![0.0; n * r];
-        for i in 0..n {
-            for c in 0..r {
-                factor_rows[i * r + c] = f[(i, c)];
-            }
-        }
+        let factor_rows = row_major(&f);
         Ok(LowRankGaussian { mean: self.mean.clone(), factor: f, k: self.k, factor_rows })
     }
 
@@ -497,6 +485,11 @@ pub struct LatentPosterior {
     pub log_likelihood: f64,
     /// Number of observed scalar values folded in.
     pub observed: usize,
+}
+
+/// `f` row-major (row `i` at `[i * cols..(i + 1) * cols]`), the layout the inner loops read.
+fn row_major(f: &DMatrix<f64>) -> Vec<f64> {
+    f.transpose().as_slice().to_vec()
 }
 
 /// Work buffers of [`LowRankGaussian::update_with`], sized for one prior.

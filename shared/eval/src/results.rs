@@ -220,19 +220,25 @@ pub fn handover_error(layout: &CellLayout, interaction: &str, q_final: &[f64], w
     (p - target).norm()
 }
 
+/// The share of held-out cases whose recognised interaction (`said`) is the true one.
+fn accuracy(at: &[&HeldOut], said: fn(&HeldOut) -> &String) -> f64 {
+    at.iter().filter(|h| *said(h) == h.interaction).count() as f64 / at.len().max(1) as f64
+}
+
+/// [`accuracy`] per true interaction.
+fn accuracy_by_interaction(at: &[&HeldOut], said: fn(&HeldOut) -> &String) -> BTreeMap<String, f64> {
+    let mut by: BTreeMap<String, Vec<&HeldOut>> = BTreeMap::new();
+    for h in at {
+        by.entry(h.interaction.clone()).or_default().push(h);
+    }
+    by.into_iter().map(|(k, v)| (k, accuracy(&v, said))).collect()
+}
+
 pub fn fraction_scores(held: &[HeldOut], fractions: &[f64], layout: &CellLayout) -> Vec<FractionScore> {
     fractions
         .iter()
         .map(|&f| {
             let at: Vec<&HeldOut> = held.iter().filter(|h| (h.fraction - f).abs() < 1e-12).collect();
-            let mut by: BTreeMap<String, (usize, usize)> = BTreeMap::new();
-            for h in &at {
-                let e = by.entry(h.interaction.clone()).or_default();
-                e.1 += 1;
-                if h.recognised == h.interaction {
-                    e.0 += 1;
-                }
-            }
             let post: Vec<f64> =
                 at.iter().map(|h| handover_error(layout, &h.interaction, &h.robot_final_posterior, &h.human_final)).collect();
             let prior: Vec<f64> = at.iter().map(|h| handover_error(layout, &h.interaction, &h.robot_final_prior, &h.human_final)).collect();
@@ -241,23 +247,15 @@ pub fn fraction_scores(held: &[HeldOut], fractions: &[f64], layout: &CellLayout)
             let with_phase: Vec<f64> =
                 at.iter().map(|h| handover_error(layout, &h.interaction, &h.robot_final_phase, &h.human_final)).collect();
             let ratio: Vec<f64> = with_phase.iter().zip(&prior).map(|(a, b)| a / b.max(1e-9)).collect();
-            let mut by_phase: BTreeMap<String, (usize, usize)> = BTreeMap::new();
-            for h in &at {
-                let e = by_phase.entry(h.interaction.clone()).or_default();
-                e.1 += 1;
-                if h.recognised_phase == h.interaction {
-                    e.0 += 1;
-                }
-            }
             FractionScore {
                 fraction: f,
-                accuracy: at.iter().filter(|h| h.recognised == h.interaction).count() as f64 / at.len().max(1) as f64,
-                accuracy_by_interaction: by.into_iter().map(|(k, (c, n))| (k, c as f64 / n.max(1) as f64)).collect(),
+                accuracy: accuracy(&at, |h| &h.recognised),
+                accuracy_by_interaction: accuracy_by_interaction(&at, |h| &h.recognised),
                 posterior_error_m: median(&post).unwrap_or(f64::NAN),
                 prior_error_m: median(&prior).unwrap_or(f64::NAN),
                 latest_error_m: median(&latest).unwrap_or(f64::NAN),
-                accuracy_phase: at.iter().filter(|h| h.recognised_phase == h.interaction).count() as f64 / at.len().max(1) as f64,
-                accuracy_phase_by_interaction: by_phase.into_iter().map(|(k, (c, n))| (k, c as f64 / n.max(1) as f64)).collect(),
+                accuracy_phase: accuracy(&at, |h| &h.recognised_phase),
+                accuracy_phase_by_interaction: accuracy_by_interaction(&at, |h| &h.recognised_phase),
                 phase_error_m: median(&with_phase).unwrap_or(f64::NAN),
                 phase_error_ratio: median(&ratio).unwrap_or(f64::NAN),
                 phase_abs_error: median(&at.iter().map(|h| (h.phase_estimated - h.phase_true).abs()).collect::<Vec<_>>())
