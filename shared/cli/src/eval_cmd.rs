@@ -218,6 +218,7 @@ fn oracle(truth: &[String]) -> impl FnMut(&[String]) -> Option<aip_core::Predict
             distance: Some(0),
             confidence: Some(1.0),
             reason: None,
+            distribution: None,
         })
     }
 }

@@ -1,7 +1,9 @@
 //! Eq. (1) on a 1,000,000 x 17 table (the target: under 5 ms; numpy's vectorised
 //! Hamming distance over the first 10 steps takes about 34 ms on this machine).
 
+use aip_core::forecast::{ForecastParams, Forecaster};
 use aip_core::lookup::{Init, LookupTable};
+use aip_core::task::Toolbox;
 use criterion::{Criterion, criterion_group, criterion_main};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -34,6 +36,10 @@ fn bench(c: &mut Criterion) {
     g.bench_function("predict_K10", |b| b.iter(|| black_box(t.predict(black_box(&hist10), Init::MostFrequent).unwrap())));
     g.bench_function("predict_K16", |b| b.iter(|| black_box(t.predict(black_box(&hist16), Init::MostFrequent).unwrap())));
     g.bench_function("predict_K0_most_frequent", |b| b.iter(|| black_box(t.predict::<&str>(black_box(&[]), Init::MostFrequent).unwrap())));
+    // the probabilistic predictor over the same table (#13's goal: at most 5 ms)
+    let f = Forecaster::new(t.clone(), &Toolbox::default_toolbox(), ForecastParams::default()).unwrap();
+    g.bench_function("forecast_K10", |b| b.iter(|| black_box(f.predict(black_box(&hist10)).unwrap())));
+    g.bench_function("forecast_K16", |b| b.iter(|| black_box(f.predict(black_box(&hist16)).unwrap())));
     g.finish();
     let small = table(26, 17);
     c.bench_function("lookup_26_x_17_predict_K10", |b| {

@@ -5,6 +5,7 @@
 //! | paper | here |
 //! |---|---|
 //! | eq. (1), lookup table, both initialisations | [`lookup`] |
+//! | beyond the paper: `P(next part | history)` with the task's rules | [`forecast`] |
 //! | eq. (2), (3): basis, ridge fit, weight distribution | [`basis`], [`promp`] |
 //! | eq. (4)–(6): recognition | [`ipromp::recognize`] |
 //! | eq. (5), (7): likelihood, conditioning | [`promp`] (dense reference and fast low-rank form), [`ipromp`] |
@@ -13,6 +14,7 @@
 pub mod basis;
 pub mod demos;
 pub mod eval;
+pub mod forecast;
 pub mod human;
 pub mod ipromp;
 pub mod kinematics;
@@ -24,6 +26,7 @@ pub mod stats;
 pub mod task;
 
 pub use basis::GaussianBasis;
+pub use forecast::{Distribution, ForecastParams, Forecaster};
 pub use ipromp::{InteractionPrimitive, Recognition};
 pub use lookup::{Init, LookupTable, Prediction};
 pub use model::Model;

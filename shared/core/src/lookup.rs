@@ -99,6 +99,10 @@ pub struct Prediction {
     /// Why there is no `next`, when there is none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
+    /// `P(label | history)` and `P(type | history)` from the probabilistic predictor
+    /// ([`crate::forecast`]); `None` from eq. (1), which gives one answer.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub distribution: Option<crate::forecast::Distribution>,
 }
 
 /// The lookup table `L` of the paper (`D` rows of `N` labels).
@@ -106,21 +110,21 @@ pub struct Prediction {
 pub struct LookupTable {
     source: String,
     alphabet: Vec<String>,
-    index: HashMap<String, u16>,
+    pub(crate) index: HashMap<String, u16>,
     len: usize,
     rows: usize,
     /// Codes of the distinct sequences, `len` per sequence, in order of first occurrence.
-    unique_codes: Vec<u16>,
+    pub(crate) unique_codes: Vec<u16>,
     /// Per distinct sequence: first data row and number of occurrences.
-    unique_first: Vec<u32>,
-    unique_count: Vec<u32>,
+    pub(crate) unique_first: Vec<u32>,
+    pub(crate) unique_count: Vec<u32>,
     /// For each row, its distinct sequence.
     row_to_unique: Vec<u32>,
     /// Packed codes, `words` u64 per distinct sequence, plane-major (`packed[i * distinct + u]`
     /// is word `i` of sequence `u`).
-    packed: Vec<u64>,
-    words: usize,
-    bits: u32,
+    pub(crate) packed: Vec<u64>,
+    pub(crate) words: usize,
+    pub(crate) bits: u32,
 }
 
 /// The shipped users' table, `data/sequences.txt` (26 users of the toolbox), embedded: the
@@ -364,6 +368,7 @@ impl LookupTable {
                 distance: None,
                 confidence: None,
                 reason: Some("init wait: no prediction before the first confirmed action".into()),
+                distribution: None,
             };
         }
         let mut hist = vec![0u64; self.words];
@@ -428,6 +433,7 @@ impl LookupTable {
                 distance: None,
                 confidence: None,
                 reason: Some("no row of the table is allowed".into()),
+                distribution: None,
             };
         }
         let seq: Vec<String> =
@@ -445,16 +451,17 @@ impl LookupTable {
             distance: Some(best_d as usize),
             confidence,
             reason,
+            distribution: None,
         }
     }
 }
 
 /// Distinct sequences scanned per block: their distances stay in L1 between the word planes.
-const SCAN_BLOCK: usize = 4096;
+pub(crate) const SCAN_BLOCK: usize = 4096;
 
 /// Masks for counting non-zero `bits`-wide fields among the first `k` positions: `low` holds the
 /// lower `bits - 1` bits of each field, `high` the top bit.
-fn field_masks(bits: u32, k: usize, words: usize) -> (Vec<u64>, Vec<u64>) {
+pub(crate) fn field_masks(bits: u32, k: usize, words: usize) -> (Vec<u64>, Vec<u64>) {
     let per_word = (64 / bits) as usize;
     let mut low = vec![0u64; words];
     let mut high = vec![0u64; words];
@@ -467,7 +474,7 @@ fn field_masks(bits: u32, k: usize, words: usize) -> (Vec<u64>, Vec<u64>) {
     (low, high)
 }
 
-fn pack_into(codes: &[u16], bits: u32, out: &mut [u64]) {
+pub(crate) fn pack_into(codes: &[u16], bits: u32, out: &mut [u64]) {
     let per_word = (64 / bits) as usize;
     out.iter_mut().for_each(|w| *w = 0);
     for (j, &c) in codes.iter().enumerate() {

@@ -324,6 +324,12 @@ impl Toolbox {
     /// Checks that `labels` can be the start of an assembly (some assignment of parts to labels
     /// obeys every rule). The error names the first step that cannot be.
     pub fn check_prefix<S: AsRef<str>>(&self, labels: &[S]) -> Result<(), String> {
+        self.consistent_states(labels).map(|_| ())
+    }
+
+    /// Every assembly state that `labels` can have led to (each assignment of parts to labels
+    /// that obeys the rules), or why `labels` cannot be the start of an assembly.
+    pub fn consistent_states<S: AsRef<str>>(&self, labels: &[S]) -> Result<HashSet<AssemblyState>, String> {
         if labels.len() > self.steps() {
             return Err(format!("{} steps, the toolbox has {}", labels.len(), self.steps()));
         }
@@ -346,7 +352,30 @@ impl Toolbox {
             }
             states = next;
         }
-        Ok(())
+        Ok(states)
+    }
+
+    /// The labels that can be handed over next after `labels`: those of a feasible handover in
+    /// some state `labels` can have led to (the task model as hard knowledge: a divider before
+    /// its bottom plate, a screw with no plate of its joint in place, a part already used up
+    /// never appear), in the order of [`Toolbox::labels`].
+    pub fn next_labels<S: AsRef<str>>(&self, labels: &[S]) -> Result<Vec<String>, String> {
+        let states = self.consistent_states(labels)?;
+        let possible: HashSet<&str> = states.iter().flat_map(|s| self.feasible(s)).map(|a| self.label_of(a)).collect();
+        Ok(self.labels().into_iter().filter(|l| possible.contains(l.as_str())).collect())
+    }
+
+    /// How many parts carry each label in a whole assembly (plates per label, screws in all).
+    pub fn label_counts(&self) -> BTreeMap<String, u32> {
+        let mut m = BTreeMap::new();
+        for p in &self.plates {
+            *m.entry(p.label.clone()).or_insert(0) += 1;
+        }
+        let screws: u32 = self.joints.iter().map(|j| j.screws).sum();
+        if screws > 0 {
+            m.insert(self.screw_label.clone(), screws);
+        }
+        m
     }
 
     /// Checks a whole assembly: a valid prefix with every part.
