@@ -24,6 +24,7 @@ fn prediction(k: u32, next: &str) -> Prediction {
         row: Some(0),
         distance: Some(0),
         confidence: Some(1.0),
+        ..Prediction::default()
     }
 }
 
@@ -115,6 +116,7 @@ fn the_newest_command_can_be_sent_again_re_stamped_three_times() {
         row: Some(0),
         distance: Some(0),
         confidence: Some(1.0),
+        ..Prediction::default()
     };
     let first =
         exec.on_prediction(&p, 0.0).into_iter().find_map(|o| if let Output::Command(c) = o { Some(c) } else { None }).expect("a pre-grasp");

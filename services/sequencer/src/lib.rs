@@ -1,4 +1,6 @@
-//! The sequencer: the lookup table of demonstrated sequences (eq. 1) as a service. It keeps the
+//! The sequencer: next-part prediction from the lookup table of demonstrated sequences as a
+//! service: eq. (1) (`--predictor nn`) or the probabilistic forecast with the task's rules
+//! (`--predictor forecast`, the default; `aip_core::forecast`). It keeps the
 //! confirmed history of the cell's assembly from `task/action`, publishes `sequence/prediction`
 //! after every confirmed action (and once at start, the `K = 0` initialisation), and answers
 //! `sequence/predict` for any history. It holds no robot state, so it can run on another
@@ -7,8 +9,10 @@
 use std::future::Future;
 use std::path::PathBuf;
 
+use aip_core::forecast::{NextPart, PredictorKind};
 use aip_core::lookup::{Init, LookupTable};
-use aip_msgs::{PredictReply, Prediction, topics};
+use aip_core::task::Toolbox;
+use aip_msgs::{PredictReply, Prediction, Probability, topics};
 use aip_node::{Node, NodeArgs, TypedPublisher};
 use anyhow::Result;
 use clap::Parser;
@@ -23,6 +27,13 @@ pub struct Config {
     /// Prediction before the first confirmed action.
     #[arg(long, default_value_t = Init::MostFrequent)]
     pub init: Init,
+    /// Next-part predictor: `forecast` (the distribution, with the task's rules) or `nn` (eq. 1).
+    #[arg(long, env = "AIP_PREDICTOR", default_value_t = PredictorKind::Forecast)]
+    pub predictor: PredictorKind,
+    /// Toolbox task file whose rules the forecast obeys (default: the shipped
+    /// robots/toolbox.toml, embedded).
+    #[arg(long, env = "AIP_TOOLBOX")]
+    pub toolbox: Option<PathBuf>,
     /// Zenoh and cell options.
     #[command(flatten)]
     pub node: NodeArgs,
@@ -63,6 +74,9 @@ pub fn to_wire(p: &aip_core::Prediction, history_len: usize, stamp: f64) -> Pred
         row: p.row.map(|r| r as u64),
         distance: p.distance.map(|d| d as u64),
         confidence: p.confidence,
+        predictor: if p.distribution.is_some() { "forecast" } else { "nn" }.into(),
+        labels: p.distribution.iter().flat_map(|d| &d.labels).map(|x| Probability { name: x.name.clone(), p: x.p }).collect(),
+        types: p.distribution.iter().flat_map(|d| &d.types).map(|x| Probability { name: x.name.clone(), p: x.p }).collect(),
     }
 }
 
@@ -71,8 +85,17 @@ pub fn load_table(cfg: &Config) -> Result<LookupTable> {
     Ok(LookupTable::from_path_or_shipped(cfg.table.as_deref())?)
 }
 
-async fn publish(table: &LookupTable, init: Init, history: &History, stamp: f64, out: &TypedPublisher<Prediction>) -> Result<()> {
-    match table.predict(history.labels(), init) {
+/// The predictor of `cfg`: its table, toolbox, predictor and initialisation.
+pub fn load_predictor(cfg: &Config) -> Result<NextPart> {
+    let toolbox = match &cfg.toolbox {
+        Some(p) => Toolbox::load(p).map_err(anyhow::Error::msg)?,
+        None => Toolbox::default_toolbox(),
+    };
+    NextPart::new(cfg.predictor, load_table(cfg)?, &toolbox, cfg.init).map_err(anyhow::Error::msg)
+}
+
+async fn publish(predictor: &NextPart, history: &History, stamp: f64, out: &TypedPublisher<Prediction>) -> Result<()> {
+    match predictor.predict(history.labels()) {
         Ok(p) => {
             tracing::info!(k = history.labels().len(), next = ?p.next, row = ?p.row, distance = ?p.distance, "prediction");
             out.put(&to_wire(&p, history.labels().len(), stamp)).await
@@ -85,14 +108,22 @@ async fn publish(table: &LookupTable, init: Init, history: &History, stamp: f64,
 }
 
 /// Runs the sequencer on an open node until `shutdown` resolves.
-pub async fn run(node: &Node, table: LookupTable, init: Init, shutdown: impl Future<Output = ()>) -> Result<()> {
+pub async fn run(node: &Node, predictor: NextPart, shutdown: impl Future<Output = ()>) -> Result<()> {
     let actions = node.subscriber(topics::TASK_ACTION).await?;
     let out = node.publisher(topics::SEQUENCE_PREDICTION).await?;
     let queryable = node.queryable(topics::SEQUENCE_PREDICT).await?;
-    tracing::info!(table = table.source(), rows = table.rows(), distinct = table.distinct(), steps = table.sequence_len(), %init, "sequencer ready");
+    let table = predictor.table();
+    tracing::info!(
+        table = table.source(),
+        rows = table.rows(),
+        distinct = table.distinct(),
+        steps = table.sequence_len(),
+        predictor = %predictor.kind(),
+        "sequencer ready"
+    );
     node.ready().await?;
     let mut history = History::default();
-    publish(&table, init, &history, 0.0, &out).await?;
+    publish(&predictor, &history, 0.0, &out).await?;
     tokio::pin!(shutdown);
     loop {
         tokio::select! {
@@ -100,14 +131,14 @@ pub async fn run(node: &Node, table: LookupTable, init: Init, shutdown: impl Fut
             a = actions.recv() => {
                 let Some(a) = a else { break };
                 match history.apply(a.step as usize, &a.label) {
-                    Ok(()) => publish(&table, init, &history, a.stamp, &out).await?,
+                    Ok(()) => publish(&predictor, &history, a.stamp, &out).await?,
                     Err(e) => tracing::warn!(error = %e, "ignored task/action"),
                 }
             }
             q = queryable.recv() => {
                 let Some(q) = q else { break };
                 let reply = match &q.body {
-                    Ok(req) => match table.predict(&req.history, init) {
+                    Ok(req) => match predictor.predict(&req.history) {
                         Ok(p) => PredictReply::Ok(to_wire(&p, req.history.len(), 0.0)),
                         Err(e) => PredictReply::Error { message: e.to_string() },
                     },
@@ -127,8 +158,8 @@ pub async fn run(node: &Node, table: LookupTable, init: Init, shutdown: impl Fut
 pub fn main_entry() -> std::process::ExitCode {
     let cfg = Config::parse();
     aip_node::serve("sequencer", &cfg.node, async |node| {
-        let table = load_table(&cfg)?;
-        run(node, table, cfg.init, aip_node::shutdown_signal()).await
+        let predictor = load_predictor(&cfg)?;
+        run(node, predictor, aip_node::shutdown_signal()).await
     })
 }
 
@@ -154,5 +185,14 @@ mod tests {
         let cfg = Config::parse_from(["aip-sequencer"]);
         let t = load_table(&cfg).unwrap();
         assert_eq!((t.rows(), t.sequence_len()), (26, 17));
+        let p = load_predictor(&cfg).unwrap();
+        assert_eq!(p.kind(), PredictorKind::Forecast, "the default");
+        let w = to_wire(&p.predict(&["SP", "FP"]).unwrap(), 2, 0.0);
+        assert_eq!(w.predictor, "forecast");
+        let total: f64 = w.types.iter().map(|t| t.p).sum();
+        assert!((total - 1.0).abs() < 1e-12 && w.labels.len() == 5, "{w:?}");
+        let nn = load_predictor(&Config::parse_from(["aip-sequencer", "--predictor", "nn"])).unwrap();
+        let w = to_wire(&nn.predict(&["SP", "FP"]).unwrap(), 2, 0.0);
+        assert!(w.predictor == "nn" && w.labels.is_empty() && w.next.is_some());
     }
 }

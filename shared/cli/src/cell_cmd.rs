@@ -14,6 +14,7 @@ use aip_arm_sim::scenario::ScenarioArgs;
 use aip_arm_sim::world::Fidelity;
 use aip_cell::{CellFiles, CellLayout};
 use aip_core::LookupTable;
+use aip_core::forecast::{NextPart, PredictorKind};
 use aip_core::lookup::Init;
 use aip_core::model::Model;
 use aip_eval::{RunOut, RunRecorder, print_table, progress_line, summarize};
@@ -71,6 +72,10 @@ pub struct CellArgs {
     /// In anticipative mode, skip the reactive baseline run (no reductions then).
     #[arg(long)]
     no_baseline: bool,
+    /// The sequencer's next-part predictor: forecast (the distribution, with the task's rules)
+    /// or nn (eq. 1 of the paper).
+    #[arg(long, default_value_t = PredictorKind::Forecast)]
+    predictor: PredictorKind,
 }
 
 fn node_args(cell: &str, wire: Codec, connect: &[String], listen: Vec<String>) -> NodeArgs {
@@ -167,12 +172,11 @@ async fn one_run(mode: Mode, inp: &Inputs<'_>, monitor: &Node, record: Option<Pa
             spawn_service("recorder", args("recorder"), move |node| async move { aip_recorder::run(&node, &cfg, stop).await.map(|_| ()) }),
         ));
     }
-    let (table, stop) = (inp.table.clone(), stopped(rx.clone()));
+    let predictor = NextPart::new(a.predictor, inp.table.clone(), &layout.toolbox, Init::MostFrequent).map_err(anyhow::Error::msg)?;
+    let stop = stopped(rx.clone());
     tasks.push((
         "sequencer",
-        spawn_service("sequencer", args("sequencer"), move |node| async move {
-            aip_sequencer::run(&node, table, Init::MostFrequent, stop).await
-        }),
+        spawn_service("sequencer", args("sequencer"), move |node| async move { aip_sequencer::run(&node, predictor, stop).await }),
     ));
     let exec = Executive::new(ExecConfig { mode, ..ExecConfig::default() }, layout.clone(), inp.model.clone(), inp.table.clone())
         .map_err(anyhow::Error::msg)?;

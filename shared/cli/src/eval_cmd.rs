@@ -13,6 +13,7 @@ use std::time::Instant;
 use aip_arm_sim::world::{Event, Fidelity, World, WorldConfig};
 use aip_cell::CellLayout;
 use aip_core::eval::{cross_validate, median};
+use aip_core::forecast::{ForecastParams, Forecaster};
 use aip_core::ipromp::{HumanObservation, TrainOptions, recognize};
 use aip_core::lookup::{Init, LookupTable};
 use aip_core::model::Model;
@@ -24,7 +25,8 @@ use clap::Args;
 
 use aip_eval::plots;
 use aip_eval::results::{
-    CONFIDENT, PAPER_SAVED_S, PAPER_SPEED_S, Results, Segment, Speed, TimelineRun, decision, fraction_scores, sequence_scores, table1,
+    CONFIDENT, PAPER_SAVED_S, PAPER_SPEED_S, Results, Segment, Speed, TimelineRun, decision, fraction_scores, predictor_scores,
+    sequence_scores, table1,
 };
 use aip_eval::table1::PAPER_REDUCTION;
 
@@ -280,6 +282,8 @@ pub fn run(a: EvalArgs) -> Result<()> {
         sequence_scores(&table, Init::Wait, &layout).map_err(|e| anyhow!(e))?,
     ];
     progress("sequence", 2, 2, "initialisations scored (leave-one-user-out)");
+    let predictors = predictor_scores(&table, &layout).map_err(|e| anyhow!(e))?;
+    progress("sequence", 4, 4, "eq. (1) and the forecast scored (leave-one-user-out, own and cell histories)");
     walls.insert("sequence".into(), t.elapsed().as_secs_f64());
 
     // -- recognition and coordination, cross-validated
@@ -292,7 +296,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
 
     // -- Table 1: reactive, nearest neighbour (leave-one-user-out) and oracle assemblies
     let t = Instant::now();
-    let (mut reactive, mut nn, mut orc) = (vec![], vec![], vec![]);
+    let (mut reactive, mut nn, mut fc, mut orc) = (vec![], vec![], vec![], vec![]);
     let mut timeline = vec![];
     let mut eval_users: Vec<usize> = (0..users).collect();
     if !eval_users.contains(&a.timeline_user) {
@@ -316,13 +320,21 @@ pub fn run(a: EvalArgs) -> Result<()> {
         if let Some(r) = recorder.take() {
             r.finish()?;
         }
+        let forecaster = Forecaster::new(rest.clone(), &layout.toolbox, ForecastParams::default()).map_err(|e| anyhow!(e))?;
+        let (f, _) = assemble(Mode::Anticipative, &truth, &setup, |h| forecaster.predict(h).ok(), None)?;
         let (o, _) = assemble(Mode::Anticipative, &truth, &setup, oracle(&truth), None)?;
         let wait = |r: &RunOut| r.steps.values().filter_map(|s| s.wait_s).sum::<f64>();
         progress(
             "table 1",
             i + 1,
             total,
-            &format!("user {u}: waiting reactive {:.0} s, nearest neighbour {:.0} s, oracle {:.0} s", wait(&r), wait(&n), wait(&o)),
+            &format!(
+                "user {u}: waiting reactive {:.0} s, nearest neighbour {:.0} s, forecast {:.0} s, oracle {:.0} s",
+                wait(&r),
+                wait(&n),
+                wait(&f),
+                wait(&o)
+            ),
         );
         if u == a.timeline_user {
             timeline.push(TimelineRun { mode: "reactive".into(), total_wait_s: wait(&r), end_s: r.cell_s, segments: seg_r });
@@ -331,11 +343,13 @@ pub fn run(a: EvalArgs) -> Result<()> {
         if u < users {
             reactive.push(r);
             nn.push(n);
+            fc.push(f);
             orc.push(o);
         }
     }
     let table1_nn = table1(&nn, &reactive, &layout);
     let table1_oracle = table1(&orc, &reactive, &layout);
+    let table1_forecast = table1(&fc, &reactive, &layout);
     walls.insert("table1".into(), t.elapsed().as_secs_f64());
 
     // -- speed
@@ -370,6 +384,8 @@ pub fn run(a: EvalArgs) -> Result<()> {
         }),
         table1_oracle,
         table1_nearest_neighbour: table1_nn,
+        table1_forecast,
+        predictors,
         paper: serde_json::json!({
             "reduction": PAPER_REDUCTION.iter().map(|(k, v)| (k.to_string(), *v)).collect::<BTreeMap<_, _>>(),
             "saved_per_toolbox_s": PAPER_SAVED_S,

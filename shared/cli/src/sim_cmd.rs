@@ -10,6 +10,7 @@ use aip_arm_sim::scenario::ScenarioArgs;
 use aip_arm_sim::world::{Fidelity, Pacer, World, WorldConfig};
 use aip_cell::{CellFiles, CellLayout};
 use aip_core::LookupTable;
+use aip_core::forecast::{NextPart, PredictorKind};
 use aip_core::lookup::Init;
 use aip_core::model::Model;
 use aip_eval::{RunOptions, RunOut, print_table, progress_line, summarize};
@@ -44,6 +45,10 @@ pub struct SimArgs {
     /// Write the summary as JSON to this file (the format of `aip cell --summary`).
     #[arg(long)]
     summary: Option<PathBuf>,
+    /// The sequencer's next-part predictor: forecast (the distribution, with the task's rules)
+    /// or nn (eq. 1 of the paper), as `aip cell --predictor`.
+    #[arg(long, default_value_t = PredictorKind::Forecast)]
+    predictor: PredictorKind,
 }
 
 /// The model of `path`, or the cell's default (trained from the shipped demonstrations).
@@ -70,6 +75,8 @@ pub struct SimRun<'a> {
     pub seed: u64,
     /// Cell seconds per wall second (infinite: as fast as possible).
     pub time_scale: f64,
+    /// The sequencer's predictor (over `table`).
+    pub predictor: PredictorKind,
 }
 
 impl SimRun<'_> {
@@ -81,7 +88,9 @@ impl SimRun<'_> {
             Executive::new(ExecConfig { mode, ..ExecConfig::default() }, self.layout.clone(), self.model.clone(), self.table.clone())
                 .map_err(anyhow::Error::msg)?;
         let pacer = Pacer::new(self.time_scale);
-        let mut predict = |h: &[String]| self.table.predict(h, Init::MostFrequent).ok();
+        let predictor =
+            NextPart::new(self.predictor, self.table.clone(), &self.layout.toolbox, Init::MostFrequent).map_err(anyhow::Error::msg)?;
+        let mut predict = |h: &[String]| predictor.predict(h).ok();
         let opts = RunOptions { max_time: 200.0 * self.labels.len() as f64, ..RunOptions::default() };
         let wall = std::time::Instant::now();
         let r = aip_eval::run(&mut world, exec, Some(&mut predict), &opts, |t| pacer.wait_until(t), |_, _| {});
@@ -122,6 +131,7 @@ pub fn run(a: SimArgs) -> Result<()> {
         fidelity: a.fidelity,
         seed: a.seed,
         time_scale: a.time_scale.unwrap_or(f64::INFINITY),
+        predictor: a.predictor,
     };
     let baseline = match baseline_mode {
         Some(b) => {

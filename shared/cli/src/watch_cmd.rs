@@ -63,3 +63,26 @@ pub fn run(a: WatchArgs) -> Result<()> {
         session.close().await.map_err(|e| anyhow!("closing the session: {e}"))
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_prediction_shows_its_distribution() {
+        let p = aip_msgs::Prediction {
+            history_len: 2,
+            next: Some("SC".into()),
+            predictor: "forecast".into(),
+            types: vec![aip_msgs::Probability { name: "screw".into(), p: 0.75 }, aip_msgs::Probability { name: "plate".into(), p: 0.25 }],
+            ..Default::default()
+        };
+        for codec in [aip_msgs::Codec::Postcard, aip_msgs::Codec::Json] {
+            let (bytes, enc) = aip_msgs::encode(&p, codec);
+            let v = sample_line("aip/cell/sequence/prediction", &enc, &bytes);
+            assert_eq!(v["value"]["types"][0]["p"], 0.75, "{v}");
+            assert_eq!(v["value"]["predictor"], "forecast");
+            assert!(enc.ends_with("aip.Prediction/2"), "{enc}");
+        }
+    }
+}

@@ -79,6 +79,20 @@ fn predict_prints_the_documented_json() {
     assert!(e.contains("--history: history step 2 is \"XX\""), "{e}");
     let e = fails(&["predict", "--table", t.to_str().unwrap(), "--init", "sometimes"]);
     assert!(e.contains("wait or most-frequent"), "{e}");
+    // the forecast: the documented fields, and the distribution, which never names a part
+    // that cannot come next (after FP SP: no divider, the screws possible)
+    let v: serde_json::Value =
+        serde_json::from_str(&ok(&["predict", "--table", t.to_str().unwrap(), "--history", "FP SP", "--predictor", "forecast", "--json"]))
+            .unwrap();
+    assert_eq!(v["next"], "SC", "{v}");
+    let types = v["distribution"]["types"].as_array().unwrap();
+    let total: f64 = types.iter().map(|t| t["p"].as_f64().unwrap()).sum();
+    assert!((total - 1.0).abs() < 1e-9, "{v}");
+    let mp = v["distribution"]["labels"].as_array().unwrap().iter().find(|l| l["name"] == "MP").unwrap()["p"].as_f64().unwrap();
+    assert_eq!(mp, 0.0, "the divider cannot come before its bottom plate");
+    assert!(ok(&["predict", "--table", t.to_str().unwrap(), "--history", "FP SP", "--predictor", "forecast"]).contains("types: plate"));
+    let e = fails(&["predict", "--table", t.to_str().unwrap(), "--predictor", "oracle"]);
+    assert!(e.contains("nn (eq. 1) or forecast"), "{e}");
 }
 
 #[test]

@@ -437,6 +437,83 @@ pub fn one_hot(toolbox: &Toolbox, next: Option<&str>) -> Distribution {
     Distribution { labels, types }
 }
 
+/// Which next-part predictor a service or command uses (`--predictor`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PredictorKind {
+    /// Eq. (1) of the paper: the next label of the nearest row (what the Table 1 reproduction
+    /// uses).
+    Nn,
+    /// [`Forecaster`]: the distribution of the next part, with the task's rules; the cell's
+    /// default (it wins under leave-one-user-out, `docs/results.md`).
+    #[default]
+    Forecast,
+}
+
+impl std::str::FromStr for PredictorKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "nn" => Ok(PredictorKind::Nn),
+            "forecast" => Ok(PredictorKind::Forecast),
+            _ => Err(format!("unknown predictor {s:?}: use nn (eq. 1) or forecast")),
+        }
+    }
+}
+
+impl std::fmt::Display for PredictorKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            PredictorKind::Nn => "nn",
+            PredictorKind::Forecast => "forecast",
+        })
+    }
+}
+
+/// A ready next-part predictor: eq. (1) on a table, or the [`Forecaster`].
+#[derive(Debug, Clone)]
+pub enum NextPart {
+    /// Eq. (1) with its initialisation.
+    Nn(Box<LookupTable>, crate::lookup::Init),
+    /// The forecast; the initialisation `wait` still means no prediction before the first action.
+    Forecast(Box<Forecaster>, crate::lookup::Init),
+}
+
+impl NextPart {
+    /// `kind` over `table` for `toolbox`'s task, with the default parameters.
+    pub fn new(kind: PredictorKind, table: LookupTable, toolbox: &Toolbox, init: crate::lookup::Init) -> Result<Self, String> {
+        Ok(match kind {
+            PredictorKind::Nn => NextPart::Nn(Box::new(table), init),
+            PredictorKind::Forecast => NextPart::Forecast(Box::new(Forecaster::new(table, toolbox, ForecastParams::default())?), init),
+        })
+    }
+
+    /// The prediction after `history`.
+    pub fn predict<S: AsRef<str>>(&self, history: &[S]) -> Result<Prediction, PredictError> {
+        match self {
+            NextPart::Nn(t, init) => t.predict(history, *init),
+            NextPart::Forecast(f, crate::lookup::Init::Wait) if history.is_empty() => f.table().predict(history, crate::lookup::Init::Wait),
+            NextPart::Forecast(f, _) => f.predict(history),
+        }
+    }
+
+    /// The table it predicts from.
+    pub fn table(&self) -> &LookupTable {
+        match self {
+            NextPart::Nn(t, _) => t,
+            NextPart::Forecast(f, _) => f.table(),
+        }
+    }
+
+    /// Which predictor this is.
+    pub fn kind(&self) -> PredictorKind {
+        match self {
+            NextPart::Nn(..) => PredictorKind::Nn,
+            NextPart::Forecast(..) => PredictorKind::Forecast,
+        }
+    }
+}
+
 /// One step `K` of a leave-one-user-out evaluation of a predictor.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub struct StepForecastScore {

@@ -129,7 +129,7 @@ fn main() {
         let seq_node = Node::open("sequencer", &args(&hub, loopback())).await.unwrap();
         let (t2, s2) = (table.clone(), stop(stop_rx.clone()));
         let seq = tokio::spawn(async move {
-            aip_sequencer::run(&seq_node, t2, aip_core::lookup::Init::MostFrequent, s2).await.unwrap();
+            aip_sequencer::run(&seq_node, aip_core::forecast::NextPart::Nn(Box::new(t2), aip_core::lookup::Init::MostFrequent), s2).await.unwrap();
             seq_node.close().await.unwrap();
         });
         let layout = aip_cell::CellLayout::default_cell();

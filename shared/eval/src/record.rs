@@ -241,7 +241,16 @@ mod tests {
     use aip_msgs::InteractionScore;
 
     fn prediction(k: u32, next: &str) -> Prediction {
-        Prediction { stamp: 0.0, history_len: k, next: Some(next.into()), sequence: vec![], row: None, distance: None, confidence: None }
+        Prediction {
+            stamp: 0.0,
+            history_len: k,
+            next: Some(next.into()),
+            sequence: vec![],
+            row: None,
+            distance: None,
+            confidence: None,
+            ..Prediction::default()
+        }
     }
 
     fn event(stamp: f64, event: SimEventKind) -> SimEvent {

@@ -39,6 +39,10 @@ pub struct Table1 {
     pub wrong_parts: usize,
     /// Assemblies that did not finish (should be 0).
     pub unfinished: usize,
+    /// Per user: total waiting of this run minus the reactive run's (s; negative is saved).
+    pub extra_wait_per_user_s: Vec<f64>,
+    /// Users who waited longer in all than under the reactive baseline.
+    pub users_waiting_longer: usize,
 }
 
 /// Next-action accuracy of eq. (1) at one step.
@@ -133,6 +137,12 @@ pub struct Results {
     pub setting: serde_json::Value,
     pub table1_oracle: Table1,
     pub table1_nearest_neighbour: Table1,
+    /// The probabilistic predictor (`aip_core::forecast`), leave-one-user-out, pre-triggering
+    /// on its most probable type.
+    pub table1_forecast: Table1,
+    /// Eq. (1) and the forecast scored leave-one-user-out, on the users' own histories and on
+    /// the histories the cell confirms.
+    pub predictors: Vec<PredictorScores>,
     pub paper: serde_json::Value,
     pub sequence: Vec<SequenceScores>,
     pub recognition: Vec<FractionScore>,
@@ -141,6 +151,27 @@ pub struct Results {
     pub timeline_user: usize,
     pub timeline: Vec<TimelineRun>,
     pub wall_s: BTreeMap<String, f64>,
+}
+
+/// One predictor's leave-one-user-out scores on one kind of history.
+#[derive(Debug, Clone, Serialize)]
+pub struct PredictorScores {
+    /// `own` (the user's sequence) or `cell` (as the cell confirms it).
+    pub histories: String,
+    #[serde(flatten)]
+    pub scores: aip_core::forecast::ForecastScores,
+}
+
+/// Eq. (1) and the forecast with its defaults, on both kinds of history.
+pub fn predictor_scores(table: &LookupTable, layout: &CellLayout) -> Result<Vec<PredictorScores>, String> {
+    use aip_core::forecast::{ForecastParams, Histories, Scored, forecast_loo};
+    let mut v = vec![];
+    for (h, name) in [(Histories::Own, "own"), (Histories::Cell, "cell")] {
+        for s in [Scored::NearestNeighbour, Scored::Forecast(ForecastParams::default())] {
+            v.push(PredictorScores { histories: name.into(), scores: forecast_loo(table, &layout.toolbox, s, h)? });
+        }
+    }
+    Ok(v)
 }
 
 /// One lane segment of the timeline.
@@ -180,6 +211,8 @@ pub fn pool(runs: &[RunOut]) -> RunOut {
 pub fn table1(main: &[RunOut], baseline: &[RunOut], layout: &CellLayout) -> Table1 {
     let s: Summary = summarize(&pool(main), Some(&pool(baseline)), &[], layout);
     let users = main.len();
+    let total = |r: &RunOut| r.steps.values().filter_map(|s| s.wait_s).sum::<f64>();
+    let extra: Vec<f64> = main.iter().zip(baseline).map(|(m, b)| total(m) - total(b)).collect();
     Table1 {
         users,
         per_type: s.per_type,
@@ -188,6 +221,8 @@ pub fn table1(main: &[RunOut], baseline: &[RunOut], layout: &CellLayout) -> Tabl
         mismatches_per_assembly: s.mismatches as f64 / users.max(1) as f64,
         wrong_parts: s.wrong_parts,
         unfinished: main.iter().chain(baseline).filter(|r| !r.finished).count(),
+        extra_wait_per_user_s: extra.clone(),
+        users_waiting_longer: extra.iter().filter(|e| **e > 0.0).count(),
     }
 }
 

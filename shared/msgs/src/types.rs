@@ -159,8 +159,18 @@ pub struct TaskAction {
 }
 message!(TaskAction, "aip.TaskAction", 1);
 
-/// `sequence/prediction`: eq. (1) on the confirmed history.
+/// One outcome of a predictive distribution and its probability.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct Probability {
+    /// A label (`FP`) or an interaction type (`plate`).
+    pub name: String,
+    /// Its probability (0..1).
+    pub p: f64,
+}
+
+/// `sequence/prediction`: the next part after the confirmed history: eq. (1) (`predictor`
+/// `nn`) or the probabilistic predictor (`forecast`, with the distribution).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema, Default)]
 pub struct Prediction {
     /// Cell time.
     pub stamp: f64,
@@ -174,10 +184,52 @@ pub struct Prediction {
     pub row: Option<u64>,
     /// Its distance over the `K` steps.
     pub distance: Option<u64>,
-    /// Share of the rows at that distance agreeing on `next`.
+    /// Share of the rows at that distance agreeing on `next` (`nn`); `P(next)` (`forecast`).
     pub confidence: Option<f64>,
+    /// Version 2: which predictor answered: `nn` (eq. 1) or `forecast`; empty from a version 1
+    /// sender.
+    #[serde(default)]
+    pub predictor: String,
+    /// Version 2: `P(label | history)` per label of the toolbox (`forecast`; empty from `nn`).
+    #[serde(default)]
+    pub labels: Vec<Probability>,
+    /// Version 2: `P(type | history)` per interaction type (`forecast`; empty from `nn`).
+    #[serde(default)]
+    pub types: Vec<Probability>,
 }
-message!(Prediction, "aip.Prediction", 1);
+
+impl Message for Prediction {
+    const SCHEMA: &'static str = "aip.Prediction";
+    const VERSION: u32 = 2;
+
+    /// Version 1 (eq. 1 only, no distribution) is read, its new fields empty.
+    fn decode_version(version: u32, bytes: &[u8], codec: crate::Codec) -> Option<Result<Self, String>> {
+        #[derive(Deserialize)]
+        struct V1 {
+            stamp: f64,
+            history_len: u32,
+            next: Option<String>,
+            sequence: Vec<String>,
+            row: Option<u64>,
+            distance: Option<u64>,
+            confidence: Option<f64>,
+        }
+        (version == 1).then(|| {
+            crate::codec::decode_bytes::<V1>(bytes, codec).map(|v| Prediction {
+                stamp: v.stamp,
+                history_len: v.history_len,
+                next: v.next,
+                sequence: v.sequence,
+                row: v.row,
+                distance: v.distance,
+                confidence: v.confidence,
+                predictor: String::new(),
+                labels: vec![],
+                types: vec![],
+            })
+        })
+    }
+}
 
 /// `sequence/predict` request.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]

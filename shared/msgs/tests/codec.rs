@@ -10,6 +10,9 @@ fn samples() -> (Prediction, RobotCommand, Handover, Recognition) {
         row: Some(0),
         distance: Some(0),
         confidence: Some(1.0),
+        predictor: "forecast".into(),
+        labels: vec![Probability { name: "SC".into(), p: 0.8 }, Probability { name: "FP".into(), p: 0.2 }],
+        types: vec![Probability { name: "plate".into(), p: 0.2 }, Probability { name: "screw".into(), p: 0.8 }],
     };
     let c = RobotCommand {
         id: 7,
@@ -196,7 +199,7 @@ fn every_topic_has_a_json_schema_and_a_known_version() {
         }
         assert_eq!(v["$schema"], "https://json-schema.org/draft/2020-12/schema", "{}", t.schema());
         assert!(v["properties"].is_object() || v["oneOf"].is_array(), "{}: {v}", t.schema());
-        let want = if t.schema() == "aip.Recognition" { 2 } else { 1 };
+        let want = if ["aip.Recognition", "aip.Prediction"].contains(&t.schema()) { 2 } else { 1 };
         assert_eq!(aip_msgs::schema_version(t.schema()), Some(want), "{}", t.schema());
     }
     assert_eq!(aip_msgs::json_schema("aip.Nothing"), None);
@@ -243,5 +246,38 @@ fn a_version_1_recognition_is_still_read() {
         // a version 1 encoding with garbage is a clear error naming version 1
         let e = decode::<Recognition>(&format!("{mime};aip.Recognition/1"), b"\xff\xff").unwrap_err();
         assert!(matches!(e, aip_msgs::DecodeError::Malformed { version: 1, .. }), "{e:?}");
+    }
+}
+
+/// A version 1 prediction (eq. 1 only), as an old sequencer puts it, is still read in both
+/// codecs, with no predictor named and no distribution; version 3 is not.
+#[test]
+fn a_version_1_prediction_is_still_read() {
+    #[derive(serde::Serialize)]
+    struct V1 {
+        stamp: f64,
+        history_len: u32,
+        next: Option<String>,
+        sequence: Vec<String>,
+        row: Option<u64>,
+        distance: Option<u64>,
+        confidence: Option<f64>,
+    }
+    let v1 = V1 {
+        stamp: 3.0,
+        history_len: 2,
+        next: Some("SC".into()),
+        sequence: vec!["FP".into(), "SP".into(), "SC".into()],
+        row: Some(4),
+        distance: Some(1),
+        confidence: Some(0.5),
+    };
+    for (codec, mime) in [(Codec::Postcard, "application/octet-stream"), (Codec::Json, "application/json")] {
+        let bytes = aip_msgs::codec::encode_bytes(&v1, codec);
+        let p: Prediction = decode(&format!("{mime};aip.Prediction/1"), &bytes).unwrap();
+        assert_eq!((p.history_len, p.next.as_deref(), p.row, p.confidence), (2, Some("SC"), Some(4), Some(0.5)));
+        assert!(p.predictor.is_empty() && p.labels.is_empty() && p.types.is_empty());
+        let e = decode::<Prediction>(&format!("{mime};aip.Prediction/3"), &bytes).unwrap_err();
+        assert!(e.to_string().contains('3'), "{e}");
     }
 }

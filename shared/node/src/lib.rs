@@ -489,6 +489,7 @@ mod tests {
                     row: Some(1),
                     distance: Some(0),
                     confidence: None,
+                    ..Prediction::default()
                 };
                 r.reply(&PredictReply::Ok(p)).await.unwrap();
             };

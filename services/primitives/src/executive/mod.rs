@@ -216,6 +216,9 @@ pub struct Executive {
     table: LookupTable,
     history: Vec<String>,
     prediction: Option<String>,
+    /// `P(label | history)` of the newest prediction (empty from eq. 1), and the history length
+    /// it is about.
+    label_probs: (u32, Vec<aip_msgs::Probability>),
     phase: Phase,
     next_id: u64,
     detector: ReachDetector,
@@ -265,6 +268,7 @@ impl Executive {
             table,
             history: vec![],
             prediction: None,
+            label_probs: (0, vec![]),
             phase: Phase::Rest,
             next_id: 1,
             detector: ReachDetector::default(),
@@ -416,6 +420,7 @@ impl Executive {
             return vec![]; // about another history (stale or ahead): ignore
         }
         self.prediction = p.next.clone();
+        self.label_probs = (p.history_len, p.labels.clone());
         self.maybe_pretrigger(now)
     }
 
@@ -469,10 +474,20 @@ impl Executive {
         Output::Command(c)
     }
 
-    /// The label to bring for a recognised type: the nearest row of the table (eq. 1) whose
-    /// next label has the type, or the toolbox's first label of the type.
+    /// The label to bring for a recognised type: the most probable label of that type in the
+    /// newest forecast, or else the nearest row of the table (eq. 1) whose next label has the
+    /// type, or the toolbox's first label of the type.
     fn label_for(&self, ty: &str) -> String {
         let tb = &self.layout.toolbox;
+        let (k, probs) = &self.label_probs;
+        let forecast = probs
+            .iter()
+            .filter(|_| *k as usize == self.history.len())
+            .filter(|p| p.p > 0.0 && tb.interaction_of(&p.name) == Some(ty))
+            .fold(None::<&aip_msgs::Probability>, |b, p| if b.is_some_and(|b| b.p >= p.p) { b } else { Some(p) });
+        if let Some(p) = forecast {
+            return p.name.clone();
+        }
         match self.table.predict_where(&self.history, |l| tb.interaction_of(l) == Some(ty)) {
             Ok(aip_core::Prediction { next: Some(next), .. }) => next,
             _ => tb.labels().into_iter().find(|l| tb.interaction_of(l) == Some(ty)).unwrap_or_default(),
