@@ -39,7 +39,7 @@ async fn the_sequencer_predicts_answers_queries_survives_garbage_and_stops_clean
     // the first user of the shipped table, one confirmed action at a time (eq. 1 each time)
     put(&s, "aip/it1/task/action", &action(0, "FP"), Codec::Postcard).await;
     let (p, enc) = next_prediction(&sub).await;
-    assert_eq!(enc, "application/octet-stream;aip.Prediction/1");
+    assert_eq!(enc, "application/octet-stream;aip.Prediction/2");
     assert_eq!(p.history_len, 1);
     assert!(p.next.is_some() && p.sequence.len() == 17 && p.distance == Some(0));
     put(&s, "aip/it1/task/action", &action(1, "SP"), Codec::Postcard).await;
@@ -109,7 +109,7 @@ async fn with_wire_json_predictions_are_plain_json() {
     tokio::time::sleep(Duration::from_millis(300)).await;
     put(&s, "aip/it2/task/action", &action(0, "FP"), Codec::Postcard).await;
     let smp = tokio::time::timeout(Duration::from_secs(10), sub.recv_async()).await.unwrap().unwrap();
-    assert_eq!(smp.encoding().to_string(), "application/json;aip.Prediction/1");
+    assert_eq!(smp.encoding().to_string(), "application/json;aip.Prediction/2");
     let v: serde_json::Value = serde_json::from_slice(&smp.payload().to_bytes()).unwrap();
     assert_eq!(v["history_len"], 1);
     assert!(v["next"].is_string());
@@ -131,7 +131,7 @@ fn a_python_zenoh_client_receives_predictions() {
     let out = std::process::Command::new("python3").args([script, &ep, "it3"]).output().unwrap();
     assert!(out.status.success(), "python client: {}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(v["encoding"], "application/json;aip.Prediction/1");
+    assert_eq!(v["encoding"], "application/json;aip.Prediction/2");
     assert_eq!(v["payload"]["history_len"], 1);
     assert_eq!(v["payload"]["sequence"].as_array().unwrap().len(), 17);
 }

@@ -84,9 +84,9 @@ fn every_type_round_trips_in_both_codecs() {
 fn the_encoding_names_codec_schema_and_version() {
     let (p, ..) = samples();
     let (_, e) = encode(&p, Codec::Postcard);
-    assert_eq!(e, "application/octet-stream;aip.Prediction/1");
+    assert_eq!(e, "application/octet-stream;aip.Prediction/2");
     let (b, e) = encode(&p, Codec::Json);
-    assert_eq!(e, "application/json;aip.Prediction/1");
+    assert_eq!(e, "application/json;aip.Prediction/2");
     let v: serde_json::Value = serde_json::from_slice(&b).unwrap();
     assert_eq!(v["next"], "SC");
     assert_eq!(codec::schema_of::<Handover>(), "aip.Handover/1");
@@ -124,13 +124,13 @@ fn wrong_type_unknown_version_and_garbage_are_typed_errors() {
     let (b, e) = encode(&p, Codec::Postcard);
     assert_eq!(
         decode::<Handover>(&e, &b).unwrap_err(),
-        DecodeError::WrongSchema { expected: "aip.Handover", found: "aip.Prediction/1".into() }
+        DecodeError::WrongSchema { expected: "aip.Handover", found: "aip.Prediction/2".into() }
     );
     assert_eq!(
-        decode::<Prediction>("application/octet-stream;aip.Prediction/2", &b).unwrap_err(),
-        DecodeError::UnknownVersion { schema: "aip.Prediction".into(), found: 2, supported: 1 }
+        decode::<Prediction>("application/octet-stream;aip.Prediction/3", &b).unwrap_err(),
+        DecodeError::UnknownVersion { schema: "aip.Prediction".into(), found: 3, supported: 2 }
     );
-    assert!(matches!(decode::<Prediction>("text/plain;aip.Prediction/1", &b), Err(DecodeError::UnknownEncoding(_))));
+    assert!(matches!(decode::<Prediction>("text/plain;aip.Prediction/2", &b), Err(DecodeError::UnknownEncoding(_))));
     assert!(matches!(decode::<Prediction>("application/octet-stream", &b), Err(DecodeError::UnknownEncoding(_))));
     assert!(matches!(decode::<Prediction>(&e, &[0xff; 3]), Err(DecodeError::Malformed { .. })));
     let mut longer = b.clone();
