@@ -10,7 +10,7 @@
 # file beside this one), with these defaults:
 #   AIP_CELL=cell  AIP_TIME_SCALE=10  AIP_FIDELITY=physics  AIP_WIRE=postcard  AIP_SIM_USER=19
 #   AIP_MODE=anticipative  AIP_PORT=7447  AIP_BIND=127.0.0.1  AIP_RECORDINGS=./recordings
-#   AIP_IMAGE=aip:latest  RUST_LOG=info,zenoh=warn
+#   AIP_IMAGE=aip:latest  RUST_LOG=info,zenoh=warn  AIP_LEARN=/var/lib/aip/learned.txt (volume `learned`)
 # Every key and file is in docs/deploy.md; deploy/README.md has the build paths and how to run
 # the sequencer on another host.
 
@@ -56,6 +56,11 @@ services:
     command: ["aip-sequencer"]
     environment:
       <<: *env
+      # the table learns: every finished assembly is appended (crash-safely) to this file in
+      # the `learned` volume, and predicted from with the shipped table (docs/predictor.md)
+      AIP_LEARN: ${AIP_LEARN:-/var/lib/aip/learned.txt}
+    volumes:
+      - learned:/var/lib/aip
     depends_on:
       router: { condition: service_healthy }
     healthcheck:
@@ -107,3 +112,6 @@ services:
 
 networks:
   cell: {}
+
+volumes:
+  learned: {}

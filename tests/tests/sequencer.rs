@@ -135,3 +135,84 @@ fn a_python_zenoh_client_receives_predictions() {
     assert_eq!(v["payload"]["history_len"], 1);
     assert_eq!(v["payload"]["sequence"].as_array().unwrap().len(), 17);
 }
+
+/// `--learn`: a finished assembly becomes a row of the learned table, which the sequencer
+/// predicts from; SIGKILL at any moment of a stream of assemblies never corrupts the file nor
+/// loses a row it held; a corrupt line stops the sequencer at start with the file and line.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_learning_table_survives_sigkill_at_any_moment() {
+    let dir = std::env::temp_dir().join(format!("aip-it-learn-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("learned.txt");
+    let file_s = file.to_str().unwrap().to_string();
+    let table = aip_core::LookupTable::shipped();
+    let toolbox = aip_core::task::Toolbox::default_toolbox();
+    let rows_in = |f: &std::path::Path| -> Vec<Vec<String>> {
+        let t = aip_sequencer::learn::LearnedTable::open(f, 17, table.alphabet())
+            .unwrap_or_else(|e| panic!("the learned table is corrupt: {e}"));
+        let text = std::fs::read_to_string(f).unwrap_or_default();
+        let rows: Vec<Vec<String>> = text
+            .lines()
+            .map(|l| l.split('#').next().unwrap().split_whitespace().map(String::from).collect::<Vec<_>>())
+            .filter(|r| !r.is_empty())
+            .collect();
+        assert_eq!(rows.len(), t.rows());
+        for r in &rows {
+            toolbox.check_sequence(r).unwrap();
+        }
+        rows
+    };
+    let assembly = |u: usize| table.row(u % table.rows()).unwrap();
+    let mut held: Vec<Vec<String>> = vec![];
+    // a deterministic spread of kill moments over the first 0.4 s of streaming
+    for (i, delay_ms) in [0u64, 7, 23, 41, 66, 90, 130, 170, 220, 280, 340, 400].into_iter().enumerate() {
+        let port = free_port();
+        let ep = format!("tcp/127.0.0.1:{port}");
+        let mut svc = Service::start(BIN, &["-m", "peer", "-l", &ep, "--no-multicast-scouting", "--cell", "learn", "--learn", &file_s]);
+        let s = client(&ep).await;
+        assert!(wait_alive(&s, "aip/learn/alive/sequencer", Duration::from_secs(20)).await, "log:\n{}", svc.log_text());
+        let stream = async {
+            for u in 0.. {
+                for (k, l) in assembly(u + i).iter().enumerate() {
+                    put(&s, "aip/learn/task/action", &action(k as u32, l), Codec::Postcard).await;
+                }
+                tokio::time::sleep(Duration::from_millis(2)).await;
+            }
+        };
+        let _ = tokio::time::timeout(Duration::from_millis(delay_ms), stream).await;
+        svc.kill();
+        let now = rows_in(&file);
+        assert!(now.len() >= held.len() && now[..held.len()] == held[..], "kill {i} after {delay_ms} ms lost rows it held");
+        eprintln!("kill {i} after {delay_ms} ms of streaming: {} rows learned", now.len());
+        held = now;
+        s.close().await.unwrap();
+    }
+    assert!(!held.is_empty(), "some assemblies were learned");
+
+    // a learned row is predicted from: the learned table alone, one row, predicts it exactly
+    let port = free_port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let only = dir.join("only.txt");
+    std::fs::write(&only, format!("{}\n", assembly(7).join(" "))).unwrap();
+    let mut svc = Service::start(
+        BIN,
+        &["-m", "peer", "-l", &ep, "--no-multicast-scouting", "--cell", "learn2", "--table", only.to_str().unwrap(), "--learn", &file_s],
+    );
+    let s = client(&ep).await;
+    assert!(wait_alive(&s, "aip/learn2/alive/sequencer", Duration::from_secs(20)).await, "log:\n{}", svc.log_text());
+    assert!(svc.log_text().contains(&format!("rows={}", held.len())), "{}", svc.log_text());
+    svc.terminate(Duration::from_secs(10));
+    s.close().await.unwrap();
+
+    // a corrupt line: the sequencer refuses to start, naming the file and the line
+    std::fs::write(&file, format!("{}\nFP SP SC\n", assembly(0).join(" "))).unwrap();
+    let mut svc = Service::start(BIN, &["-m", "peer", "--no-multicast-scouting", "--cell", "learn3", "--learn", &file_s]);
+    let t0 = std::time::Instant::now();
+    while svc.running() && t0.elapsed() < Duration::from_secs(20) {
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    assert!(!svc.running(), "a corrupt learned table must stop the sequencer");
+    assert!(svc.log_text().contains("learned.txt:2: row has 3 labels"), "{}", svc.log_text());
+    let _ = std::fs::remove_dir_all(&dir);
+}

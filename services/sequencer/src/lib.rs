@@ -6,6 +6,8 @@
 //! `sequence/predict` for any history. It holds no robot state, so it can run on another
 //! machine.
 
+pub mod learn;
+
 use std::future::Future;
 use std::path::PathBuf;
 
@@ -34,6 +36,10 @@ pub struct Config {
     /// robots/toolbox.toml, embedded).
     #[arg(long, env = "AIP_TOOLBOX")]
     pub toolbox: Option<PathBuf>,
+    /// Learn: append every finished assembly (its confirmed history) to this table file, and
+    /// predict from `--table` and its rows (created if missing; written crash-safely).
+    #[arg(long, env = "AIP_LEARN")]
+    pub learn: Option<PathBuf>,
     /// Zenoh and cell options.
     #[command(flatten)]
     pub node: NodeArgs,
@@ -85,13 +91,83 @@ pub fn load_table(cfg: &Config) -> Result<LookupTable> {
     Ok(LookupTable::from_path_or_shipped(cfg.table.as_deref())?)
 }
 
-/// The predictor of `cfg`: its table, toolbox, predictor and initialisation.
+fn load_toolbox(cfg: &Config) -> Result<Toolbox> {
+    match &cfg.toolbox {
+        Some(p) => Toolbox::load(p).map_err(anyhow::Error::msg),
+        None => Ok(Toolbox::default_toolbox()),
+    }
+}
+
+/// The predictor of `cfg`: its table, toolbox, predictor and initialisation (without the
+/// learned rows; see [`Learner::open`]).
 pub fn load_predictor(cfg: &Config) -> Result<NextPart> {
-    let toolbox = match &cfg.toolbox {
-        Some(p) => Toolbox::load(p).map_err(anyhow::Error::msg)?,
-        None => Toolbox::default_toolbox(),
-    };
-    NextPart::new(cfg.predictor, load_table(cfg)?, &toolbox, cfg.init).map_err(anyhow::Error::msg)
+    NextPart::new(cfg.predictor, load_table(cfg)?, &load_toolbox(cfg)?, cfg.init).map_err(anyhow::Error::msg)
+}
+
+/// What `--learn` needs: the learned table, and what to rebuild the predictor from.
+pub struct Learner {
+    table: learn::LearnedTable,
+    base: LookupTable,
+    toolbox: Toolbox,
+    kind: PredictorKind,
+    init: Init,
+    cell: String,
+    /// Assemblies seen since the start (1-based), and whether this one's row is learned.
+    assembly: u32,
+    learned: bool,
+}
+
+impl Learner {
+    /// Opens `cfg.learn` (if given) over `cfg`'s table; the predictor over both.
+    pub fn open(cfg: &Config) -> Result<(NextPart, Option<Learner>)> {
+        let base = load_table(cfg)?;
+        let toolbox = load_toolbox(cfg)?;
+        let Some(path) = &cfg.learn else {
+            return Ok((NextPart::new(cfg.predictor, base, &toolbox, cfg.init).map_err(anyhow::Error::msg)?, None));
+        };
+        let table = learn::LearnedTable::open(path, base.sequence_len(), base.alphabet()).map_err(anyhow::Error::msg)?;
+        tracing::info!(file = %path.display(), rows = table.rows(), "learning: finished assemblies are appended");
+        let l =
+            Learner { table, base, toolbox, kind: cfg.predictor, init: cfg.init, cell: cfg.node.cell.clone(), assembly: 1, learned: false };
+        Ok((l.predictor()?, Some(l)))
+    }
+
+    fn predictor(&self) -> Result<NextPart> {
+        let t = self.table.merged(&self.base).map_err(anyhow::Error::msg)?;
+        NextPart::new(self.kind, t, &self.toolbox, self.init).map_err(anyhow::Error::msg)
+    }
+
+    /// After a confirmed action: a new assembly starts at step 0; a complete history is
+    /// learned (its row replaced if a correction came after). Returns the predictor to use from
+    /// now on when the table changed.
+    fn after(&mut self, step: usize, history: &[String], stamp: f64) -> Option<NextPart> {
+        if step == 0 && self.learned {
+            self.assembly += 1;
+            self.learned = false;
+        }
+        if history.len() != self.base.sequence_len() {
+            return None;
+        }
+        let unix = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0);
+        let source = format!("learned: cell {}, assembly {}, cell time {stamp:.3}, unix {unix:.3}", self.cell, self.assembly);
+        match self.table.learn(history, &self.toolbox, &source, self.learned) {
+            Ok(()) => {
+                tracing::info!(rows = self.table.rows(), assembly = self.assembly, "assembly learned");
+                self.learned = true;
+                match self.predictor() {
+                    Ok(p) => Some(p),
+                    Err(e) => {
+                        tracing::warn!(error = %e, "the learned table cannot be predicted from; keeping the previous predictor");
+                        None
+                    }
+                }
+            }
+            Err(e) => {
+                tracing::warn!(error = %e, "assembly not learned");
+                None
+            }
+        }
+    }
 }
 
 async fn publish(predictor: &NextPart, history: &History, stamp: f64, out: &TypedPublisher<Prediction>) -> Result<()> {
@@ -109,10 +185,20 @@ async fn publish(predictor: &NextPart, history: &History, stamp: f64, out: &Type
 
 /// Runs the sequencer on an open node until `shutdown` resolves.
 pub async fn run(node: &Node, predictor: NextPart, shutdown: impl Future<Output = ()>) -> Result<()> {
+    run_learning(node, predictor, None, shutdown).await
+}
+
+/// [`run`], learning every finished assembly when `learner` is given (`--learn`).
+pub async fn run_learning(
+    node: &Node,
+    mut predictor: NextPart,
+    mut learner: Option<Learner>,
+    shutdown: impl Future<Output = ()>,
+) -> Result<()> {
     let actions = node.subscriber(topics::TASK_ACTION).await?;
     let out = node.publisher(topics::SEQUENCE_PREDICTION).await?;
     let queryable = node.queryable(topics::SEQUENCE_PREDICT).await?;
-    let table = predictor.table();
+    let table = predictor.table().clone();
     tracing::info!(
         table = table.source(),
         rows = table.rows(),
@@ -131,7 +217,12 @@ pub async fn run(node: &Node, predictor: NextPart, shutdown: impl Future<Output 
             a = actions.recv() => {
                 let Some(a) = a else { break };
                 match history.apply(a.step as usize, &a.label) {
-                    Ok(()) => publish(&predictor, &history, a.stamp, &out).await?,
+                    Ok(()) => {
+                        if let Some(p) = learner.as_mut().and_then(|l| l.after(a.step as usize, history.labels(), a.stamp)) {
+                            predictor = p;
+                        }
+                        publish(&predictor, &history, a.stamp, &out).await?
+                    }
                     Err(e) => tracing::warn!(error = %e, "ignored task/action"),
                 }
             }
@@ -158,8 +249,8 @@ pub async fn run(node: &Node, predictor: NextPart, shutdown: impl Future<Output 
 pub fn main_entry() -> std::process::ExitCode {
     let cfg = Config::parse();
     aip_node::serve("sequencer", &cfg.node, async |node| {
-        let predictor = load_predictor(&cfg)?;
-        run(node, predictor, aip_node::shutdown_signal()).await
+        let (predictor, learner) = Learner::open(&cfg)?;
+        run_learning(node, predictor, learner, aip_node::shutdown_signal()).await
     })
 }
 

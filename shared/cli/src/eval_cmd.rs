@@ -297,6 +297,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
     // -- Table 1: reactive, nearest neighbour (leave-one-user-out) and oracle assemblies
     let t = Instant::now();
     let (mut reactive, mut nn, mut fc, mut orc) = (vec![], vec![], vec![], vec![]);
+    let mut returning = vec![];
     let mut timeline = vec![];
     let mut eval_users: Vec<usize> = (0..users).collect();
     if !eval_users.contains(&a.timeline_user) {
@@ -336,6 +337,21 @@ pub fn run(a: EvalArgs) -> Result<()> {
                 wait(&o)
             ),
         );
+        // the same user returns for a second toolbox (with the generator's whims); the table
+        // has learned the first one's confirmed history, as `aip-sequencer --learn` does
+        if u < users {
+            let first: Vec<String> = f.steps.values().filter_map(|s| s.delivered.clone()).collect();
+            let second = aip_core::task::with_whims(&layout.toolbox, &truth, aip_core::task::UserModel::default().whim, 1000 + u as u64);
+            let learned = match layout.toolbox.check_sequence(&first) {
+                Ok(()) => aip_sequencer::learn::merge_rows(&rest, &[first]).map_err(|e| anyhow!(e))?,
+                Err(_) => rest.clone(),
+            };
+            let fl = Forecaster::new(learned, &layout.toolbox, ForecastParams::default()).map_err(|e| anyhow!(e))?;
+            let (r2, _) = assemble(Mode::Reactive, &second, &setup, |_| None, None)?;
+            let (f2, _) = assemble(Mode::Anticipative, &second, &setup, |h| fl.predict(h).ok(), None)?;
+            let (o2, _) = assemble(Mode::Anticipative, &second, &setup, oracle(&second), None)?;
+            returning.push(aip_eval::results::Returning::of(u, &truth, &second, &r, &f, &r2, &f2, &o2, &o));
+        }
         if u == a.timeline_user {
             timeline.push(TimelineRun { mode: "reactive".into(), total_wait_s: wait(&r), end_s: r.cell_s, segments: seg_r });
             timeline.push(TimelineRun { mode: "anticipative".into(), total_wait_s: wait(&n), end_s: n.cell_s, segments: seg_n });
@@ -364,6 +380,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
     }
     figures.push(plots::recognition_figure(&a.out, &recognition)?);
     figures.push(plots::sequence_figure(&a.out, &sequence)?);
+    figures.push(plots::predictor_figure(&a.out, &predictors)?);
     figures.push(plots::timeline_figure(&a.out, a.timeline_user, &timeline)?);
     let story = storyboard(&a.out, &layout)?;
     progress("figures", figures.len(), figures.len(), &format!("written to {}", a.out.display()));
@@ -386,6 +403,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
         table1_nearest_neighbour: table1_nn,
         table1_forecast,
         predictors,
+        returning: aip_eval::results::ReturningSummary::of(returning),
         paper: serde_json::json!({
             "reduction": PAPER_REDUCTION.iter().map(|(k, v)| (k.to_string(), *v)).collect::<BTreeMap<_, _>>(),
             "saved_per_toolbox_s": PAPER_SAVED_S,

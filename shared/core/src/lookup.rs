@@ -296,6 +296,12 @@ impl LookupTable {
         &self.source
     }
 
+    /// The same table, named `source` in messages.
+    pub fn renamed(mut self, source: String) -> Self {
+        self.source = source;
+        self
+    }
+
     /// Row `i` (0-based, data lines only) as labels.
     pub fn row(&self, i: usize) -> Option<Vec<String>> {
         if i >= self.rows {

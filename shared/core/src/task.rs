@@ -529,6 +529,29 @@ pub fn generate_users(tb: &Toolbox, n: usize, seed: u64, model: &UserModel) -> V
     users
 }
 
+/// The same user another day: `labels` with the generator's whims: at each step, with
+/// probability `whim`, the step is swapped with a later one of another label, where the result
+/// is still an assembly the toolbox allows. Deterministic from `seed`.
+pub fn with_whims(tb: &Toolbox, labels: &[String], whim: f64, seed: u64) -> Vec<String> {
+    let rng = &mut ChaCha8Rng::seed_from_u64(seed);
+    let mut v = labels.to_vec();
+    for k in 0..v.len() {
+        if !rng.random_bool(whim.clamp(0.0, 1.0)) {
+            continue;
+        }
+        let mut later: Vec<usize> = ((k + 1)..v.len()).filter(|&j| v[j] != v[k]).collect();
+        while !later.is_empty() {
+            let j = later.swap_remove(rng.random_range(0..later.len()));
+            v.swap(k, j);
+            if tb.check_sequence(&v).is_ok() {
+                break;
+            }
+            v.swap(k, j);
+        }
+    }
+    v
+}
+
 /// The users as a lookup-table file (one row per user, a comment saying who they are).
 pub fn users_to_table(users: &[User], header: &str) -> String {
     let mut s = String::new();
@@ -633,5 +656,24 @@ mod tests {
         assert_eq!(e, "tb.toml: types: no [types.screw] for interaction type \"screw\"");
         let e = Toolbox::parse("format = \"aip-toolbox\"\nversion = 1\n", "tb.toml").unwrap_err();
         assert!(e.starts_with("tb.toml: "), "{e}");
+    }
+
+    #[test]
+    fn whims_keep_an_assembly_and_change_it_sometimes() {
+        let tb = Toolbox::default_toolbox();
+        let users = generate_users(&tb, 26, 1, &UserModel::default());
+        let mut changed = 0;
+        for (i, u) in users.iter().enumerate() {
+            let w = with_whims(&tb, &u.labels, 0.04, 3 + i as u64);
+            tb.check_sequence(&w).unwrap();
+            let mut a = w.clone();
+            let mut b = u.labels.clone();
+            a.sort();
+            b.sort();
+            assert_eq!(a, b, "the same parts");
+            changed += (w != u.labels) as usize;
+        }
+        assert!(changed > 3 && changed < 26, "{changed} of 26 changed");
+        assert_eq!(with_whims(&tb, &users[0].labels, 0.0, 1), users[0].labels);
     }
 }

@@ -11,7 +11,7 @@ use anyhow::{Result, anyhow};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::results::{FractionScore, SequenceScores, TimelineRun};
+use crate::results::{FractionScore, PredictorScores, SequenceScores, TimelineRun};
 
 static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 static REGISTER: Once = Once::new();
@@ -331,6 +331,48 @@ fn draw_sequence<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, seq: &[Seque
 pub fn sequence_figure(dir: &Path, seq: &[SequenceScores]) -> Result<Figure> {
     let caption = "Accuracy of eq. (1) at each step K over the 26 users, each predicted from the table without its own row: the part (circles) and its interaction type (triangles, what decides whether a pre-grasp is right), for both initialisations at K = 0.";
     render!(dir, "next_action", caption, (1100, 520), draw_sequence(seq))
+}
+
+fn draw_predictors<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, p: &[PredictorScores]) -> Drawn {
+    root.fill(&WHITE).map_err(e)?;
+    let (left, right) = root.split_horizontally(720);
+    let cell: Vec<&PredictorScores> = p.iter().filter(|s| s.histories == "cell").collect();
+    let n = cell.first().map(|s| s.scores.by_step.len()).unwrap_or(1);
+    let mut c = chart(&left, "Type of the next part, leave-one-user-out (the cell's histories)", -0.5..(n as f64 - 0.5), 0.0..1.05, 55)?;
+    c.configure_mesh()
+        .x_desc("step K (actions already seen)")
+        .y_desc("type accuracy")
+        .x_labels(n)
+        .x_label_formatter(&|x: &f64| format!("{x:.0}"))
+        .draw()
+        .map_err(e)?;
+    let colors = [RED_, BLUE_];
+    for (i, s) in cell.iter().enumerate() {
+        let pts: Vec<(f64, f64)> = s.scores.by_step.iter().map(|b| (b.k as f64, b.type_accuracy)).collect();
+        let name = if s.scores.predictor == "nn" { "eq. (1)" } else { "forecast" };
+        dotted_line(&mut c, &pts, colors[i % 2], 2, &format!("{name}: {:.2} wrong types per assembly", s.scores.wrong_types_per_assembly))?;
+    }
+    legend(&mut c, SeriesLabelPosition::LowerRight)?;
+    let mut r = chart(&right, "Reliability of the forecast's type", 0.45..1.02, 0.0..1.05, 55)?;
+    r.configure_mesh().x_desc("stated probability of the predicted type").y_desc("share right").draw().map_err(e)?;
+    r.draw_series(LineSeries::new(vec![(0.5, 0.5), (1.0, 1.0)], BLACK.mix(0.4).stroke_width(1)))
+        .map_err(e)?
+        .label("calibrated")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.4)));
+    for (i, s) in cell.iter().enumerate().filter(|(_, s)| s.scores.predictor == "forecast") {
+        let pts: Vec<(f64, f64)> = s.scores.reliability.iter().filter(|b| b.n > 0).map(|b| (b.stated, b.observed)).collect();
+        dotted_line(&mut r, &pts, colors[i % 2], 2, &format!("forecast, Brier (type) {:.3}", s.scores.type_brier))?;
+    }
+    legend(&mut r, SeriesLabelPosition::UpperLeft)?;
+    Ok(())
+}
+
+/// The forecast against eq. (1): type accuracy by step and the reliability curve.
+pub fn predictor_figure(dir: &Path, p: &[PredictorScores]) -> Result<Figure> {
+    let caption = "Left: how often the predicted next part has the right interaction type (what decides whether a pre-grasp is right), \
+                   eq. (1) against the forecast, each user predicted from the table without its own row, on the histories the cell confirms. \
+                   Right: the forecast's stated probability of its type against how often it was right (the diagonal is calibrated).";
+    render!(dir, "predictor", caption, (1200, 520), draw_predictors(p))
 }
 
 fn kind_color(kind: &str) -> RGBColor {

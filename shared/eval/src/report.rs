@@ -58,6 +58,77 @@ fn table1_md(out: &mut String, t: &Table1, paper: &serde_json::Value) {
     );
 }
 
+/// The section on the probabilistic predictor: its scores against eq. (1), Table 1 in the cell,
+/// and the returning users.
+fn forecast_md(o: &mut String, r: &Results) {
+    let _ = writeln!(o, "## Beyond eq. (1): the forecast\n");
+    let _ = writeln!(
+        o,
+        "`aip_core::forecast` (`docs/predictor.md`): the probability of every next part from the table's rows, weighted by how much they \
+         agree with the history in the types of the last steps and in labels, with the toolbox's rules as hard knowledge (a part that \
+         cannot come next gets 0). Leave-one-user-out: each user predicted from the table without its own row, on the user's own \
+         history and on the history the cell confirms (where the robot brought another part of the wanted type, the history records \
+         that part). Eq. (1) is scored as a one-hot forecast (Brier 0 when right, 2 when wrong).\n"
+    );
+    let _ = writeln!(
+        o,
+        "| histories | predictor | part accuracy | type accuracy | Brier (part) | Brier (type) | log loss (type) | wrong types per assembly |"
+    );
+    let _ = writeln!(o, "|---|---|---|---|---|---|---|---|");
+    for p in &r.predictors {
+        let s = &p.scores;
+        let _ = writeln!(
+            o,
+            "| {} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {} | {:.2} |",
+            p.histories,
+            if s.predictor == "nn" { "eq. (1)" } else { "forecast" },
+            s.accuracy,
+            s.type_accuracy,
+            s.brier,
+            s.type_brier,
+            if s.type_log_loss.is_finite() { format!("{:.3}", s.type_log_loss) } else { "inf".into() },
+            s.wrong_types_per_assembly
+        );
+    }
+    let _ = writeln!(
+        o,
+        "\n**The forecast in the cell, leave-one-user-out** (pre-grasping the most probable type, as eq. (1) does; the cell's default):\n"
+    );
+    table1_md(o, &r.table1_forecast, &r.paper);
+    let longer = |t: &Table1| t.users_waiting_longer;
+    let _ = writeln!(
+        o,
+        "Users who waited longer in all than under the reactive baseline: {} with the forecast, {} with eq. (1).\n",
+        longer(&r.table1_forecast),
+        longer(&r.table1_nearest_neighbour)
+    );
+    if let Some(rel) = r.predictors.iter().find(|p| p.histories == "cell" && p.scores.predictor == "forecast") {
+        let _ = writeln!(o, "Reliability of the forecast's most probable type (the cell's histories):\n");
+        let _ = writeln!(o, "| stated probability | predictions | mean stated | share right |\n|---|---|---|---|");
+        for b in rel.scores.reliability.iter().filter(|b| b.n > 0) {
+            let _ = writeln!(o, "| {:.1}-{:.1} | {} | {:.3} | {:.3} |", b.lo, b.hi, b.n, b.stated, b.observed);
+        }
+        let _ = writeln!(o);
+    }
+    let rt = &r.returning;
+    if !rt.users.is_empty() {
+        let _ = writeln!(
+            o,
+            "**Returning users** (the table learns, as `aip-sequencer --learn` does): each user's first toolbox with their row left out \
+             of the table, then a second toolbox (their sequence with the generator's whims: {} of {} users changed at least one step) after the \
+             table learned the first one's confirmed history. Waiting saved per toolbox: first {:.0} s, second {:.0} s; the oracle saves {:.0} s \
+             on the second, so the second reaches {:.1} % of the oracle's saving on average, {:.1} % for the worst user.\n",
+            rt.users.iter().filter(|u| u.whims > 0).count(),
+            rt.users.len(),
+            rt.first_saved_s,
+            rt.second_saved_s,
+            rt.second_oracle_saved_s,
+            rt.second_share_of_oracle * 100.0,
+            rt.min_second_share_of_oracle * 100.0
+        );
+    }
+}
+
 /// The storyboard of one recorded run (see [`crate::render::storyboard`]).
 #[derive(Debug, Clone)]
 pub struct Storyboard {
@@ -173,6 +244,8 @@ pub fn markdown(
         );
     }
     let _ = writeln!(o);
+
+    forecast_md(&mut o, r);
 
     let _ = writeln!(o, "## Recognition (eq. 4-6) and coordination (eq. 7)\n");
     let _ = writeln!(

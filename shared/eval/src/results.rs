@@ -143,6 +143,8 @@ pub struct Results {
     /// Eq. (1) and the forecast scored leave-one-user-out, on the users' own histories and on
     /// the histories the cell confirms.
     pub predictors: Vec<PredictorScores>,
+    /// The returning-user experiment (forecast, learning table).
+    pub returning: ReturningSummary,
     pub paper: serde_json::Value,
     pub sequence: Vec<SequenceScores>,
     pub recognition: Vec<FractionScore>,
@@ -172,6 +174,86 @@ pub fn predictor_scores(table: &LookupTable, layout: &CellLayout) -> Result<Vec<
         }
     }
     Ok(v)
+}
+
+/// One user's returning-user experiment: the first toolbox with the user unseen (their row
+/// left out of the table), the second (their sequence with the generator's whims) after the
+/// table learned the first one's confirmed history.
+#[derive(Debug, Clone, Serialize)]
+pub struct Returning {
+    pub user: usize,
+    /// Steps where the second toolbox departs from the first.
+    pub whims: usize,
+    /// Waiting saved against the reactive run, first toolbox (forecast, unseen user), and the
+    /// oracle's saving on it.
+    pub first_saved_s: f64,
+    pub first_oracle_saved_s: f64,
+    /// The same for the second toolbox, after learning.
+    pub second_saved_s: f64,
+    pub second_oracle_saved_s: f64,
+    /// `second_saved_s / second_oracle_saved_s`.
+    pub second_share_of_oracle: f64,
+}
+
+fn total_wait(r: &RunOut) -> f64 {
+    r.steps.values().filter_map(|s| s.wait_s).sum()
+}
+
+impl Returning {
+    /// From the runs: reactive, forecast, and oracle of each toolbox.
+    #[allow(clippy::too_many_arguments)]
+    pub fn of(
+        user: usize,
+        first: &[String],
+        second: &[String],
+        r1: &RunOut,
+        f1: &RunOut,
+        r2: &RunOut,
+        f2: &RunOut,
+        o2: &RunOut,
+        o1: &RunOut,
+    ) -> Self {
+        let s2 = total_wait(r2) - total_wait(f2);
+        let o2s = total_wait(r2) - total_wait(o2);
+        Returning {
+            user,
+            whims: first.iter().zip(second).filter(|(a, b)| a != b).count(),
+            first_saved_s: total_wait(r1) - total_wait(f1),
+            first_oracle_saved_s: total_wait(r1) - total_wait(o1),
+            second_saved_s: s2,
+            second_oracle_saved_s: o2s,
+            second_share_of_oracle: s2 / o2s.max(1e-9),
+        }
+    }
+}
+
+/// The returning-user experiment over the users.
+#[derive(Debug, Clone, Serialize, Default)]
+pub struct ReturningSummary {
+    pub users: Vec<Returning>,
+    /// Mean saving per toolbox, first and second, and the oracle's on the second.
+    pub first_saved_s: f64,
+    pub second_saved_s: f64,
+    pub second_oracle_saved_s: f64,
+    /// Mean of the per-user shares of the oracle's saving on the second toolbox.
+    pub second_share_of_oracle: f64,
+    /// The smallest per-user share (the goal: every user at 95 % or more).
+    pub min_second_share_of_oracle: f64,
+}
+
+impl ReturningSummary {
+    pub fn of(users: Vec<Returning>) -> Self {
+        let n = users.len().max(1) as f64;
+        let mean = |f: fn(&Returning) -> f64| users.iter().map(f).sum::<f64>() / n;
+        ReturningSummary {
+            first_saved_s: mean(|r| r.first_saved_s),
+            second_saved_s: mean(|r| r.second_saved_s),
+            second_oracle_saved_s: mean(|r| r.second_oracle_saved_s),
+            second_share_of_oracle: mean(|r| r.second_share_of_oracle),
+            min_second_share_of_oracle: users.iter().map(|r| r.second_share_of_oracle).fold(f64::INFINITY, f64::min),
+            users,
+        }
+    }
 }
 
 /// One lane segment of the timeline.
