@@ -67,6 +67,13 @@ pub struct EvalArgs {
     /// Repetitions of the speed measurement.
     #[arg(long, default_value_t = 300)]
     pub speed_reps: usize,
+    /// Users of the sensitivity experiment (waiting saved against how long the human works
+    /// between requests; at most --users); 0 skips it.
+    #[arg(long, default_value_t = 6)]
+    pub sensitivity_users: usize,
+    /// The human's work times of the sensitivity experiment (seconds, comma-separated).
+    #[arg(long, default_value = "2,5,10,15,20,30")]
+    pub work_times: String,
 }
 
 fn progress(section: &str, done: usize, total: usize, what: &str) {
@@ -91,6 +98,8 @@ struct Setup<'a> {
     model: &'a Model,
     a: &'a EvalArgs,
     layout: &'a CellLayout,
+    /// How long the human works between requests (default: the world's, 15-30 s).
+    work_time: Option<(f64, f64)>,
 }
 
 /// One simulated assembly with a predictor; the run as `aip cell` measures it, and its timeline.
@@ -101,8 +110,11 @@ fn assemble(
     mut predict: impl FnMut(&[String]) -> Option<aip_core::Prediction>,
     tap: Option<aip_eval::Tap>,
 ) -> Result<(RunOut, Vec<Segment>)> {
-    let Setup { exec_table, model, a, layout } = *setup;
-    let cfg = WorldConfig { fidelity: a.fidelity, seed: a.seed, ..WorldConfig::default() };
+    let Setup { exec_table, model, a, layout, work_time } = *setup;
+    let mut cfg = WorldConfig { fidelity: a.fidelity, seed: a.seed, ..WorldConfig::default() };
+    if let Some(w) = work_time {
+        cfg.work_time = w;
+    }
     let mut world = World::with_layout(layout.clone(), cfg, labels.to_vec()).map_err(|e| anyhow!(e))?;
     let exec = Executive::new(ExecConfig { mode, ..ExecConfig::default() }, layout.clone(), model.clone(), exec_table.clone())
         .map_err(|e| anyhow!(e))?;
@@ -307,7 +319,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
     for (i, &u) in eval_users.iter().enumerate() {
         let truth = table.row(u).expect("in range");
         let rest = table.without_row(u)?;
-        let setup = Setup { exec_table: &rest, model: &model, a: &a, layout: &layout };
+        let setup = Setup { exec_table: &rest, model: &model, a: &a, layout: &layout, work_time: None };
         let (r, seg_r) = assemble(Mode::Reactive, &truth, &setup, |_| None, None)?;
         // the timeline user's anticipative run is also recorded, for the storyboard
         let mut recorder = if u == a.timeline_user { Some(StoryRecorder::create(&a.out)?) } else { None };
@@ -368,6 +380,50 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let table1_forecast = table1(&fc, &reactive, &layout);
     walls.insert("table1".into(), t.elapsed().as_secs_f64());
 
+    // -- sensitivity: waiting saved against how long the human works between requests
+    let t = Instant::now();
+    let work_times: Vec<f64> = a
+        .work_times
+        .split(',')
+        .map(|w| {
+            w.trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|w| *w > 0.0 && w.is_finite())
+                .ok_or_else(|| anyhow!("--work-times: {w:?} is not a positive number of seconds"))
+        })
+        .collect::<Result<_>>()?;
+    let mut sensitivity = vec![];
+    let su = a.sensitivity_users.min(users);
+    for (i, &w) in work_times.iter().enumerate().filter(|_| su > 0) {
+        let mut saved = aip_eval::results::Sensitivity { work_s: w, users: su, ..Default::default() };
+        for u in 0..su {
+            let truth = table.row(u).expect("in range");
+            let rest = table.without_row(u)?;
+            let setup = Setup { exec_table: &rest, model: &model, a: &a, layout: &layout, work_time: Some((w, w)) };
+            let wait = |r: &RunOut| r.steps.values().filter_map(|s| s.wait_s).sum::<f64>();
+            let (r, _) = assemble(Mode::Reactive, &truth, &setup, |_| None, None)?;
+            let (n, _) = assemble(Mode::Anticipative, &truth, &setup, |h| rest.predict(h, Init::MostFrequent).ok(), None)?;
+            let forecaster = Forecaster::new(rest.clone(), &layout.toolbox, ForecastParams::default()).map_err(|e| anyhow!(e))?;
+            let (f, _) = assemble(Mode::Anticipative, &truth, &setup, |h| forecaster.predict(h).ok(), None)?;
+            let (o, _) = assemble(Mode::Anticipative, &truth, &setup, oracle(&truth), None)?;
+            saved.nn_saved_s += (wait(&r) - wait(&n)) / su as f64;
+            saved.forecast_saved_s += (wait(&r) - wait(&f)) / su as f64;
+            saved.oracle_saved_s += (wait(&r) - wait(&o)) / su as f64;
+        }
+        progress(
+            "sensitivity",
+            i + 1,
+            work_times.len(),
+            &format!(
+                "work {w} s: saved per toolbox nn {:.0} s, forecast {:.0} s, oracle {:.0} s ({su} users)",
+                saved.nn_saved_s, saved.forecast_saved_s, saved.oracle_saved_s
+            ),
+        );
+        sensitivity.push(saved);
+    }
+    walls.insert("sensitivity".into(), t.elapsed().as_secs_f64());
+
     // -- speed
     let speed = speed(&model, &sets, &human, a.speed_reps)?;
     progress("speed", 1, 1, &format!("recognition + conditioning median {:.0} µs", speed.median_us));
@@ -381,6 +437,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
     figures.push(plots::recognition_figure(&a.out, &recognition)?);
     figures.push(plots::sequence_figure(&a.out, &sequence)?);
     figures.push(plots::predictor_figure(&a.out, &predictors)?);
+    if !sensitivity.is_empty() {
+        figures.push(plots::sensitivity_figure(&a.out, &sensitivity)?);
+    }
     figures.push(plots::timeline_figure(&a.out, a.timeline_user, &timeline)?);
     let story = storyboard(&a.out, &layout)?;
     progress("figures", figures.len(), figures.len(), &format!("written to {}", a.out.display()));
@@ -404,6 +463,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
         table1_forecast,
         predictors,
         returning: aip_eval::results::ReturningSummary::of(returning),
+        sensitivity,
         paper: serde_json::json!({
             "reduction": PAPER_REDUCTION.iter().map(|(k, v)| (k.to_string(), *v)).collect::<BTreeMap<_, _>>(),
             "saved_per_toolbox_s": PAPER_SAVED_S,

@@ -15,7 +15,22 @@ fn eval_on_a_small_setting_writes_results_figures_and_report() {
     let out = dir.path().join("results");
     let report = dir.path().join("results.md");
     let o = aip()
-        .args(["eval", "--users", "1", "--folds", "2", "--fractions", "0.3,1.0", "--speed-reps", "5", "--timeline-user", "0", "--out"])
+        .args([
+            "eval",
+            "--users",
+            "1",
+            "--folds",
+            "2",
+            "--fractions",
+            "0.3,1.0",
+            "--speed-reps",
+            "5",
+            "--timeline-user",
+            "0",
+            "--work-times",
+            "5,20",
+        ])
+        .arg("--out")
         .arg(&out)
         .arg("--report")
         .arg(&report)
@@ -49,6 +64,26 @@ fn eval_on_a_small_setting_writes_results_figures_and_report() {
     let saved = |k: &str| r[k]["saved_per_toolbox_s"].as_f64().unwrap();
     assert!(saved("table1_oracle") >= saved("table1_nearest_neighbour") - 1e-9);
     assert_eq!(r["table1_oracle"]["mismatches_per_assembly"], 0.0);
+    // the forecast: in the cell, scored against eq. (1), the returning user, the sensitivity
+    let fc = &r["table1_forecast"];
+    assert_eq!((fc["users"].as_u64(), fc["unfinished"].as_u64()), (Some(1), Some(0)), "{fc}");
+    assert!(saved("table1_oracle") >= saved("table1_forecast") - 1e-9);
+    assert_eq!(r["table1_forecast"]["extra_wait_per_user_s"].as_array().unwrap().len(), 1);
+    let preds = r["predictors"].as_array().unwrap();
+    assert_eq!(preds.len(), 4, "eq. (1) and the forecast on own and cell histories");
+    for p in preds {
+        assert_eq!(p["by_step"].as_array().unwrap().len(), 17);
+        let b = p["brier"].as_f64().unwrap();
+        assert!((0.0..=2.0).contains(&b), "{p}");
+    }
+    let brier =
+        |h: &str, who: &str| preds.iter().find(|p| p["histories"] == h && p["predictor"] == who).unwrap()["brier"].as_f64().unwrap();
+    assert!(brier("cell", "forecast") < brier("cell", "nn"), "the forecast's Brier score beats eq. (1)'s");
+    let ret = &r["returning"]["users"].as_array().unwrap()[0];
+    assert!(ret["second_oracle_saved_s"].as_f64().unwrap() > 100.0, "{ret}");
+    let sens = r["sensitivity"].as_array().unwrap();
+    assert_eq!(sens.iter().map(|s| s["work_s"].as_f64().unwrap()).collect::<Vec<_>>(), vec![5.0, 20.0]);
+    assert!(sens[1]["oracle_saved_s"].as_f64().unwrap() > sens[0]["oracle_saved_s"].as_f64().unwrap(), "more time, more saved");
     // eq. (1) by step, both initialisations, all 26 users held out in turn
     let seq = r["sequence"].as_array().unwrap();
     assert_eq!(seq.len(), 2);
@@ -83,7 +118,7 @@ fn eval_on_a_small_setting_writes_results_figures_and_report() {
     }
 
     // figures: PNG and SVG of each
-    for name in ["ip_plate", "ip_screw", "recognition", "next_action", "timeline"] {
+    for name in ["ip_plate", "ip_screw", "recognition", "next_action", "predictor", "sensitivity", "timeline"] {
         let png = std::fs::read(out.join(format!("{name}.png"))).unwrap();
         assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{name}.png");
         assert!(png.len() > 10_000, "{name}.png is {} bytes", png.len());
@@ -97,6 +132,10 @@ fn eval_on_a_small_setting_writes_results_figures_and_report() {
         "**Oracle predictor**",
         "| plate |",
         "## Sequence prediction (eq. 1)",
+        "## Beyond eq. (1): the forecast",
+        "**The forecast in the cell",
+        "**Returning users**",
+        "**Sensitivity to the human's pace**",
         "## Recognition (eq. 4-6)",
         "## Speed",
         "## Figures",
@@ -113,7 +152,7 @@ fn eval_on_a_small_setting_writes_results_figures_and_report() {
         assert!(base.join(target).exists(), "the report links {target}, which is not there");
         links += 1;
     }
-    assert!(links >= 11, "{links} links");
+    assert!(links >= 15, "{links} links");
     assert!(Path::new(&base.join("results/timeline.png")).exists());
 }
 

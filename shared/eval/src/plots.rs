@@ -11,7 +11,7 @@ use anyhow::{Result, anyhow};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-use crate::results::{FractionScore, PredictorScores, SequenceScores, TimelineRun};
+use crate::results::{FractionScore, PredictorScores, Sensitivity, SequenceScores, TimelineRun};
 
 static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 static REGISTER: Once = Once::new();
@@ -373,6 +373,36 @@ pub fn predictor_figure(dir: &Path, p: &[PredictorScores]) -> Result<Figure> {
                    eq. (1) against the forecast, each user predicted from the table without its own row, on the histories the cell confirms. \
                    Right: the forecast's stated probability of its type against how often it was right (the diagonal is calibrated).";
     render!(dir, "predictor", caption, (1200, 520), draw_predictors(p))
+}
+
+fn draw_sensitivity<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, v: &[Sensitivity]) -> Drawn {
+    root.fill(&WHITE).map_err(e)?;
+    let xmax = v.iter().map(|s| s.work_s).fold(1.0, f64::max);
+    let ymax = v.iter().flat_map(|s| [s.nn_saved_s, s.forecast_saved_s, s.oracle_saved_s]).fold(1.0, f64::max) * 1.1;
+    let ymin = v.iter().flat_map(|s| [s.nn_saved_s, s.forecast_saved_s, s.oracle_saved_s]).fold(0.0, f64::min);
+    let users = v.first().map(|s| s.users).unwrap_or(0);
+    let mut c =
+        chart(root, &format!("Waiting saved per toolbox against the human's work time ({users} users)"), 0.0..xmax * 1.05, ymin..ymax, 60)?;
+    c.configure_mesh().x_desc("seconds the human works between two requests").y_desc("waiting saved per toolbox (s)").draw().map_err(e)?;
+    let series: [(&str, RGBColor, fn(&Sensitivity) -> f64); 3] = [
+        ("eq. (1), leave-one-user-out", RED_, |s| s.nn_saved_s),
+        ("forecast, leave-one-user-out", BLUE_, |s| s.forecast_saved_s),
+        ("oracle", GREEN_, |s| s.oracle_saved_s),
+    ];
+    for (name, col, f) in series {
+        let pts: Vec<(f64, f64)> = v.iter().map(|s| (s.work_s, f(s))).collect();
+        dotted_line(&mut c, &pts, col, 2, name)?;
+    }
+    legend(&mut c, SeriesLabelPosition::LowerRight)?;
+    Ok(())
+}
+
+/// Waiting saved against the human's work time between requests.
+pub fn sensitivity_figure(dir: &Path, v: &[Sensitivity]) -> Result<Figure> {
+    let caption = "Waiting saved per toolbox (reactive minus anticipative, mean over users, each predicted from the table without its own row) \
+                   when the human works a fixed time between requests: with less time than a pre-grasp takes (10-11 s), the robot is still \
+                   on its way when the request comes, and a wrong guess costs its back-off on top.";
+    render!(dir, "sensitivity", caption, (1000, 520), draw_sensitivity(v))
 }
 
 fn kind_color(kind: &str) -> RGBColor {

@@ -129,6 +129,24 @@ fn forecast_md(o: &mut String, r: &Results) {
     }
 }
 
+/// The sensitivity experiment's table.
+fn sensitivity_md(o: &mut String, r: &Results) {
+    if r.sensitivity.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        o,
+        "**Sensitivity to the human's pace**: waiting saved per toolbox when the human works a fixed time between requests (the \
+         cell's human works 15-30 s, longer than any pre-grasp), over the first {} users, leave-one-user-out:\n",
+        r.sensitivity[0].users
+    );
+    let _ = writeln!(o, "| work (s) | eq. (1) (s) | forecast (s) | oracle (s) |\n|---|---|---|---|");
+    for s in &r.sensitivity {
+        let _ = writeln!(o, "| {:.0} | {:.0} | {:.0} | {:.0} |", s.work_s, s.nn_saved_s, s.forecast_saved_s, s.oracle_saved_s);
+    }
+    let _ = writeln!(o);
+}
+
 /// The storyboard of one recorded run (see [`crate::render::storyboard`]).
 #[derive(Debug, Clone)]
 pub struct Storyboard {
@@ -246,6 +264,7 @@ pub fn markdown(
     let _ = writeln!(o);
 
     forecast_md(&mut o, r);
+    sensitivity_md(&mut o, r);
 
     let _ = writeln!(o, "## Recognition (eq. 4-6) and coordination (eq. 7)\n");
     let _ = writeln!(

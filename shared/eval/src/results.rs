@@ -145,6 +145,8 @@ pub struct Results {
     pub predictors: Vec<PredictorScores>,
     /// The returning-user experiment (forecast, learning table).
     pub returning: ReturningSummary,
+    /// Waiting saved per toolbox against how long the human works between requests.
+    pub sensitivity: Vec<Sensitivity>,
     pub paper: serde_json::Value,
     pub sequence: Vec<SequenceScores>,
     pub recognition: Vec<FractionScore>,
@@ -225,6 +227,17 @@ impl Returning {
             second_share_of_oracle: s2 / o2s.max(1e-9),
         }
     }
+}
+
+/// Waiting saved per toolbox (mean over `users`, leave-one-user-out) when the human works
+/// `work_s` between requests.
+#[derive(Debug, Clone, Serialize, Default)]
+pub struct Sensitivity {
+    pub work_s: f64,
+    pub users: usize,
+    pub nn_saved_s: f64,
+    pub forecast_saved_s: f64,
+    pub oracle_saved_s: f64,
 }
 
 /// The returning-user experiment over the users.
