@@ -85,7 +85,7 @@ crit() { # criterion median (ns) of a bench id
   python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["median"]["point_estimate"])' "target/criterion/$1/new/estimates.json" 2>/dev/null || echo nan
 }
 
-step lookup cargo bench --quiet --profile "$profile" -p aip-core --bench lookup -- lookup_1M_x_17/predict_K10
+step lookup cargo bench --quiet --profile "$profile" -p aip-core --bench lookup -- "lookup_1M_x_17/predict_K10|lookup_1M_x_17/forecast_K10"
 py_has numpy && step numpy python3 scripts/anchors/numpy_lookup.py
 step ipromp cargo bench --quiet --profile "$profile" -p aip-core --bench ipromp -- "recognize_2_and_condition_mean_30obs|phase_recognize_2_and_condition_mean_30obs|phase_update_one_sample"
 py_has movement_primitives && step mp python3 scripts/anchors/mp_condition.py
@@ -99,6 +99,7 @@ ms() { awk -v ns="$1" 'BEGIN { if (ns == "nan") print "nan"; else printf "%.3f",
 us() { awk -v ns="$1" 'BEGIN { if (ns == "nan") print "nan"; else printf "%.1f", ns / 1e3 }'; }
 ratio() { awk -v a="$1" -v b="$2" 'BEGIN { if (a == "nan" || b == "nan" || a == "" || b == "" || b == 0) print "n/a"; else printf "%.2f", a / b }'; }
 lookup_ms=$(ms "$(crit lookup_1M_x_17/predict_K10)")
+forecast_ms=$(ms "$(crit lookup_1M_x_17/forecast_K10)")
 numpy_ms=$(awk '/^numpy_lookup_ms/ {print $2}' "$tmp/numpy" 2>/dev/null || true)
 ip_us=$(us "$(crit recognize_2_and_condition_mean_30obs)")
 phase_us=$(us "$(crit phase_recognize_2_and_condition_mean_30obs)")
@@ -139,6 +140,7 @@ r_lat99=$(ratio "$lat_p99" "$ping_p99")
   echo "| what | aip | anchor | ratio (anchor / aip) | goal (#14) | met | load |"
   echo "|---|---|---|---|---|---|---|"
   echo "| eq. (1), 1,000,000 x 17, K = 10 | ${lookup_ms} ms | numpy Hamming scan ${numpy_ms:-not measured} ms | ${r_lookup} | <= 1 ms, >= 30x | $(yes_no "$lookup_ms" 1 le), $(yes_no "$r_lookup" 30 ge) | ${loads[lookup]} |"
+  echo "| the forecast (P(next part), aip_core::forecast), 1,000,000 x 17, K = 10 | ${forecast_ms} ms | | | (#13: <= 5 ms) | $(yes_no "$forecast_ms" 5 le) | ${loads[lookup]} |"
   echo "| IP recognition + conditioning (2 interactions, 30 samples, 3 + 7 DoF, K = 20) | ${ip_us} us | movement_primitives conditioning alone ${mp_us} us | ${r_ip} | <= 35 us, >= 50x | $(yes_no "$ip_us" 35 le), $(yes_no "$r_ip" 50 ge) | ${loads[ipromp]} |"
   echo "| the same with phase estimation (15 candidate durations per interaction), batch | ${phase_us} us | | | (#12: <= 250 us) | $(yes_no "$phase_us" 250 le) | ${loads[ipromp]} |"
   echo "| phase estimation, one wrist sample folded into both interactions' trackers | ${phase_upd_us} us | | | (#12: <= 25 us) | $(yes_no "$phase_upd_us" 25 le) | ${loads[ipromp]} |"

@@ -384,7 +384,8 @@ fn draw_sensitivity<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, v: &[Sens
     let mut c =
         chart(root, &format!("Waiting saved per toolbox against the human's work time ({users} users)"), 0.0..xmax * 1.05, ymin..ymax, 60)?;
     c.configure_mesh().x_desc("seconds the human works between two requests").y_desc("waiting saved per toolbox (s)").draw().map_err(e)?;
-    let series: [(&str, RGBColor, fn(&Sensitivity) -> f64); 3] = [
+    type Series = (&'static str, RGBColor, fn(&Sensitivity) -> f64);
+    let series: [Series; 3] = [
         ("eq. (1), leave-one-user-out", RED_, |s| s.nn_saved_s),
         ("forecast, leave-one-user-out", BLUE_, |s| s.forecast_saved_s),
         ("oracle", GREEN_, |s| s.oracle_saved_s),
