@@ -9,7 +9,7 @@
 pub mod learn;
 
 use std::future::Future;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use aip_core::forecast::{NextPart, PredictorKind};
 use aip_core::lookup::{Init, LookupTable};
@@ -122,14 +122,28 @@ impl Learner {
     pub fn open(cfg: &Config) -> Result<(NextPart, Option<Learner>)> {
         let base = load_table(cfg)?;
         let toolbox = load_toolbox(cfg)?;
-        let Some(path) = &cfg.learn else {
-            return Ok((NextPart::new(cfg.predictor, base, &toolbox, cfg.init).map_err(anyhow::Error::msg)?, None));
-        };
+        match &cfg.learn {
+            None => Ok((NextPart::new(cfg.predictor, base, &toolbox, cfg.init).map_err(anyhow::Error::msg)?, None)),
+            Some(path) => {
+                let (p, l) = Learner::new(path, base, toolbox, cfg.predictor, cfg.init, &cfg.node.cell)?;
+                Ok((p, Some(l)))
+            }
+        }
+    }
+
+    /// Learning into `path` over `base`: the learner, and the predictor over both tables.
+    pub fn new(
+        path: &Path,
+        base: LookupTable,
+        toolbox: Toolbox,
+        kind: PredictorKind,
+        init: Init,
+        cell: &str,
+    ) -> Result<(NextPart, Learner)> {
         let table = learn::LearnedTable::open(path, base.sequence_len(), base.alphabet()).map_err(anyhow::Error::msg)?;
         tracing::info!(file = %path.display(), rows = table.rows(), "learning: finished assemblies are appended");
-        let l =
-            Learner { table, base, toolbox, kind: cfg.predictor, init: cfg.init, cell: cfg.node.cell.clone(), assembly: 1, learned: false };
-        Ok((l.predictor()?, Some(l)))
+        let l = Learner { table, base, toolbox, kind, init, cell: cell.to_string(), assembly: 1, learned: false };
+        Ok((l.predictor()?, l))
     }
 
     fn predictor(&self) -> Result<NextPart> {

@@ -76,6 +76,10 @@ pub struct CellArgs {
     /// or nn (eq. 1 of the paper).
     #[arg(long, default_value_t = PredictorKind::Forecast)]
     predictor: PredictorKind,
+    /// The sequencer learns: every finished assembly is appended to this table file and
+    /// predicted from (as `aip-sequencer --learn`); run the cell twice for a returning user.
+    #[arg(long)]
+    learn: Option<PathBuf>,
 }
 
 fn node_args(cell: &str, wire: Codec, connect: &[String], listen: Vec<String>) -> NodeArgs {
@@ -172,11 +176,21 @@ async fn one_run(mode: Mode, inp: &Inputs<'_>, monitor: &Node, record: Option<Pa
             spawn_service("recorder", args("recorder"), move |node| async move { aip_recorder::run(&node, &cfg, stop).await.map(|_| ()) }),
         ));
     }
-    let predictor = NextPart::new(a.predictor, inp.table.clone(), &layout.toolbox, Init::MostFrequent).map_err(anyhow::Error::msg)?;
+    // the learning table learns the anticipative run only (the baseline assembles the same)
+    let (predictor, learner) = match (&a.learn, mode) {
+        (Some(path), Mode::Anticipative) => {
+            let (p, l) =
+                aip_sequencer::Learner::new(path, inp.table.clone(), layout.toolbox.clone(), a.predictor, Init::MostFrequent, &a.cell)?;
+            (p, Some(l))
+        }
+        _ => (NextPart::new(a.predictor, inp.table.clone(), &layout.toolbox, Init::MostFrequent).map_err(anyhow::Error::msg)?, None),
+    };
     let stop = stopped(rx.clone());
     tasks.push((
         "sequencer",
-        spawn_service("sequencer", args("sequencer"), move |node| async move { aip_sequencer::run(&node, predictor, stop).await }),
+        spawn_service("sequencer", args("sequencer"), move |node| async move {
+            aip_sequencer::run_learning(&node, predictor, learner, stop).await
+        }),
     ));
     let exec = Executive::new(ExecConfig { mode, ..ExecConfig::default() }, layout.clone(), inp.model.clone(), inp.table.clone())
         .map_err(anyhow::Error::msg)?;

@@ -17,10 +17,26 @@ fn aip_sim_and_aip_cell_give_the_same_handovers_for_one_user() {
     let dir = tempfile::tempdir().unwrap();
     let common = ["--user", "19", "--fidelity", "kinematic", "--seed", "3"];
     let sim = summary(&[&["sim", "--mode", "anticipative"][..], &common].concat(), &dir.path().join("sim.json"));
-    let cell = summary(
-        &[&["cell", "--no-baseline", "--no-record", "--time-scale", "10", "--cell", "simvscell"][..], &common].concat(),
-        &dir.path().join("cell.json"),
-    );
+    let learned = dir.path().join("learned.txt");
+    let cell =
+        summary(
+            &[
+                &[
+                    "cell",
+                    "--no-baseline",
+                    "--no-record",
+                    "--time-scale",
+                    "10",
+                    "--cell",
+                    "simvscell",
+                    "--learn",
+                    learned.to_str().unwrap(),
+                ][..],
+                &common,
+            ]
+            .concat(),
+            &dir.path().join("cell.json"),
+        );
     let (a, b) = (sim["handovers"].as_array().unwrap(), cell["handovers"].as_array().unwrap());
     assert_eq!(a.len(), 17, "{sim}");
     assert_eq!(b.len(), 17, "{cell}");
@@ -34,6 +50,13 @@ fn aip_sim_and_aip_cell_give_the_same_handovers_for_one_user() {
         assert!((wx - wy).abs() <= 0.05, "step {}: wait {wx:.3} s in aip sim, {wy:.3} s in aip cell", x["step"]);
     }
     eprintln!("17 handovers alike; largest difference in the wait {worst:.3} s");
+    // --learn: the sequencer learned the assembly's confirmed history, the parts delivered
+    let text = std::fs::read_to_string(&learned).unwrap();
+    let rows: Vec<&str> = text.lines().filter(|l| !l.starts_with('#') && !l.trim().is_empty()).collect();
+    let delivered: Vec<&str> = b.iter().map(|h| h["delivered"].as_str().unwrap()).collect();
+    assert_eq!(rows.len(), 1, "{text}");
+    assert_eq!(rows[0].split('#').next().unwrap().split_whitespace().collect::<Vec<_>>(), delivered, "{text}");
+    assert!(rows[0].contains("# learned: cell simvscell, assembly 1"), "{text}");
     // and so is Table 1's count of right pre-triggers per type
     for ty in ["plate", "screw"] {
         assert_eq!(sim["per_type"][ty]["correct"], cell["per_type"][ty]["correct"], "{ty}");
