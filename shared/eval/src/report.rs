@@ -397,6 +397,7 @@ pub fn headline(r: &Results) -> String {
     let red = |t: &Table1, ty: &str| pct(t.per_type.get(ty).and_then(|s| s.reduction));
     format!(
         "Table 1 (nearest neighbour, leave-one-user-out): plate {}, screw {}, saved {} s per toolbox; oracle: plate {}, screw {}, saved {} s; paper: {}, {}, ~{:.0} s. \
+         The forecast, leave-one-user-out: saved {} s per toolbox, {:.2} wrong-type pre-grasps per assembly. \
          Recognition at 30 % observed: {:.2}; recognition + conditioning {:.0} µs.",
         red(nn, "plate"),
         red(nn, "screw"),
@@ -407,6 +408,8 @@ pub fn headline(r: &Results) -> String {
         paper_pct("plate"),
         paper_pct("screw"),
         PAPER_SAVED_S,
+        r.table1_forecast.saved_per_toolbox_s.map(|v| format!("{v:.0}")).unwrap_or_else(|| "-".into()),
+        r.table1_forecast.mismatches_per_assembly,
         r.recognition.iter().find(|f| (f.fraction - 0.3).abs() < 1e-9).map(|f| f.accuracy).unwrap_or(f64::NAN),
         r.speed.median_us
     )
