@@ -160,16 +160,66 @@ pub async fn wait_alive(session: &zenoh::Session, key: &str, timeout: std::time:
     }
 }
 
-/// Counts of received payloads that could not be used.
+/// Counts of received payloads that could not be used, and the rate limit of their warnings.
 #[derive(Debug, Default)]
 pub struct RejectCounter {
     count: AtomicU64,
+    limit: std::sync::Mutex<WarnLimit>,
 }
 
 impl RejectCounter {
     /// How many payloads were rejected so far.
     pub fn get(&self) -> u64 {
         self.count.load(Ordering::Relaxed)
+    }
+
+    /// Counts one rejection; returns its number and, when it may be logged, how many
+    /// rejections went unlogged since the last line ([`WarnLimit`]).
+    fn reject(&self) -> (u64, Option<u64>) {
+        let n = self.count.fetch_add(1, Ordering::Relaxed) + 1;
+        let t = std::time::Instant::now();
+        let log = self.limit.lock().map(|mut l| l.allow(t)).unwrap_or(Some(0));
+        (n, log)
+    }
+}
+
+/// A token bucket for warnings: a burst of [`WarnLimit::BURST`] lines, then at most
+/// [`WarnLimit::PER_SECOND`] a second; each line after a pause says how many were not logged.
+/// A flood of garbage (20,000 payloads in 0.15 s) gives a dozen lines, not 20,000; every
+/// rejection is still counted.
+#[derive(Debug)]
+pub struct WarnLimit {
+    tokens: f64,
+    last: Option<std::time::Instant>,
+    suppressed: u64,
+}
+
+impl Default for WarnLimit {
+    fn default() -> Self {
+        WarnLimit { tokens: Self::BURST, last: None, suppressed: 0 }
+    }
+}
+
+impl WarnLimit {
+    /// Lines allowed at once.
+    pub const BURST: f64 = 10.0;
+    /// Lines allowed per second after the burst.
+    pub const PER_SECOND: f64 = 1.0;
+
+    /// At `now`: `Some(k)` to log (with `k` rejections not logged since the last line), or
+    /// `None` to count it silently.
+    pub fn allow(&mut self, now: std::time::Instant) -> Option<u64> {
+        if let Some(last) = self.last {
+            self.tokens = (self.tokens + now.saturating_duration_since(last).as_secs_f64() * Self::PER_SECOND).min(Self::BURST);
+        }
+        self.last = Some(now);
+        if self.tokens >= 1.0 {
+            self.tokens -= 1.0;
+            Some(std::mem::take(&mut self.suppressed))
+        } else {
+            self.suppressed += 1;
+            None
+        }
     }
 }
 
@@ -326,8 +376,9 @@ impl<M: Message> TypedSubscriber<M> {
             match decode_sample::<M>(&sample) {
                 Ok(m) => return Some(m),
                 Err(e) => {
-                    let n = self.rejected.count.fetch_add(1, Ordering::Relaxed) + 1;
-                    tracing::warn!(key = %self.key, error = %e, rejected = n, "ignored a payload");
+                    if let (n, Some(unlogged)) = self.rejected.reject() {
+                        tracing::warn!(key = %self.key, error = %e, rejected = n, unlogged, "ignored a payload");
+                    }
                 }
             }
         }
@@ -395,9 +446,10 @@ impl<Q: Message, R: Message> TypedQueryable<Q, R> {
         let enc = query.encoding().map(|e| e.to_string()).unwrap_or_default();
         let bytes = query.payload().map(|p| p.to_bytes().to_vec()).unwrap_or_default();
         let body = aip_msgs::decode::<Q>(&enc, &bytes);
-        if let Err(e) = &body {
-            let n = self.rejected.count.fetch_add(1, Ordering::Relaxed) + 1;
-            tracing::warn!(key = %self.key, error = %e, rejected = n, "a request that does not decode");
+        if let Err(e) = &body
+            && let (n, Some(unlogged)) = self.rejected.reject()
+        {
+            tracing::warn!(key = %self.key, error = %e, rejected = n, unlogged, "a request that does not decode");
         }
         Some(Request { body, query, from: self })
     }
@@ -418,6 +470,23 @@ impl AliveWatch {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn warnings_are_rate_limited_and_say_how_many_were_not_logged() {
+        let t0 = std::time::Instant::now();
+        let mut l = WarnLimit::default();
+        // a flood of 20,000 in 0.15 s: the burst, then silence
+        let logged: Vec<u64> =
+            (0..20_000).filter_map(|i| l.allow(t0 + std::time::Duration::from_secs_f64(0.15 * i as f64 / 20_000.0))).collect();
+        assert_eq!(logged.len(), 10, "the burst only (plus what 0.15 s refills: nothing whole)");
+        assert!(logged.iter().all(|k| *k == 0));
+        // a second later one more line, saying how many were not logged
+        assert_eq!(l.allow(t0 + std::time::Duration::from_secs_f64(1.2)), Some(19_990));
+        assert_eq!(l.allow(t0 + std::time::Duration::from_secs_f64(1.21)), None);
+        // after a long quiet the burst is back
+        let later = t0 + std::time::Duration::from_secs(60);
+        assert_eq!((0..12).filter(|i| l.allow(later + std::time::Duration::from_millis(*i)).is_some()).count(), 10);
+    }
+
     use super::*;
     use aip_msgs::{PredictReply, PredictRequest, Prediction, WristSample, topics};
     use std::time::Duration;
