@@ -336,7 +336,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
         let forecaster = Forecaster::new(rest.clone(), &layout.toolbox, ForecastParams::default()).map_err(|e| anyhow!(e))?;
         let (f, _) = assemble(Mode::Anticipative, &truth, &setup, |h| forecaster.predict(h).ok(), None)?;
         let (o, _) = assemble(Mode::Anticipative, &truth, &setup, oracle(&truth), None)?;
-        let wait = |r: &RunOut| r.steps.values().filter_map(|s| s.wait_s).sum::<f64>();
+        let wait = aip_eval::results::total_wait;
         progress(
             "table 1",
             i + 1,
@@ -401,7 +401,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
             let truth = table.row(u).expect("in range");
             let rest = table.without_row(u)?;
             let setup = Setup { exec_table: &rest, model: &model, a: &a, layout: &layout, work_time: Some((w, w)) };
-            let wait = |r: &RunOut| r.steps.values().filter_map(|s| s.wait_s).sum::<f64>();
+            let wait = aip_eval::results::total_wait;
             let (r, _) = assemble(Mode::Reactive, &truth, &setup, |_| None, None)?;
             let (n, _) = assemble(Mode::Anticipative, &truth, &setup, |h| rest.predict(h, Init::MostFrequent).ok(), None)?;
             let forecaster = Forecaster::new(rest.clone(), &layout.toolbox, ForecastParams::default()).map_err(|e| anyhow!(e))?;

@@ -69,8 +69,9 @@ impl Distribution {
     }
 }
 
-fn best(v: &[Prob]) -> Option<&Prob> {
-    v.iter().fold(None, |b: Option<&Prob>, p| match b {
+/// The most probable outcome (the first on ties).
+fn best<'a>(v: impl IntoIterator<Item = &'a Prob>) -> Option<&'a Prob> {
+    v.into_iter().fold(None, |b: Option<&Prob>, p| match b {
         Some(b) if b.p >= p.p => Some(b),
         _ => Some(p),
     })
@@ -139,13 +140,7 @@ impl Forecaster {
     /// the toolbox's.
     pub fn new(table: LookupTable, toolbox: &Toolbox, params: ForecastParams) -> Result<Self, String> {
         params.check()?;
-        let mut types: Vec<String> = vec![];
-        for l in toolbox.labels() {
-            let t = toolbox.interaction_of(&l).unwrap_or_default().to_string();
-            if !types.contains(&t) {
-                types.push(t);
-            }
-        }
+        let types = types_by_label(toolbox);
         let mut type_of_code = Vec::with_capacity(table.alphabet().len());
         for l in table.alphabet() {
             let Some(t) = toolbox.interaction_of(l) else {
@@ -191,11 +186,12 @@ impl Forecaster {
             return Ok((Distribution { labels: vec![], types: vec![] }, None));
         }
         // the task model: which labels can come next, and how many parts of each are left
+        let left: BTreeMap<&str, u32> = labels.iter().map(|l| (l.as_str(), self.left(l, history))).collect();
         let possible: Vec<String> = match self.toolbox.next_labels(history) {
             Ok(p) => p,
             // a history no assignment of parts explains (the cell confirmed something the rules
             // forbid): fall back on the parts left
-            Err(_) => labels.iter().filter(|l| self.left(l, history) > 0).cloned().collect(),
+            Err(_) => labels.iter().filter(|l| left[l.as_str()] > 0).cloned().collect(),
         };
         let (votes, best) = self.scan(&codes);
         // votes per type, and per label of the toolbox
@@ -206,14 +202,14 @@ impl Forecaster {
             *label_votes.entry(self.table.alphabet()[c].as_str()).or_insert(0.0) += v;
         }
         let alpha = self.params.smoothing;
-        let left_total: f64 = possible.iter().map(|l| self.left(l, history) as f64).sum::<f64>().max(1.0);
+        let left_total: f64 = possible.iter().map(|l| left[l.as_str()] as f64).sum::<f64>().max(1.0);
         let type_index = |l: &str| self.types.iter().position(|t| Some(t.as_str()) == self.toolbox.interaction_of(l)).unwrap_or(0);
         // per type: its possible labels' prior share and their smoothed votes
         let mut type_mass = vec![0.0; self.types.len()];
         let mut within: Vec<Vec<(&str, f64)>> = vec![vec![]; self.types.len()];
         for l in &possible {
             let t = type_index(l);
-            let prior = alpha * self.left(l, history).max(1) as f64 / left_total;
+            let prior = alpha * left[l.as_str()].max(1) as f64 / left_total;
             type_mass[t] += prior;
             within[t].push((l.as_str(), label_votes.get(l.as_str()).copied().unwrap_or(0.0) + prior));
         }
@@ -253,8 +249,7 @@ impl Forecaster {
                 distribution: Some(d),
             });
         };
-        let of_type: Vec<Prob> = d.labels.iter().filter(|p| self.toolbox.interaction_of(&p.name) == Some(ty.as_str())).cloned().collect();
-        let next = best(&of_type).cloned();
+        let next = best(d.labels.iter().filter(|p| self.toolbox.interaction_of(&p.name) == Some(ty.as_str()))).cloned();
         Ok(Prediction {
             next: next.as_ref().map(|p| p.name.clone()),
             sequence,
@@ -423,17 +418,25 @@ pub fn brier(probs: &[Prob], truth: &str) -> f64 {
     s
 }
 
-/// Eq. (1)'s answer as a forecast: probability 1 on its label (and its type), 0 elsewhere.
-pub fn one_hot(toolbox: &Toolbox, next: Option<&str>) -> Distribution {
-    let labels = toolbox.labels().into_iter().map(|l| Prob { p: if Some(l.as_str()) == next { 1.0 } else { 0.0 }, name: l }).collect();
-    let ty = next.and_then(|l| toolbox.interaction_of(l));
-    let mut types: Vec<Prob> = vec![];
+/// The toolbox's interaction types in the order of their first label (the order of every
+/// [`Distribution::types`]).
+fn types_by_label(toolbox: &Toolbox) -> Vec<String> {
+    let mut types: Vec<String> = vec![];
     for l in toolbox.labels() {
-        let t = toolbox.interaction_of(&l).unwrap_or_default();
-        if !types.iter().any(|p| p.name == t) {
-            types.push(Prob { name: t.to_string(), p: if Some(t) == ty { 1.0 } else { 0.0 } });
+        let t = toolbox.interaction_of(&l).unwrap_or_default().to_string();
+        if !types.contains(&t) {
+            types.push(t);
         }
     }
+    types
+}
+
+/// Eq. (1)'s answer as a forecast: probability 1 on its label (and its type), 0 elsewhere.
+pub fn one_hot(toolbox: &Toolbox, next: Option<&str>) -> Distribution {
+    let one = |hit: bool| if hit { 1.0 } else { 0.0 };
+    let labels = toolbox.labels().into_iter().map(|l| Prob { p: one(Some(l.as_str()) == next), name: l }).collect();
+    let ty = next.and_then(|l| toolbox.interaction_of(l));
+    let types = types_by_label(toolbox).into_iter().map(|t| Prob { p: one(Some(t.as_str()) == ty), name: t }).collect();
     Distribution { labels, types }
 }
 
@@ -631,11 +634,7 @@ pub fn forecast_loo(table: &LookupTable, toolbox: &Toolbox, scored: Scored, hist
                 (Histories::Cell, Some(l)) if said == Some(ty) => l.clone(),
                 (Histories::Cell, _) => {
                     let of_type = |l: &str| toolbox.interaction_of(l) == Some(ty);
-                    let best = d.labels.iter().filter(|p| of_type(&p.name) && p.p > 0.0).fold(None::<&Prob>, |b, p| match b {
-                        Some(b) if b.p >= p.p => Some(b),
-                        _ => Some(p),
-                    });
-                    match (&f, best) {
+                    match (&f, best(d.labels.iter().filter(|p| of_type(&p.name) && p.p > 0.0))) {
                         (Some(_), Some(b)) => b.name.clone(),
                         _ => rest.predict_where(&seen, of_type).ok().and_then(|p| p.next).unwrap_or_else(|| truth[k].clone()),
                     }

@@ -197,7 +197,8 @@ pub struct Returning {
     pub second_share_of_oracle: f64,
 }
 
-fn total_wait(r: &RunOut) -> f64 {
+/// A run's total waiting (s): the sum of its handovers' waits.
+pub fn total_wait(r: &RunOut) -> f64 {
     r.steps.values().filter_map(|s| s.wait_s).sum()
 }
 
@@ -306,8 +307,7 @@ pub fn pool(runs: &[RunOut]) -> RunOut {
 pub fn table1(main: &[RunOut], baseline: &[RunOut], layout: &CellLayout) -> Table1 {
     let s: Summary = summarize(&pool(main), Some(&pool(baseline)), &[], layout);
     let users = main.len();
-    let total = |r: &RunOut| r.steps.values().filter_map(|s| s.wait_s).sum::<f64>();
-    let extra: Vec<f64> = main.iter().zip(baseline).map(|(m, b)| total(m) - total(b)).collect();
+    let extra: Vec<f64> = main.iter().zip(baseline).map(|(m, b)| total_wait(m) - total_wait(b)).collect();
     Table1 {
         users,
         per_type: s.per_type,
