@@ -14,11 +14,13 @@ def main(path):
     message_encodings = set()
     steps = []
     channels = {}
+    last_log_time = {}
     with open(path, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
         for schema, channel, message in reader.iter_messages(log_time_order=True):
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            last_log_time[channel.topic] = max(last_log_time.get(channel.topic, 0), message.log_time)
             channels[channel.topic] = {
                 "schema_name": schema.name if schema is not None else None,
                 "schema_encoding": schema.encoding if schema is not None else None,
@@ -35,6 +37,7 @@ def main(path):
     print(json.dumps({
         "counts": counts,
         "channels": channels,
+        "last_log_time_ns": last_log_time,
         "schema_encodings": sorted(schema_encodings),
         "message_encodings": sorted(message_encodings),
         "handover_steps": sorted(steps),

@@ -17,9 +17,7 @@
 //! and not recorded. Format details: `docs/formats.md`.
 
 use std::collections::{BTreeMap, HashMap};
-use std::fs::File;
 use std::future::Future;
-use std::io::{BufWriter, Seek, Write};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -28,8 +26,13 @@ use aip_node::{Node, NodeArgs};
 use anyhow::{Context, Result, anyhow, bail};
 use clap::Parser;
 
+pub mod file;
+pub use file::McapFile;
+
 /// The MCAP profile written in the header.
 pub const PROFILE: &str = "aip";
+/// The library written in the header.
+pub const LIBRARY: &str = concat!("aip-recorder ", env!("CARGO_PKG_VERSION"));
 /// The channel metadata key holding the zenoh encoding of the channel's messages.
 pub const ENCODING_KEY: &str = "aip.encoding";
 /// The recording format version, in the MCAP metadata record `aip` (key `format`).
@@ -104,9 +107,9 @@ pub struct Counts {
     pub rejected: u64,
 }
 
-/// An MCAP file being written.
-pub struct Recorder<W: Write + Seek> {
-    writer: mcap::Writer<W>,
+/// An MCAP file being written: complete on disk after every flush ([`file::McapFile`]).
+pub struct Recorder {
+    writer: McapFile,
     format: Format,
     channels: HashMap<String, u16>,
     schemas: HashMap<String, u16>,
@@ -115,25 +118,12 @@ pub struct Recorder<W: Write + Seek> {
     counts: Counts,
 }
 
-impl Recorder<BufWriter<File>> {
-    /// Creates (or replaces) `path`.
+impl Recorder {
+    /// Creates (or replaces) `path`: a complete, empty recording from the start.
     pub fn create(path: &Path, format: Format, chunk_size: u64) -> Result<Self> {
-        let f = File::create(path).with_context(|| format!("{}: cannot create", path.display()))?;
-        Recorder::new(BufWriter::new(f), format, chunk_size).with_context(|| format!("{}: cannot start the recording", path.display()))
-    }
-}
-
-impl<W: Write + Seek> Recorder<W> {
-    /// A recording into `w`.
-    pub fn new(w: W, format: Format, chunk_size: u64) -> Result<Self> {
-        let mut writer = mcap::WriteOptions::new()
-            .profile(PROFILE)
-            .library(concat!("aip-recorder ", env!("CARGO_PKG_VERSION")))
-            .chunk_size(Some(chunk_size.max(1024)))
-            .compression(Some(mcap::Compression::Zstd))
-            .create(w)?;
         let meta = BTreeMap::from([("format".to_string(), FORMAT_VERSION.to_string())]);
-        writer.write_metadata(&mcap::records::Metadata { name: "aip".into(), metadata: meta })?;
+        let writer = McapFile::create(path, PROFILE, LIBRARY, &[("aip", meta)], chunk_size)
+            .with_context(|| format!("{}: cannot start the recording", path.display()))?;
         Ok(Recorder {
             writer,
             format,
@@ -151,16 +141,26 @@ impl<W: Write + Seek> Recorder<W> {
     }
 
     /// Records one sample. A key that is no aip topic, a payload of another type than its key's,
-    /// or one that does not decode is not recorded: the reason is returned (and counted).
+    /// or one that does not decode is not recorded: the reason is returned (and counted as
+    /// rejected). A sample that was recorded but whose full chunk could not be written to the
+    /// file is kept for the next flush; that error is returned too, and not counted as rejected.
     pub fn record(&mut self, key: &str, encoding: &str, bytes: &[u8]) -> Result<(), String> {
-        let r = self.try_record(key, encoding, bytes);
-        if r.is_err() {
-            self.counts.rejected += 1;
-        }
-        r
+        let (channel, t, data) = match self.accept(key, encoding, bytes) {
+            Ok(v) => v,
+            Err(e) => {
+                self.counts.rejected += 1;
+                return Err(e);
+            }
+        };
+        let seq = self.sequence.entry(channel).or_insert(0);
+        *seq += 1;
+        let ns = (t * 1e9).round() as u64;
+        *self.counts.per_key.entry(key.to_string()).or_insert(0) += 1;
+        self.writer.write(channel, *seq, ns, ns, &data).map_err(|e| format!("{key}: recorded, but the file cannot be written: {e:#}"))
     }
 
-    fn try_record(&mut self, key: &str, encoding: &str, bytes: &[u8]) -> Result<(), String> {
+    /// The channel, cell time and bytes to record for a sample, or why it is not recorded.
+    fn accept(&mut self, key: &str, encoding: &str, bytes: &[u8]) -> Result<(u16, f64, Vec<u8>), String> {
         let (_, topic) = aip_msgs::keys::parse_key(key).ok_or_else(|| format!("{key}: not an aip topic"))?;
         let enc = WireEncoding::parse(encoding).map_err(|e| format!("{key}: {e}"))?;
         if enc.schema != topic.schema() || topic == Topic::SequencePredict {
@@ -174,28 +174,22 @@ impl<W: Write + Seek> Recorder<W> {
             self.clock = self.clock.max(t);
         }
         let t = stamp.filter(|t| t.is_finite() && *t >= 0.0).unwrap_or(self.clock);
-        let channel = self.channel(key, topic, &enc).map_err(|e| format!("{key}: cannot add the channel: {e}"))?;
+        let channel = self.channel(key, topic, &enc);
         let data = match self.format {
             Format::Json => serde_json::to_vec(&value).expect("JSON values serialise"),
             Format::Raw => bytes.to_vec(),
         };
-        let seq = self.sequence.entry(channel).or_insert(0);
-        *seq += 1;
-        let ns = (t * 1e9).round() as u64;
-        let header = mcap::records::MessageHeader { channel_id: channel, sequence: *seq, log_time: ns, publish_time: ns };
-        self.writer.write_to_known_channel(&header, &data).map_err(|e| format!("{key}: cannot write: {e}"))?;
-        *self.counts.per_key.entry(key.to_string()).or_insert(0) += 1;
-        Ok(())
+        Ok((channel, t, data))
     }
 
-    fn channel(&mut self, key: &str, topic: Topic, enc: &WireEncoding) -> Result<u16, mcap::McapError> {
+    fn channel(&mut self, key: &str, topic: Topic, enc: &WireEncoding) -> u16 {
         // raw: one channel per key and wire codec (a key may carry both)
         let id_key = match self.format {
             Format::Json => key.to_string(),
             Format::Raw => format!("{key} {}", enc.codec),
         };
         if let Some(c) = self.channels.get(&id_key) {
-            return Ok(*c);
+            return *c;
         }
         let (schema_id, message_encoding, wire) = match self.format {
             Format::Json => {
@@ -204,7 +198,7 @@ impl<W: Write + Seek> Recorder<W> {
                     Some(id) => *id,
                     None => {
                         let data = aip_msgs::json_schema(name).unwrap_or_default();
-                        let id = self.writer.add_schema(name, "jsonschema", data.as_bytes())?;
+                        let id = self.writer.add_schema(name, "jsonschema", data.as_bytes());
                         self.schemas.insert(name.to_string(), id);
                         id
                     }
@@ -221,18 +215,19 @@ impl<W: Write + Seek> Recorder<W> {
             ),
         };
         let meta = BTreeMap::from([(ENCODING_KEY.to_string(), wire.to_string())]);
-        let id = self.writer.add_channel(schema_id, key, message_encoding, &meta)?;
+        let id = self.writer.add_channel(schema_id, key, message_encoding, &meta);
         self.channels.insert(id_key, id);
-        Ok(id)
+        id
     }
 
-    /// Closes the current chunk and flushes it to the file.
+    /// Closes the current chunk and writes it with a new summary: the file on disk is a
+    /// complete recording of everything recorded so far.
     pub fn flush(&mut self) -> Result<()> {
-        Ok(self.writer.flush()?)
+        self.writer.flush()
     }
 
-    /// Writes the summary and the footer.
-    pub fn finish(mut self) -> Result<Counts> {
+    /// Flushes and syncs the file to the disk.
+    pub fn finish(self) -> Result<Counts> {
         self.writer.finish()?;
         Ok(self.counts)
     }
@@ -327,6 +322,91 @@ pub fn read(path: &Path) -> Result<Vec<Recorded>> {
     }
     out.sort_by(|a, b| a.t.total_cmp(&b.t));
     Ok(out)
+}
+
+/// What [`recover`] read from its input and wrote.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recovered {
+    /// Messages copied.
+    pub messages: u64,
+    /// Channels copied.
+    pub channels: usize,
+    /// Metadata records copied.
+    pub metadata: usize,
+    /// Why the input ended before its end magic (a cut file), or `None` if it was complete.
+    pub cut: Option<String>,
+}
+
+/// Rewrites the MCAP file `input` (complete, or cut short by a killed writer) into a complete,
+/// indexed file `output`: the header, every metadata record, every schema and channel and every
+/// message up to the last one that reads whole, in the order they were written, plus a metadata
+/// record `aip.recovered` saying where they came from. `output` must not be `input`.
+pub fn recover(input: &Path, output: &Path, chunk_size: u64) -> Result<Recovered> {
+    let bytes = std::fs::read(input).with_context(|| format!("{}: cannot read", input.display()))?;
+    if bytes.len() < 8 || &bytes[..8] != file::MAGIC {
+        bail!("{}: not an MCAP file (no MCAP magic at the start)", input.display());
+    }
+    if let (Ok(a), Ok(b)) = (input.canonicalize(), output.canonicalize())
+        && a == b
+    {
+        bail!("{}: the output is the input; write the recovered file elsewhere", output.display());
+    }
+    let opts: mcap::read::Options = mcap::read::Options::IgnoreEndMagic;
+    // the header and the metadata records are outside chunks: one linear pass over the records
+    let (mut profile, mut library) = (String::new(), String::new());
+    let mut metadata = vec![];
+    let mut cut = None;
+    let reader = mcap::read::LinearReader::new_with_options(&bytes, opts.into())
+        .with_context(|| format!("{}: not a readable MCAP file", input.display()))?;
+    for r in reader {
+        match r {
+            Ok(mcap::records::Record::Header(h)) => (profile, library) = (h.profile, h.library),
+            Ok(mcap::records::Record::Metadata(m)) => metadata.push((m.name, m.metadata)),
+            Ok(_) => {}
+            Err(e) => {
+                cut = Some(e.to_string());
+                break;
+            }
+        }
+    }
+    let name = input.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let mut meta: Vec<(&str, BTreeMap<String, String>)> = metadata.iter().map(|(n, m)| (n.as_str(), m.clone())).collect();
+    let provenance = BTreeMap::from([
+        ("from".to_string(), name),
+        ("cut".to_string(), cut.clone().unwrap_or_else(|| "no".into())),
+        ("by".to_string(), LIBRARY.to_string()),
+    ]);
+    meta.push(("aip.recovered", provenance));
+    let mut out = McapFile::create(output, &profile, &library, &meta, chunk_size)?;
+    let (mut schemas, mut channels) = (HashMap::new(), HashMap::new());
+    let mut messages = 0u64;
+    let stream = mcap::MessageStream::new_with_options(&bytes, opts.into())
+        .with_context(|| format!("{}: not a readable MCAP file", input.display()))?;
+    for m in stream {
+        let m = match m {
+            Ok(m) => m,
+            Err(e) => {
+                cut.get_or_insert_with(|| e.to_string());
+                break;
+            }
+        };
+        let channel = match channels.get(&m.channel.id) {
+            Some(c) => *c,
+            None => {
+                let schema = match &m.channel.schema {
+                    None => 0,
+                    Some(s) => *schemas.entry(s.id).or_insert_with(|| out.add_schema(&s.name, &s.encoding, &s.data)),
+                };
+                let c = out.add_channel(schema, &m.channel.topic, &m.channel.message_encoding, &m.channel.metadata);
+                channels.insert(m.channel.id, c);
+                c
+            }
+        };
+        out.write(channel, m.sequence, m.log_time, m.publish_time, &m.data)?;
+        messages += 1;
+    }
+    out.finish()?;
+    Ok(Recovered { messages, channels: channels.len(), metadata: metadata.len(), cut })
 }
 
 /// Publishes a recording on `session`, `speed` cell seconds per wall second (infinite: as fast
@@ -444,10 +524,10 @@ mod tests {
     }
 
     #[test]
-    fn a_cut_recording_keeps_its_closed_chunks_and_bad_files_are_named() {
+    fn a_killed_recording_is_complete_up_to_its_last_flush_and_bad_files_are_named() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("cut.mcap");
-        let mut rec = Recorder::create(&path, Format::Json, 1024).unwrap();
+        let mut rec = Recorder::create(&path, Format::Json, 1 << 20).unwrap();
         let set = sample_set();
         for (k, e, b) in &set[..60] {
             rec.record(k, e, b).unwrap();
@@ -456,12 +536,78 @@ mod tests {
         for (k, e, b) in &set[60..] {
             rec.record(k, e, b).unwrap();
         }
-        // killed: never finished; what was flushed is on disk
+        // killed: never finished; what was flushed is on disk, as a complete, indexed file
         std::mem::forget(rec);
-        let back = read(&path).unwrap();
-        assert!(back.len() >= 60, "read {} of the 60 flushed", back.len());
+        let bytes = std::fs::read(&path).unwrap();
+        let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
+        assert_eq!(summary.stats.unwrap().message_count, 60);
+        assert_eq!(read(&path).unwrap().len(), 60);
         std::fs::write(dir.path().join("x.mcap"), b"not mcap at all").unwrap();
         let e = read(&dir.path().join("x.mcap")).unwrap_err().to_string();
         assert!(e.contains("x.mcap") && e.contains("not an MCAP"), "{e}");
+        let e = recover(&dir.path().join("x.mcap"), &dir.path().join("y.mcap"), 4096).unwrap_err().to_string();
+        assert!(e.contains("x.mcap") && e.contains("not an MCAP"), "{e}");
+        let e = recover(&path, &path, 4096).unwrap_err().to_string();
+        assert!(e.contains("the output is the input"), "{e}");
+    }
+
+    /// The messages of a file in the order they were written.
+    fn read_unsorted(path: &Path) -> Vec<Recorded> {
+        let bytes = std::fs::read(path).unwrap();
+        mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(|m| {
+                let m = m.unwrap();
+                let encoding = m.channel.metadata[ENCODING_KEY].clone();
+                Recorded { t: m.log_time as f64 / 1e9, key: m.channel.topic.clone(), encoding, payload: m.data.to_vec() }
+            })
+            .collect()
+    }
+
+    /// A file cut at any byte (a writer killed inside a write) is read up to its last whole
+    /// chunk, and `recover` makes it a complete, indexed file with exactly those messages.
+    #[test]
+    fn a_file_cut_anywhere_is_read_and_recovered_up_to_its_last_whole_chunk() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("whole.mcap");
+        let mut rec = Recorder::create(&path, Format::Raw, 1024).unwrap();
+        for (k, e, b) in sample_set() {
+            rec.record(&k, &e, &b).unwrap();
+        }
+        rec.finish().unwrap();
+        let whole = std::fs::read(&path).unwrap();
+        let all = read(&path).unwrap();
+        assert_eq!(all.len(), 101);
+        let r = recover(&path, &dir.path().join("again.mcap"), 1024).unwrap();
+        assert_eq!((r.messages, r.channels, r.metadata, r.cut.is_none()), (101, 4, 1, true), "{r:?}");
+        let mut last = usize::MAX;
+        for cut_at in (9..whole.len()).step_by(37) {
+            let cut = dir.path().join("cut.mcap");
+            std::fs::write(&cut, &whole[..cut_at]).unwrap();
+            let out = dir.path().join("rec.mcap");
+            let r = recover(&cut, &out, 1024).unwrap_or_else(|e| panic!("cut at {cut_at}: {e:#}"));
+            let fixed = std::fs::read(&out).unwrap();
+            let summary = mcap::Summary::read(&fixed).unwrap().expect("a summary");
+            assert_eq!(summary.stats.unwrap().message_count, r.messages);
+            // what is read is what was written, message for message, up to the cut
+            let back = read(&out).unwrap();
+            assert_eq!(back.len() as u64, r.messages);
+            let mut prefix: Vec<Recorded> = read_unsorted(&path).into_iter().take(back.len()).collect();
+            prefix.sort_by(|a, b| a.t.total_cmp(&b.t));
+            assert_eq!(back, prefix, "cut at {cut_at}");
+            let linear = read(&cut).map(|v| v.len()).unwrap_or(0);
+            assert_eq!(linear as u64, r.messages, "cut at {cut_at}: read and recover agree");
+            assert!(last == usize::MAX || linear >= last, "more bytes never read fewer messages");
+            last = linear;
+            let meta = mcap::read::LinearReader::new(&fixed)
+                .unwrap()
+                .filter_map(|r| match r.unwrap() {
+                    mcap::records::Record::Metadata(m) => Some(m.name),
+                    _ => None,
+                })
+                .collect::<Vec<_>>();
+            assert!(meta.contains(&"aip.recovered".to_string()), "{meta:?}");
+        }
+        assert_eq!(last, 101, "the whole file minus its last bytes still holds every chunk");
     }
 }

@@ -181,7 +181,7 @@ fn assemble(
 /// The recording of the timeline user's anticipative run (`storyboard.mcap` in the output
 /// folder), made from the in-process run's messages as the recorder makes it from zenoh's.
 struct StoryRecorder {
-    rec: aip_recorder::Recorder<std::io::BufWriter<std::fs::File>>,
+    rec: aip_recorder::Recorder,
     keys: aip_msgs::Keys,
     failed: Option<String>,
 }

@@ -46,6 +46,8 @@ enum Cmd {
     Eval(eval_cmd::EvalArgs),
     /// Put a recording (MCAP from the recorder or `aip cell`) back onto zenoh.
     Replay(replay_cmd::ReplayArgs),
+    /// Rewrite a recording cut short (a killed recorder) into a complete, indexed MCAP file.
+    Recover(replay_cmd::RecoverArgs),
     /// Print every sample on a key expression as a JSON line, decoded by its encoding.
     Watch(watch_cmd::WatchArgs),
     /// Convert a recording: `aip export foxglove IN OUT` adds the 3D scene in Foxglove's schemas.
@@ -71,6 +73,7 @@ fn main() -> ExitCode {
         Cmd::Eval(a) => eval_cmd::run(a),
         Cmd::Cell(a) => cell_cmd::run(a),
         Cmd::Replay(a) => replay_cmd::run(a),
+        Cmd::Recover(a) => replay_cmd::recover(a),
         Cmd::Watch(a) => watch_cmd::run(a),
         Cmd::Export(c) => viz_cmd::export(c),
         Cmd::Render(a) => viz_cmd::render_run(a),

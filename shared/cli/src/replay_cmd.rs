@@ -1,4 +1,5 @@
-//! `aip replay FILE [--speed X]`: a recording back onto zenoh, on the keys it was recorded from.
+//! `aip replay FILE [--speed X]`: a recording back onto zenoh, on the keys it was recorded from;
+//! `aip recover IN OUT`: a recording cut short rewritten complete.
 
 use std::path::PathBuf;
 
@@ -41,4 +42,23 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         eprintln!("replayed {n} messages");
         Ok(())
     })
+}
+
+#[derive(Args)]
+pub struct RecoverArgs {
+    /// The MCAP file to read (complete, or cut short by a killed writer).
+    input: PathBuf,
+    /// The complete MCAP file to write (replaced if it exists; not the input).
+    output: PathBuf,
+}
+
+pub fn recover(a: RecoverArgs) -> Result<()> {
+    let r = aip_recorder::recover(&a.input, &a.output, aip_recorder::DEFAULT_CHUNK_SIZE)?;
+    match &r.cut {
+        Some(why) => eprintln!("{}: cut short ({why}); read up to there", a.input.display()),
+        None => eprintln!("{}: complete", a.input.display()),
+    }
+    let records = if r.metadata == 1 { "record" } else { "records" };
+    println!("{}: {} messages on {} channels, {} metadata {records}", a.output.display(), r.messages, r.channels, r.metadata);
+    Ok(())
 }

@@ -71,3 +71,31 @@ async fn replay_publishes_the_recording_on_its_keys_at_the_asked_speed() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && err.contains("bad.mcap") && err.contains("not an MCAP"), "{err}");
 }
+
+/// `aip recover`: a recording cut in the middle of its last write becomes a complete file with
+/// every message before the cut; a missing input and the input as output are named errors.
+#[test]
+fn recover_makes_a_cut_recording_complete() {
+    let dir = tempfile::tempdir().unwrap();
+    let whole = dir.path().join("whole.mcap");
+    recording(&whole);
+    let bytes = std::fs::read(&whole).unwrap();
+    let cut = dir.path().join("cut.mcap");
+    // the footer and part of the summary gone, as a writer killed inside its last write leaves it
+    std::fs::write(&cut, &bytes[..bytes.len() - 40]).unwrap();
+    assert!(mcap::Summary::read(&std::fs::read(&cut).unwrap()).is_err(), "the cut file has no footer");
+    let fixed = dir.path().join("fixed.mcap");
+    let aip = env!("CARGO_BIN_EXE_aip");
+    let out = Command::new(aip).args(["recover", cut.to_str().unwrap(), fixed.to_str().unwrap()]).output().unwrap();
+    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("cut short"), "{stderr}");
+    assert!(stdout.contains("27 messages on 2 channels, 1 metadata record"), "{stdout}");
+    let summary = mcap::Summary::read(&std::fs::read(&fixed).unwrap()).unwrap().expect("a summary");
+    assert_eq!(summary.stats.unwrap().message_count, 27);
+    assert_eq!(aip_recorder::read(&fixed).unwrap(), aip_recorder::read(&whole).unwrap());
+    let out = Command::new(aip).args(["recover", "/nonexistent/r.mcap", fixed.to_str().unwrap()]).output().unwrap();
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("/nonexistent/r.mcap"));
+    let out = Command::new(aip).args(["recover", fixed.to_str().unwrap(), fixed.to_str().unwrap()]).output().unwrap();
+    assert!(String::from_utf8_lossy(&out.stderr).contains("the output is the input"), "{}", String::from_utf8_lossy(&out.stderr));
+}
