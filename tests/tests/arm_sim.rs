@@ -63,6 +63,30 @@ async fn arm_sim_streams_executes_rejects_and_stops_cleanly() {
         CommandState::Rejected { reason } => assert!(reason.contains("NaN") && reason.contains("lwr_a3"), "{reason}"),
         other => panic!("{other:?}"),
     }
+    // too many points: refused with the limit named, not stored
+    let mut long = bad.clone();
+    long.id = 9;
+    let last = long.trajectory.points.last().unwrap().clone();
+    let n = aip_cell::trajectory::MAX_POINTS + 1;
+    long.trajectory.points = (0..n).map(|k| aip_msgs::TrajectoryPoint { t: k as f64 * 1e-3, q: last.q.clone(), qdot: vec![] }).collect();
+    put(&s, "aip/as1/robot/command", &long, Codec::Postcard).await;
+    match next_status(&status, 9).await.state {
+        CommandState::Rejected { reason } => assert!(reason.contains("100001 points: at most 100000"), "{reason}"),
+        other => panic!("{other:?}"),
+    }
+    // a payload over the 16 MiB limit (10^6 points, sent with blocking congestion control so
+    // that zenoh delivers it): refused before it is parsed, counted; the arm goes on
+    long.id = 10;
+    long.trajectory.points =
+        (0..1_000_000).map(|k| aip_msgs::TrajectoryPoint { t: k as f64 * 1e-3, q: last.q.clone(), qdot: vec![] }).collect();
+    let (bytes, enc) = aip_msgs::encode(&long, Codec::Postcard);
+    assert!(bytes.len() > aip_msgs::codec::MAX_PAYLOAD_BYTES);
+    s.put("aip/as1/robot/command", bytes)
+        .encoding(Encoding::from(enc.as_str()))
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .await
+        .unwrap();
+    drop(long);
     // a good one, stamped with the current cell time (the newest clock sample: trajectories are
     // stamped in cell time, and one that says the arm should already be elsewhere is refused):
     // accepted, progress, done, and the arm is there
@@ -98,7 +122,8 @@ async fn arm_sim_streams_executes_rejects_and_stops_cleanly() {
     let status_code = svc.terminate(Duration::from_secs(10)).expect("exits on SIGTERM");
     assert!(status_code.success(), "{status_code:?}\n{}", svc.log_text());
     let log = svc.log_text();
-    assert!(log.contains("rejected=2"), "garbage counted:\n{log}");
+    assert!(log.contains("rejected=3"), "garbage and the huge payload counted:\n{log}");
+    assert!(log.contains("over the limit of 16777216 bytes"), "the huge payload named:\n{log}");
     s.close().await.unwrap();
 }
 

@@ -98,6 +98,10 @@ impl Latched {
     }
 }
 
+/// Commands taken off zenoh but not yet handed to the arm, at most (the simulator takes them
+/// before every step; the queue only fills when a flood outruns it, and then the reader waits).
+pub const COMMAND_QUEUE: usize = 64;
+
 /// An executive that has made no progress this long (wall: its `primitives/caught_up` has not
 /// advanced, for instance because the samples it waits for were lost while the router was
 /// down) no longer holds the simulator back: the simulator goes on at the time scale (at
@@ -206,19 +210,22 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
     let mut scene_seq = 0u64;
     let mut event_seq = 0u64;
     let mut latched = Latched::new(Duration::from_secs_f64(cfg.status_every));
-    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<RobotCommand>();
+    // bounded: commands are never dropped, so a flood waits here, then in zenoh's subscriber
+    // queue, then at the publisher (commands are published with blocking congestion control)
+    let (tx, mut rx) = tokio::sync::mpsc::channel::<RobotCommand>(COMMAND_QUEUE);
     let reader = tokio::spawn(async move {
         while let Some(c) = commands.recv().await {
-            if tx.send(c).is_err() {
+            if tx.send(c).await.is_err() {
                 break;
             }
         }
     });
+    // only the newest caught-up time matters: a watch holds one value, never a queue
     let caught_up = node.subscriber(topics::PRIMITIVES_CAUGHT_UP).await?;
-    let (ctx, mut crx) = tokio::sync::mpsc::unbounded_channel::<f64>();
+    let (ctx, mut crx) = tokio::sync::watch::channel::<Option<f64>>(None);
     let caught_up_reader = tokio::spawn(async move {
         while let Some(c) = caught_up.recv().await {
-            if ctx.send(c.t).is_err() {
+            if ctx.send(Some(c.t)).is_err() {
                 break;
             }
         }
@@ -237,7 +244,9 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
         // step up to where the wall clock says cell time is, taking the commands that arrived
         // before every step (so that a late batch of steps does not delay them), for at most
         // ~20 ms of wall time per round
-        while let Ok(t) = crx.try_recv() {
+        if crx.has_changed().unwrap_or(false)
+            && let Some(t) = *crx.borrow_and_update()
+        {
             pace.caught_up(t, Instant::now());
         }
         let due = pace.due(world.now(), Instant::now());

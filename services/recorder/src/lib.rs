@@ -506,7 +506,11 @@ mod tests {
             assert!(rec.record("aip/t/human/wrist", &e, &b).unwrap_err().contains("aip.WristSample"));
             assert!(rec.record("aip/t/nothing", &e, &b).is_err());
             assert!(rec.record("aip/t/clock", "application/octet-stream;aip.Clock/9", &b).is_err());
-            assert_eq!(rec.counts().rejected, 4);
+            // a NaN in a postcard payload: rejected by name (JSON would have written null)
+            let (b, e) = aip_msgs::encode(&WristSample { stamp: 1.0, seq: 0, position: [f64::NAN, 0.0, 0.0] }, Codec::Postcard);
+            let err = rec.record("aip/t/human/wrist", &e, &b).unwrap_err();
+            assert!(err.contains("position[0] is NaN"), "{err}");
+            assert_eq!(rec.counts().rejected, 5);
             let counts = rec.finish().unwrap();
             assert_eq!(counts.per_key["aip/t/clock"], 50);
             assert_eq!(counts.per_key["aip/t/human/wrist"], 50);

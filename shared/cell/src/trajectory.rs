@@ -17,12 +17,19 @@ pub struct ArmJoint {
 /// Tolerance on limits: numerical noise in a planner's output is not a violation.
 const LIMIT_TOL: f64 = 1e-6;
 
-/// Checks a trajectory against the joints: known names, finite values, strictly increasing
-/// times, positions within limits, velocities (given or between points) within limits.
-/// The error says which point and joint, and why.
+/// The most points a trajectory may have: 1,000 s at the executive's 100 Hz (a handover has a
+/// few hundred). A robot keeps the running trajectory in memory; more is refused, not stored.
+pub const MAX_POINTS: usize = 100_000;
+
+/// Checks a trajectory against the joints: at most [`MAX_POINTS`] points, known names, finite
+/// values, strictly increasing times, positions within limits, velocities (given or between
+/// points) within limits. The error says which point and joint, and why.
 pub fn validate(joints: &[ArmJoint], traj: &JointTrajectory) -> Result<Vec<usize>, String> {
     if traj.points.is_empty() {
         return Err("trajectory has no points".into());
+    }
+    if traj.points.len() > MAX_POINTS {
+        return Err(format!("trajectory has {} points: at most {MAX_POINTS}", traj.points.len()));
     }
     let mut idx = Vec::with_capacity(traj.joints.len());
     for n in &traj.joints {

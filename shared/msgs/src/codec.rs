@@ -57,6 +57,11 @@ impl fmt::Display for Codec {
     }
 }
 
+/// The largest payload a receiver decodes (16 MiB): a trajectory at the robot's point limit
+/// fits in postcard and in JSON; a larger payload is refused before it is parsed, so a flood of
+/// huge messages cannot make a service allocate for them. Publishers refuse to send more.
+pub const MAX_PAYLOAD_BYTES: usize = 16 << 20;
+
 /// A payload could not be decoded. Never a panic.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum DecodeError {
@@ -69,6 +74,9 @@ pub enum DecodeError {
     /// A version this build does not know.
     #[error("{schema} version {found} is not supported (this build reads version {supported})")]
     UnknownVersion { schema: String, found: u32, supported: u32 },
+    /// A payload over [`MAX_PAYLOAD_BYTES`].
+    #[error("{schema}: a payload of {bytes} bytes, over the limit of {max} bytes")]
+    TooLarge { schema: String, bytes: usize, max: usize },
     /// Bytes that do not decode as the named schema.
     #[error("{schema}/{version} ({codec}): malformed payload: {message}")]
     Malformed { schema: String, version: u32, codec: Codec, message: String },
@@ -142,15 +150,19 @@ pub fn encode_bytes<T: Serialize>(msg: &T, codec: Codec) -> Vec<u8> {
 }
 
 /// Decodes a payload of type `M` by its encoding string: checks the schema and version, then
-/// the bytes. Trailing bytes after a postcard message are an error.
+/// the bytes. Trailing bytes after a postcard message are an error, and so is a NaN or an
+/// infinity anywhere in the message ([`crate::finite`]; JSON cannot carry them at all).
 pub fn decode<M: Message>(encoding: &str, bytes: &[u8]) -> Result<M, DecodeError> {
     let enc = WireEncoding::parse(encoding)?;
     if enc.schema != M::SCHEMA {
         return Err(DecodeError::WrongSchema { expected: M::SCHEMA, found: format!("{}/{}", enc.schema, enc.version) });
     }
+    if bytes.len() > MAX_PAYLOAD_BYTES {
+        return Err(DecodeError::TooLarge { schema: M::SCHEMA.to_string(), bytes: bytes.len(), max: MAX_PAYLOAD_BYTES });
+    }
     if enc.version != M::VERSION {
         return match M::decode_version(enc.version, bytes, enc.codec) {
-            Some(r) => r.map_err(|message| DecodeError::Malformed {
+            Some(r) => r.and_then(finite_unless_validated::<M>).map_err(|message| DecodeError::Malformed {
                 schema: M::SCHEMA.to_string(),
                 version: enc.version,
                 codec: enc.codec,
@@ -159,12 +171,21 @@ pub fn decode<M: Message>(encoding: &str, bytes: &[u8]) -> Result<M, DecodeError
             None => Err(DecodeError::UnknownVersion { schema: enc.schema, found: enc.version, supported: M::VERSION }),
         };
     }
-    decode_bytes(bytes, enc.codec).map_err(|message| DecodeError::Malformed {
+    decode_bytes(bytes, enc.codec).and_then(finite_unless_validated::<M>).map_err(|message| DecodeError::Malformed {
         schema: M::SCHEMA.to_string(),
         version: M::VERSION,
         codec: enc.codec,
         message,
     })
+}
+
+/// `m`, unless it holds a non-finite number and `M` does not leave that to its receiver
+/// ([`Message::DECODE_REFUSES_NON_FINITE`]).
+fn finite_unless_validated<M: Message>(m: M) -> Result<M, String> {
+    if M::DECODE_REFUSES_NON_FINITE {
+        crate::finite::check(&m)?;
+    }
+    Ok(m)
 }
 
 pub fn decode_bytes<T: DeserializeOwned>(bytes: &[u8], codec: Codec) -> Result<T, String> {
@@ -185,6 +206,13 @@ pub fn decode_to_json(encoding: &str, bytes: &[u8]) -> Result<serde_json::Value,
             $(
                 if enc.schema == <$t as Message>::SCHEMA {
                     let m: $t = decode(encoding, bytes)?;
+                    // JSON has no NaN: always refused here, whatever the type's decoder does
+                    crate::finite::check(&m).map_err(|message| DecodeError::Malformed {
+                        schema: enc.schema.clone(),
+                        version: enc.version,
+                        codec: enc.codec,
+                        message,
+                    })?;
                     return Ok(serde_json::to_value(&m).expect("aip messages convert to JSON"));
                 }
             )*

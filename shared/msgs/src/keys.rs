@@ -103,6 +103,28 @@ impl Topic {
         }
     }
 
+    /// How a publication on this topic is delivered when a receiver or the network cannot keep
+    /// up: a *stream* (samples superseded by the next one: wrist, joint states, clock, the
+    /// recognition, the 3D scene) is dropped (zenoh's `CongestionControl::Drop`, its default), so
+    /// a slow receiver never stalls the sender; everything else (commands, their status, the
+    /// task's actions and handovers, predictions, the simulator's events, the executive's
+    /// caught-up time) is never dropped: the publisher waits (`CongestionControl::Block`).
+    pub fn is_stream(self) -> bool {
+        matches!(
+            self,
+            Topic::Clock
+                | Topic::HumanWrist
+                | Topic::RobotJointState
+                | Topic::PrimitivesRecognition
+                | Topic::SimScene
+                | Topic::PrimitivesHandoverPoint
+                | Topic::VizTransforms
+                | Topic::VizScene
+                | Topic::VizHandoverPath
+                | Topic::VizLog
+        )
+    }
+
     /// The schema name of the payload published on this topic (for `sequence/predict`, the reply).
     pub fn schema(self) -> &'static str {
         use crate::Message;

@@ -7,6 +7,7 @@
 //! [`DecodeError`] for anything else (wrong type, unknown version, garbage), never a panic.
 
 pub mod codec;
+pub mod finite;
 pub mod foxglove;
 pub mod keys;
 pub mod types;
@@ -27,6 +28,12 @@ pub trait Message: serde::Serialize + serde::de::DeserializeOwned {
     fn decode_version(_version: u32, _bytes: &[u8], _codec: Codec) -> Option<Result<Self, String>> {
         None
     }
+
+    /// Whether [`decode`] refuses a payload holding a NaN or an infinity ([`finite`]): yes,
+    /// except for a type whose receiver validates every number itself and answers the sender
+    /// with the reason (a robot command: the arm replies `Rejected`, naming the point and the
+    /// joint). Publishers never send one, and [`decode_to_json`] always refuses one.
+    const DECODE_REFUSES_NON_FINITE: bool = true;
 
     /// The codec this type is always published with, whatever the node's wire format
     /// (`Some(Json)` for Foxglove's schemas, which are JSON); `None`: the node's.

@@ -111,7 +111,13 @@ pub struct RobotCommand {
     /// Close the hand at the end (grasp) / open it at the end (release).
     pub grasp: Option<bool>,
 }
-message!(RobotCommand, "aip.RobotCommand", 1);
+impl Message for RobotCommand {
+    const SCHEMA: &'static str = "aip.RobotCommand";
+    const VERSION: u32 = 1;
+    // the arm validates every number (aip_cell::trajectory) and answers `Rejected` with the
+    // point and the joint, which a decoder's refusal could not tell the sender
+    const DECODE_REFUSES_NON_FINITE: bool = false;
+}
 
 /// State of a command.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]

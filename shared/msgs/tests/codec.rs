@@ -140,6 +140,42 @@ fn wrong_type_unknown_version_and_garbage_are_typed_errors() {
     assert!(matches!(decode::<Prediction>("application/json;aip.Prediction/1", b"{\"next\":1}"), Err(DecodeError::Malformed { .. })));
 }
 
+/// A NaN or an infinity decodes from postcard's bits but is refused, by field; JSON's `null`
+/// for one is refused by the parser; a payload over the limit is refused before parsing.
+#[test]
+fn non_finite_numbers_and_huge_payloads_are_refused_by_name() {
+    let w = WristSample { stamp: 0.5, seq: 1, position: [0.0, f64::INFINITY, 0.0] };
+    let (b, e) = encode(&w, Codec::Postcard);
+    let err = decode::<WristSample>(&e, &b).unwrap_err().to_string();
+    assert!(err.contains("position[1] is inf"), "{err}");
+    let err = decode_to_json(&e, &b).unwrap_err().to_string();
+    assert!(err.contains("position[1] is inf"), "aip watch and the recorder say why: {err}");
+    let json = br#"{"stamp":0.5,"seq":1,"position":[0.0,null,0.0]}"#;
+    assert!(matches!(decode::<WristSample>("application/json;aip.WristSample/1", json), Err(DecodeError::Malformed { .. })));
+    // a robot command is left to the arm, which answers Rejected naming the point and joint;
+    // its JSON form (the recorder's, aip watch's) is still refused
+    let point = TrajectoryPoint { t: 0.0, q: vec![f64::NAN], qdot: vec![] };
+    let cmd = RobotCommand {
+        id: 1,
+        revision: 0,
+        purpose: Purpose::Home,
+        step: 0,
+        part: "FP".into(),
+        start: 0.0,
+        trajectory: JointTrajectory { joints: vec!["j".into()], points: vec![point] },
+        grasp: None,
+    };
+    let (b, e) = encode(&cmd, Codec::Postcard);
+    assert!(decode::<RobotCommand>(&e, &b).unwrap().trajectory.points[0].q[0].is_nan());
+    let err = decode_to_json(&e, &b).unwrap_err().to_string();
+    assert!(err.contains("trajectory.points[0].q[0] is NaN"), "{err}");
+    let huge = vec![0u8; codec::MAX_PAYLOAD_BYTES + 1];
+    assert_eq!(
+        decode::<RobotCommand>("application/octet-stream;aip.RobotCommand/1", &huge).unwrap_err(),
+        DecodeError::TooLarge { schema: "aip.RobotCommand".into(), bytes: codec::MAX_PAYLOAD_BYTES + 1, max: codec::MAX_PAYLOAD_BYTES }
+    );
+}
+
 #[test]
 fn any_payload_decodes_to_json_by_its_encoding() {
     let (_, c, ..) = samples();

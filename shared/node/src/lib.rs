@@ -16,6 +16,7 @@ use clap::Args;
 use zenoh::bytes::Encoding;
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::liveliness::LivelinessToken;
+use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
 
 /// The zenoh and cell options every aip binary takes.
@@ -254,6 +255,20 @@ impl Node {
         })
     }
 
+    /// The same service on the same session, in another cell: its own keys and liveliness
+    /// token, the same rejection counter (a service that serves several cells, as one
+    /// sequencer can). Dropping it undeclares its token; closing the session is the original's.
+    pub fn in_cell(&self, cell: &str) -> Result<Node> {
+        Ok(Node {
+            session: self.session.clone(),
+            keys: Keys::new(cell)?,
+            codec: self.codec,
+            rejected: self.rejected.clone(),
+            name: self.name.clone(),
+            token: tokio::sync::Mutex::new(None),
+        })
+    }
+
     /// Declares the liveliness token `aip/{cell}/alive/{service}`: the service is ready (its
     /// subscribers exist, so whoever sees the token can talk to it). Idempotent.
     pub async fn ready(&self) -> Result<()> {
@@ -276,8 +291,16 @@ impl Node {
     pub async fn publisher<M: Message>(&self, topic: TypedTopic<M>) -> Result<TypedPublisher<M>> {
         let key = self.keys.key(topic.topic);
         let (_, enc) = encoding_of::<M>(self.codec);
-        let p = self.session.declare_publisher(key.clone()).encoding(enc).await.map_err(|e| anyhow!("declare publisher {key}: {e}"))?;
-        Ok(TypedPublisher { inner: p, codec: M::CODEC.unwrap_or(self.codec), _m: PhantomData })
+        // streams may drop under congestion; commands, actions and events never (Topic::is_stream)
+        let congestion = if topic.topic.is_stream() { CongestionControl::Drop } else { CongestionControl::Block };
+        let p = self
+            .session
+            .declare_publisher(key.clone())
+            .encoding(enc)
+            .congestion_control(congestion)
+            .await
+            .map_err(|e| anyhow!("declare publisher {key}: {e}"))?;
+        Ok(TypedPublisher { inner: p, codec: M::CODEC.unwrap_or(self.codec), refused: Arc::new(RejectCounter::default()), _m: PhantomData })
     }
 
     /// A typed subscriber on a topic of the cell (`aip_msgs::topics`).
@@ -349,14 +372,37 @@ pub fn decode_sample<M: Message>(sample: &Sample) -> Result<M, aip_msgs::DecodeE
 pub struct TypedPublisher<M> {
     inner: zenoh::pubsub::Publisher<'static>,
     codec: Codec,
+    refused: Arc<RejectCounter>,
     _m: PhantomData<M>,
 }
 
 impl<M: Message> TypedPublisher<M> {
-    /// Encodes and publishes.
+    /// Encodes and publishes. A message holding a NaN or an infinity (no receiver would decode
+    /// it: [`aip_msgs::finite`]), or encoding to more than
+    /// [`aip_msgs::codec::MAX_PAYLOAD_BYTES`], is not published: it is counted
+    /// ([`Self::refused`]) and logged, rate-limited, naming the field or the size, and the call
+    /// still succeeds, so that one bad value never stops a service. Errors are zenoh's.
     pub async fn put(&self, msg: &M) -> Result<()> {
+        if let Err(e) = aip_msgs::finite::check(msg) {
+            if let (n, Some(unlogged)) = self.refused.reject() {
+                tracing::error!(key = %self.inner.key_expr(), schema = M::SCHEMA, error = %e, refused = n, unlogged, "not published: a non-finite number");
+            }
+            return Ok(());
+        }
         let bytes = aip_msgs::codec::encode_bytes(msg, self.codec);
+        if bytes.len() > aip_msgs::codec::MAX_PAYLOAD_BYTES {
+            if let (n, Some(unlogged)) = self.refused.reject() {
+                let max = aip_msgs::codec::MAX_PAYLOAD_BYTES;
+                tracing::error!(key = %self.inner.key_expr(), schema = M::SCHEMA, bytes = bytes.len(), max, refused = n, unlogged, "not published: over the payload limit");
+            }
+            return Ok(());
+        }
         self.inner.put(bytes).await.map_err(|e| anyhow!("publish on {}: {e}", self.inner.key_expr()))
+    }
+
+    /// How many messages were not published because they held a non-finite number.
+    pub fn refused(&self) -> u64 {
+        self.refused.get()
     }
 }
 
@@ -395,6 +441,7 @@ pub async fn query<Q: Message, R: Message>(
     timeout: std::time::Duration,
 ) -> Result<Vec<Result<R, String>>> {
     let key = keys.key(q.topic);
+    aip_msgs::finite::check(request).map_err(|e| anyhow!("query {key}: the request holds a non-finite number: {e}"))?;
     let (_, enc) = encoding_of::<Q>(codec);
     let bytes = aip_msgs::codec::encode_bytes(request, codec);
     let replies = session.get(key.clone()).payload(bytes).encoding(enc).timeout(timeout).await.map_err(|e| anyhow!("query {key}: {e}"))?;
@@ -427,8 +474,14 @@ pub struct Request<'a, Q, R> {
 }
 
 impl<Q: Message, R: Message> Request<'_, Q, R> {
-    /// Sends the reply (with its encoding).
+    /// Sends the reply (with its encoding); a reply holding a NaN or an infinity is an error
+    /// reply naming the field instead ([`aip_msgs::finite`]).
     pub async fn reply(self, reply: &R) -> Result<()> {
+        if let Err(e) = aip_msgs::finite::check(reply) {
+            let why = format!("the reply held a non-finite number: {e}");
+            tracing::error!(key = %self.from.key, schema = R::SCHEMA, error = %e, "an error reply instead of a reply with a non-finite number");
+            return self.query.reply_err(why).await.map_err(|e| anyhow!("reply on {}: {e}", self.from.key));
+        }
         let bytes = aip_msgs::codec::encode_bytes(reply, self.from.codec);
         self.query
             .reply(self.from.key.clone(), bytes)
@@ -544,8 +597,20 @@ mod tests {
             tokio::time::sleep(Duration::from_millis(200)).await;
             p.put(&w).await.unwrap();
             let got = tokio::time::timeout(Duration::from_secs(5), sub.recv()).await.unwrap();
-            assert_eq!(got, Some(w));
+            assert_eq!(got, Some(w.clone()));
             assert_eq!(b.rejected.get(), 1, "the garbage payload is counted");
+            // a non-finite number is not published (counted); the call does not fail. The same
+            // bits sent raw in postcard are rejected by the receiver's decoder.
+            let nan = WristSample { position: [f64::NAN, 0.0, 0.0], ..w.clone() };
+            p.put(&nan).await.unwrap();
+            assert_eq!(p.refused(), 1);
+            let (bytes, _) = aip_msgs::encode(&nan, aip_msgs::Codec::Postcard);
+            raw.put(bytes).encoding(zenoh::bytes::Encoding::from("application/octet-stream;aip.WristSample/1")).await.unwrap();
+            let next = WristSample { seq: 8, ..w.clone() };
+            p.put(&next).await.unwrap();
+            let got = tokio::time::timeout(Duration::from_secs(5), sub.recv()).await.unwrap();
+            assert_eq!(got, Some(next), "the NaN sample never arrives");
+            assert_eq!(b.rejected.get(), 2, "the raw NaN payload is rejected by the decoder");
             // request / reply
             let server = async {
                 let r = qable.recv().await.unwrap();
@@ -564,6 +629,15 @@ mod tests {
             };
             let req = PredictRequest { history: vec!["FP".into(), "SP".into()] };
             let (replies, ()) = tokio::join!(a.query(topics::SEQUENCE_PREDICT, &req, Duration::from_secs(5)), server);
+            // a reply holding a NaN goes out as an error reply naming the field
+            let nan_server = async {
+                let r = qable.recv().await.unwrap();
+                let p = Prediction { confidence: Some(f64::NAN), ..Prediction::default() };
+                r.reply(&PredictReply::Ok(p)).await.unwrap();
+            };
+            let (nan_replies, ()) = tokio::join!(a.query(topics::SEQUENCE_PREDICT, &req, Duration::from_secs(5)), nan_server);
+            let e = nan_replies.unwrap().pop().unwrap().unwrap_err();
+            assert!(e.contains("non-finite") && e.contains("confidence"), "{e}");
             let replies = replies.unwrap();
             assert_eq!(replies.len(), 1);
             match &replies[0] {

@@ -576,7 +576,9 @@ impl Executive {
                 .map(|((m, (p, l)), e)| InteractionScore {
                     name: m.name.clone(),
                     posterior: *p,
-                    log_likelihood: *l,
+                    // -inf (an impossible interaction) goes out as the lowest finite number:
+                    // messages carry no non-finite numbers (aip_msgs::finite)
+                    log_likelihood: l.max(f64::MIN),
                     duration_s: Some(e.duration),
                     duration_std_s: Some(e.duration_std),
                     phase: Some(e.phase),
