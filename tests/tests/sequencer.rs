@@ -216,3 +216,64 @@ async fn the_learning_table_survives_sigkill_at_any_moment() {
     assert!(svc.log_text().contains("learned.txt:2: row has 3 labels"), "{}", svc.log_text());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `--cells`: one sequencer serves several cells on one session, each with its own token,
+/// history and queryable; with `--learn`, an assembly one cell finished is predicted from in
+/// the other.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn one_sequencer_serves_several_cells_each_with_its_own_history() {
+    let ep = format!("tcp/127.0.0.1:{}", free_port());
+    let dir = std::env::temp_dir().join(format!("aip-it-cells-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let learn = dir.join("learned.txt");
+    let learn_s = learn.to_string_lossy().into_owned();
+    let mut svc =
+        Service::start(BIN, &["-l", &ep, "--no-multicast-scouting", "--cells", "mc1,mc2,mc3", "--predictor", "nn", "--learn", &learn_s]);
+    let s = client(&ep).await;
+    for c in ["mc1", "mc2", "mc3"] {
+        assert!(wait_alive(&s, &format!("aip/{c}/alive/sequencer"), Duration::from_secs(20)).await, "{c}: {}", svc.log_text());
+    }
+    let sub1 = s.declare_subscriber("aip/mc1/sequence/prediction").await.unwrap();
+    let sub2 = s.declare_subscriber("aip/mc2/sequence/prediction").await.unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    // a user that is not in the table (user 0 with the first two plates swapped), confirmed in
+    // full on mc1: learned
+    let novel: Vec<&str> = "FP SP SC SC FP SC SC SP SC SC SC SC BP MP SC SC BP".split(' ').collect();
+    let table = aip_core::LookupTable::shipped();
+    assert!((0..table.rows()).all(|r| table.row(r).unwrap() != novel), "not a row of the shipped table");
+    aip_core::task::Toolbox::default_toolbox().check_sequence(&novel.iter().map(|l| l.to_string()).collect::<Vec<_>>()).unwrap();
+    for (k, l) in novel.iter().enumerate() {
+        put(&s, "aip/mc1/task/action", &action(k as u32, l), Codec::Postcard).await;
+        let (p, _) = next_prediction(&sub1).await;
+        assert_eq!(p.history_len as usize, k + 1);
+    }
+    // mc2's history is its own: one action there gives a prediction for K = 1, not 18
+    put(&s, "aip/mc2/task/action", &action(0, "FP"), Codec::Postcard).await;
+    let (p, _) = next_prediction(&sub2).await;
+    assert_eq!(p.history_len, 1);
+    // mc3 answers queries from the table that now holds mc1's assembly: its prefix is predicted
+    // by that row at distance 0
+    let (b, e) = aip_msgs::encode(&PredictRequest { history: novel[..12].iter().map(|l| l.to_string()).collect() }, Codec::Postcard);
+    let replies =
+        s.get("aip/mc3/sequence/predict").payload(b).encoding(Encoding::from(e.as_str())).timeout(Duration::from_secs(5)).await.unwrap();
+    let r = replies.recv_async().await.unwrap().into_result().unwrap();
+    match aip_node::decode_sample::<PredictReply>(&r).unwrap() {
+        PredictReply::Ok(p) => {
+            assert_eq!(p.distance, Some(0), "{p:?}");
+            assert_eq!(p.sequence, novel.iter().map(|l| l.to_string()).collect::<Vec<_>>());
+        }
+        other => panic!("{other:?}"),
+    }
+    let text = std::fs::read_to_string(&learn).unwrap();
+    assert!(text.contains("cell mc1, assembly 1"), "{text}");
+    let status = svc.terminate(Duration::from_secs(10)).expect("exits on SIGTERM");
+    assert!(status.success(), "{}", svc.log_text());
+    for c in ["mc1", "mc2", "mc3"] {
+        assert!(wait_gone(&s, &format!("aip/{c}/alive/sequencer"), Duration::from_secs(10)).await);
+    }
+    // a cell named twice is refused
+    let out = std::process::Command::new(BIN).args(["--cells", "a,b,a", "-l", &format!("tcp/127.0.0.1:{}", free_port())]).output().unwrap();
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("a cell is named twice"));
+    let _ = std::fs::remove_dir_all(&dir);
+    s.close().await.unwrap();
+}

@@ -40,6 +40,12 @@ pub struct Config {
     /// predict from `--table` and its rows (created if missing; written crash-safely).
     #[arg(long, env = "AIP_LEARN")]
     pub learn: Option<PathBuf>,
+    /// Serve these cells (comma-separated ids), each with its own confirmed history, keys and
+    /// `aip/{cell}/alive/sequencer` token, on one session (default: the `--cell` one). With
+    /// `--learn`, every cell's finished assemblies go into the one file and every cell predicts
+    /// from them.
+    #[arg(long, env = "AIP_CELLS", value_delimiter = ',')]
+    pub cells: Vec<String>,
     /// Zenoh and cell options.
     #[command(flatten)]
     pub node: NodeArgs,
@@ -111,10 +117,22 @@ pub struct Learner {
     toolbox: Toolbox,
     kind: PredictorKind,
     init: Init,
+}
+
+/// One cell's assembly as the learner follows it.
+#[derive(Debug, Clone)]
+pub struct Assembly {
     cell: String,
     /// Assemblies seen since the start (1-based), and whether this one's row is learned.
-    assembly: u32,
+    number: u32,
     learned: bool,
+}
+
+impl Assembly {
+    /// The first assembly of `cell`.
+    pub fn new(cell: &str) -> Self {
+        Assembly { cell: cell.to_string(), number: 1, learned: false }
+    }
 }
 
 impl Learner {
@@ -125,24 +143,17 @@ impl Learner {
         match &cfg.learn {
             None => Ok((NextPart::new(cfg.predictor, base, &toolbox, cfg.init).map_err(anyhow::Error::msg)?, None)),
             Some(path) => {
-                let (p, l) = Learner::new(path, base, toolbox, cfg.predictor, cfg.init, &cfg.node.cell)?;
+                let (p, l) = Learner::new(path, base, toolbox, cfg.predictor, cfg.init)?;
                 Ok((p, Some(l)))
             }
         }
     }
 
     /// Learning into `path` over `base`: the learner, and the predictor over both tables.
-    pub fn new(
-        path: &Path,
-        base: LookupTable,
-        toolbox: Toolbox,
-        kind: PredictorKind,
-        init: Init,
-        cell: &str,
-    ) -> Result<(NextPart, Learner)> {
+    pub fn new(path: &Path, base: LookupTable, toolbox: Toolbox, kind: PredictorKind, init: Init) -> Result<(NextPart, Learner)> {
         let table = learn::LearnedTable::open(path, base.sequence_len(), base.alphabet()).map_err(anyhow::Error::msg)?;
         tracing::info!(file = %path.display(), rows = table.rows(), "learning: finished assemblies are appended");
-        let l = Learner { table, base, toolbox, kind, init, cell: cell.to_string(), assembly: 1, learned: false };
+        let l = Learner { table, base, toolbox, kind, init };
         Ok((l.predictor()?, l))
     }
 
@@ -154,20 +165,20 @@ impl Learner {
     /// After a confirmed action: a new assembly starts at step 0; a complete history is
     /// learned (its row replaced if a correction came after). Returns the predictor to use from
     /// now on when the table changed.
-    fn after(&mut self, step: usize, history: &[String], stamp: f64) -> Option<NextPart> {
-        if step == 0 && self.learned {
-            self.assembly += 1;
-            self.learned = false;
+    fn after(&mut self, a: &mut Assembly, step: usize, history: &[String], stamp: f64) -> Option<NextPart> {
+        if step == 0 && a.learned {
+            a.number += 1;
+            a.learned = false;
         }
         if history.len() != self.base.sequence_len() {
             return None;
         }
         let unix = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0);
-        let source = format!("learned: cell {}, assembly {}, cell time {stamp:.3}, unix {unix:.3}", self.cell, self.assembly);
-        match self.table.learn(history, &self.toolbox, &source, self.learned) {
+        let source = format!("learned: cell {}, assembly {}, cell time {stamp:.3}, unix {unix:.3}", a.cell, a.number);
+        match self.table.learn(history, &self.toolbox, &source, a.learned) {
             Ok(()) => {
-                tracing::info!(rows = self.table.rows(), assembly = self.assembly, "assembly learned");
-                self.learned = true;
+                tracing::info!(cell = %a.cell, rows = self.table.rows(), assembly = a.number, "assembly learned");
+                a.learned = true;
                 match self.predictor() {
                     Ok(p) => Some(p),
                     Err(e) => {
@@ -203,15 +214,34 @@ pub async fn run(node: &Node, predictor: NextPart, shutdown: impl Future<Output 
 }
 
 /// [`run`], learning every finished assembly when `learner` is given (`--learn`).
-pub async fn run_learning(
+pub async fn run_learning(node: &Node, predictor: NextPart, learner: Option<Learner>, shutdown: impl Future<Output = ()>) -> Result<()> {
+    run_cells(node, predictor, learner, &[node.keys.cell().to_string()], shutdown).await
+}
+
+/// What the cells a sequencer serves share: the predictor, and the table that learns.
+struct Shared {
+    predictor: NextPart,
+    learner: Option<Learner>,
+}
+
+/// [`run_learning`] for several cells on the node's session (`--cells`): each cell has its own
+/// history, keys and token; the predictor and the learned table are shared, so what one cell
+/// learns every cell predicts from. An empty `cells` is the node's own cell.
+pub async fn run_cells(
     node: &Node,
-    mut predictor: NextPart,
-    mut learner: Option<Learner>,
+    predictor: NextPart,
+    learner: Option<Learner>,
+    cells: &[String],
     shutdown: impl Future<Output = ()>,
 ) -> Result<()> {
-    let actions = node.subscriber(topics::TASK_ACTION).await?;
-    let out = node.publisher(topics::SEQUENCE_PREDICTION).await?;
-    let queryable = node.queryable(topics::SEQUENCE_PREDICT).await?;
+    let own = [node.keys.cell().to_string()];
+    let cells = if cells.is_empty() { &own[..] } else { cells };
+    let mut unique = cells.to_vec();
+    unique.sort();
+    unique.dedup();
+    if unique.len() != cells.len() {
+        anyhow::bail!("--cells {}: a cell is named twice", cells.join(","));
+    }
     let table = predictor.table().clone();
     tracing::info!(
         table = table.source(),
@@ -219,43 +249,84 @@ pub async fn run_learning(
         distinct = table.distinct(),
         steps = table.sequence_len(),
         predictor = %predictor.kind(),
+        cells = %cells.join(","),
         "sequencer ready"
     );
+    let shared = std::sync::Arc::new(tokio::sync::Mutex::new(Shared { predictor, learner }));
+    let (stop_tx, stop) = tokio::sync::watch::channel(false);
+    let mut tasks = vec![];
+    for cell in cells {
+        let view = node.in_cell(cell)?;
+        let (shared, stop) = (shared.clone(), stop.clone());
+        let cell = cell.clone();
+        tasks.push(tokio::spawn(async move {
+            let r = serve_cell(view, shared, stop).await;
+            if let Err(e) = &r {
+                tracing::error!(%cell, error = %format!("{e:#}"), "this cell is no longer served");
+            }
+            r
+        }));
+    }
+    shutdown.await;
+    let _ = stop_tx.send(true);
+    let mut result = Ok(());
+    for t in tasks {
+        match t.await {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => result = Err(e),
+            Err(e) => result = Err(anyhow::anyhow!("a cell's task failed: {e}")),
+        }
+    }
+    tracing::info!(rejected = node.rejected.get(), "sequencer stopped");
+    result
+}
+
+/// One cell: its confirmed history from `task/action`, its predictions, its queries.
+async fn serve_cell(
+    node: Node,
+    shared: std::sync::Arc<tokio::sync::Mutex<Shared>>,
+    mut stop: tokio::sync::watch::Receiver<bool>,
+) -> Result<()> {
+    let actions = node.subscriber(topics::TASK_ACTION).await?;
+    let out = node.publisher(topics::SEQUENCE_PREDICTION).await?;
+    let queryable = node.queryable(topics::SEQUENCE_PREDICT).await?;
     node.ready().await?;
     let mut history = History::default();
-    publish(&predictor, &history, 0.0, &out).await?;
-    tokio::pin!(shutdown);
+    let mut assembly = Assembly::new(node.keys.cell());
+    publish(&shared.lock().await.predictor, &history, 0.0, &out).await?;
     loop {
         tokio::select! {
-            _ = &mut shutdown => break,
+            // only `true` is ever sent (or the sender dropped): either way, stop
+            _ = stop.changed() => break,
             a = actions.recv() => {
                 let Some(a) = a else { break };
                 match history.apply(a.step as usize, &a.label) {
                     Ok(()) => {
-                        if let Some(p) = learner.as_mut().and_then(|l| l.after(a.step as usize, history.labels(), a.stamp)) {
-                            predictor = p;
+                        let mut sh = shared.lock().await;
+                        let Shared { predictor, learner } = &mut *sh;
+                        if let Some(p) = learner.as_mut().and_then(|l| l.after(&mut assembly, a.step as usize, history.labels(), a.stamp)) {
+                            *predictor = p;
                         }
-                        publish(&predictor, &history, a.stamp, &out).await?
+                        publish(predictor, &history, a.stamp, &out).await?
                     }
-                    Err(e) => tracing::warn!(error = %e, "ignored task/action"),
+                    Err(e) => tracing::warn!(cell = node.keys.cell(), error = %e, "ignored task/action"),
                 }
             }
             q = queryable.recv() => {
                 let Some(q) = q else { break };
                 let reply = match &q.body {
-                    Ok(req) => match predictor.predict(&req.history) {
+                    Ok(req) => match shared.lock().await.predictor.predict(&req.history) {
                         Ok(p) => PredictReply::Ok(to_wire(&p, req.history.len(), 0.0)),
                         Err(e) => PredictReply::Error { message: e.to_string() },
                     },
                     Err(e) => PredictReply::Error { message: format!("bad request: {e}") },
                 };
                 if let Err(e) = q.reply(&reply).await {
-                    tracing::warn!(error = %e, "could not reply");
+                    tracing::warn!(cell = node.keys.cell(), error = %e, "could not reply");
                 }
             }
         }
     }
-    tracing::info!(rejected = node.rejected.get(), "sequencer stopped");
     Ok(())
 }
 
@@ -264,7 +335,7 @@ pub fn main_entry() -> std::process::ExitCode {
     let cfg = Config::parse();
     aip_node::serve("sequencer", &cfg.node, async |node| {
         let (predictor, learner) = Learner::open(&cfg)?;
-        run_learning(node, predictor, learner, aip_node::shutdown_signal()).await
+        run_cells(node, predictor, learner, &cfg.cells, aip_node::shutdown_signal()).await
     })
 }
 

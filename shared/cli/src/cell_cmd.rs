@@ -179,8 +179,7 @@ async fn one_run(mode: Mode, inp: &Inputs<'_>, monitor: &Node, record: Option<Pa
     // the learning table learns the anticipative run only (the baseline assembles the same)
     let (predictor, learner) = match (&a.learn, mode) {
         (Some(path), Mode::Anticipative) => {
-            let (p, l) =
-                aip_sequencer::Learner::new(path, inp.table.clone(), layout.toolbox.clone(), a.predictor, Init::MostFrequent, &a.cell)?;
+            let (p, l) = aip_sequencer::Learner::new(path, inp.table.clone(), layout.toolbox.clone(), a.predictor, Init::MostFrequent)?;
             (p, Some(l))
         }
         _ => (NextPart::new(a.predictor, inp.table.clone(), &layout.toolbox, Init::MostFrequent).map_err(anyhow::Error::msg)?, None),
