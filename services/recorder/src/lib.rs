@@ -279,6 +279,76 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
     Ok(counts)
 }
 
+/// The largest chunk (uncompressed) a recording may claim: 1 GiB. The recorder writes chunks of
+/// a few MiB; a corrupt length field must not make a reader allocate exabytes.
+pub const MAX_CHUNK_BYTES: u64 = 1 << 30;
+
+/// A chunk record's body whose records a reader may parse: a stated uncompressed size of at
+/// most [`MAX_CHUNK_BYTES`], zstd (or no compression) that decompresses to exactly that size,
+/// and records inside whose lengths fit in it.
+fn sane_chunk(body: &[u8]) -> Result<(), String> {
+    let u64_at = |p: usize| body.get(p..p + 8).map(|b| u64::from_le_bytes(b.try_into().unwrap()));
+    let size = u64_at(16).ok_or("cut in its header")?;
+    if size > MAX_CHUNK_BYTES {
+        return Err(format!("claims {size} bytes uncompressed (at most {MAX_CHUNK_BYTES})"));
+    }
+    let name_len = body.get(28..32).map(|b| u32::from_le_bytes(b.try_into().unwrap()) as usize).ok_or("cut in its header")?;
+    let name = body.get(32..32 + name_len).ok_or("its compression name runs past it")?;
+    let records_at = 32 + name_len + 8;
+    let records_len = u64_at(32 + name_len).ok_or("cut before its records")?;
+    let records =
+        body.get(records_at..).filter(|r| r.len() as u64 == records_len).ok_or("its records' length does not match the record")?;
+    let plain = match name {
+        b"" => std::borrow::Cow::Borrowed(records),
+        b"zstd" => std::borrow::Cow::Owned(zstd::bulk::decompress(records, size as usize).map_err(|e| format!("zstd: {e}"))?),
+        other => return Err(format!("compression {:?} is not read by this build (zstd or none)", String::from_utf8_lossy(other))),
+    };
+    if plain.len() as u64 != size {
+        return Err(format!("decompresses to {} bytes, not the {size} it states", plain.len()));
+    }
+    let mut p = 0usize;
+    while p < plain.len() {
+        let len = plain.get(p + 1..p + 9).map(|b| u64::from_le_bytes(b.try_into().unwrap())).ok_or("a record header inside is cut")?;
+        let end = (p as u64 + 9)
+            .checked_add(len)
+            .filter(|e| *e <= plain.len() as u64)
+            .ok_or_else(|| format!("a record inside claims {len} bytes"))?;
+        p = end as usize;
+    }
+    Ok(())
+}
+
+/// How much of an MCAP file's bytes a reader may parse: the records from the start whose
+/// lengths fit in the file and whose chunks claim at most [`MAX_CHUNK_BYTES`], up to the data
+/// end. Returns that length and, when the file stopped being sane before its data end, where
+/// and why (a file cut short, or corrupt). The `mcap` crate trusts the lengths inside a chunk
+/// and reserves them: a flipped bit aborted `aip replay` on a 2.5e18-byte allocation (found by
+/// tests/tests/fuzz.rs). Every chunk is decompressed once more here to check them.
+pub fn sane_prefix(bytes: &[u8]) -> (usize, Option<String>) {
+    let u64_at = |p: usize| bytes.get(p..p + 8).map(|b| u64::from_le_bytes(b.try_into().unwrap()));
+    let mut pos = file::MAGIC.len();
+    while pos < bytes.len() {
+        let (Some(&op), Some(len)) = (bytes.get(pos), u64_at(pos + 1)) else {
+            return (pos, Some(format!("a record header cut at byte {pos}")));
+        };
+        let body = pos + 9;
+        let end = (body as u64).checked_add(len).filter(|e| *e <= bytes.len() as u64);
+        let Some(end) = end else {
+            return (pos, Some(format!("the record at byte {pos} (opcode 0x{op:02x}) claims {len} bytes, past the end of the file")));
+        };
+        if op == 0x06
+            && let Err(why) = sane_chunk(&bytes[body..end as usize])
+        {
+            return (pos, Some(format!("the chunk at byte {pos}: {why}")));
+        }
+        pos = end as usize;
+        if op == 0x0F {
+            return (pos, None); // data end: the summary follows
+        }
+    }
+    (pos, Some("the file ends before its data end record".into()))
+}
+
 /// One message of a recording, as replay publishes it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Recorded {
@@ -302,7 +372,13 @@ pub fn read(path: &Path) -> Result<Vec<Recorded>> {
     }
     let mut out = vec![];
     let opts = mcap::read::Options::IgnoreEndMagic.into();
-    for m in mcap::MessageStream::new_with_options(&bytes, opts).with_context(|| format!("{}: not a readable MCAP file", path.display()))? {
+    let (sane, why) = sane_prefix(&bytes);
+    if let Some(why) = &why {
+        tracing::warn!(file = %path.display(), reason = %why, "reading the recording up to there");
+    }
+    for m in mcap::MessageStream::new_with_options(&bytes[..sane], opts)
+        .with_context(|| format!("{}: not a readable MCAP file", path.display()))?
+    {
         let m = match m {
             Ok(m) => m,
             Err(e) if out.is_empty() => return Err(anyhow!("{}: {e}", path.display())),
@@ -352,11 +428,12 @@ pub fn recover(input: &Path, output: &Path, chunk_size: u64) -> Result<Recovered
         bail!("{}: the output is the input; write the recovered file elsewhere", output.display());
     }
     let opts: mcap::read::Options = mcap::read::Options::IgnoreEndMagic;
+    let (sane, mut cut) = sane_prefix(&bytes);
+    let bytes = &bytes[..sane];
     // the header and the metadata records are outside chunks: one linear pass over the records
     let (mut profile, mut library) = (String::new(), String::new());
     let mut metadata = vec![];
-    let mut cut = None;
-    let reader = mcap::read::LinearReader::new_with_options(&bytes, opts.into())
+    let reader = mcap::read::LinearReader::new_with_options(bytes, opts.into())
         .with_context(|| format!("{}: not a readable MCAP file", input.display()))?;
     for r in reader {
         match r {
@@ -364,7 +441,7 @@ pub fn recover(input: &Path, output: &Path, chunk_size: u64) -> Result<Recovered
             Ok(mcap::records::Record::Metadata(m)) => metadata.push((m.name, m.metadata)),
             Ok(_) => {}
             Err(e) => {
-                cut = Some(e.to_string());
+                cut.get_or_insert_with(|| e.to_string());
                 break;
             }
         }
@@ -380,7 +457,7 @@ pub fn recover(input: &Path, output: &Path, chunk_size: u64) -> Result<Recovered
     let mut out = McapFile::create(output, &profile, &library, &meta, chunk_size)?;
     let (mut schemas, mut channels) = (HashMap::new(), HashMap::new());
     let mut messages = 0u64;
-    let stream = mcap::MessageStream::new_with_options(&bytes, opts.into())
+    let stream = mcap::MessageStream::new_with_options(bytes, opts.into())
         .with_context(|| format!("{}: not a readable MCAP file", input.display()))?;
     for m in stream {
         let m = match m {
@@ -553,6 +630,34 @@ mod tests {
         assert!(e.contains("x.mcap") && e.contains("not an MCAP"), "{e}");
         let e = recover(&path, &path, 4096).unwrap_err().to_string();
         assert!(e.contains("the output is the input"), "{e}");
+    }
+
+    /// A chunk whose stated size is absurd (a flipped bit) ends what is read, with the reason,
+    /// instead of an allocation that aborts the process.
+    #[test]
+    fn a_chunk_claiming_exabytes_is_where_reading_stops() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.mcap");
+        let mut rec = Recorder::create(&path, Format::Raw, 1024).unwrap();
+        for (k, e, b) in sample_set() {
+            rec.record(&k, &e, &b).unwrap();
+        }
+        rec.finish().unwrap();
+        let mut bytes = std::fs::read(&path).unwrap();
+        assert_eq!(sane_prefix(&bytes), (sane_prefix(&bytes).0, None));
+        // the second chunk's uncompressed size, set to 2^61
+        let chunks: Vec<usize> = (0..bytes.len() - 9).filter(|&p| bytes[p] == 0x06 && sane_prefix(&bytes[..p]).0 == p).collect();
+        let second = chunks[1];
+        bytes[second + 9 + 16..second + 9 + 24].copy_from_slice(&(1u64 << 61).to_le_bytes());
+        let (n, why) = sane_prefix(&bytes);
+        assert_eq!(n, second);
+        assert!(why.unwrap().contains("claims 2305843009213693952 bytes uncompressed"));
+        std::fs::write(&path, &bytes).unwrap();
+        let first = read(&path).unwrap();
+        assert!(!first.is_empty() && first.len() < 101, "the first chunk's messages: {}", first.len());
+        let r = recover(&path, &dir.path().join("fixed.mcap"), 1024).unwrap();
+        assert_eq!(r.messages as usize, first.len());
+        assert!(r.cut.unwrap().contains("uncompressed"));
     }
 
     /// The messages of a file in the order they were written.

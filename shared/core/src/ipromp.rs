@@ -34,7 +34,9 @@ impl Duration {
         let (mean, std) = stats::mean_std(durations);
         let min = durations.iter().copied().fold(f64::INFINITY, f64::min);
         let max = durations.iter().copied().fold(0.0, f64::max);
-        Some(Duration { mean, std, min, max })
+        // the mean lies in [min, max], but its rounding may not: three demonstrations of 0.39 s
+        // have a computed mean of 0.38999999999999996 s (found by tests/tests/fuzz.rs)
+        Some(Duration { mean: mean.clamp(min, max), std, min, max })
     }
 }
 

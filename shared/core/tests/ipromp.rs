@@ -259,3 +259,14 @@ fn model_file_round_trips_and_rejects_bad_files() {
     assert!(e.to_string().contains("all must be the same") || e.to_string().contains("mean has"), "{e}");
     assert!(Model::from_json("{not json", "m.json").unwrap_err().to_string().contains("not valid JSON"));
 }
+
+/// Demonstrations of one and the same duration (0.39 s, whose computed mean rounds below it)
+/// train: the duration range contains its mean (a regression found by tests/tests/fuzz.rs).
+#[test]
+fn identical_durations_train() {
+    let d = aip_core::ipromp::Duration::of(&[0.39, 0.39, 0.39]).unwrap();
+    assert!(d.min <= d.mean && d.mean <= d.max, "{d:?}");
+    let demo0 = demo(0, 1, 100.0, 0.002);
+    let opts = TrainOptions { basis: 6, ..Default::default() };
+    InteractionPrimitive::train("plate", &names(&HUMAN), &names(&ROBOT), &[demo0.clone(), demo0.clone(), demo0], &opts).unwrap();
+}
