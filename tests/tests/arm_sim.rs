@@ -136,3 +136,24 @@ async fn next_status(sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChanne
         }
     }
 }
+
+/// An empty scenario (`--sequence ""`, `AIP_SIM_SEQUENCE=""`) is a clear error at start, never
+/// a panic (it was an index out of bounds at the first request).
+#[test]
+fn an_empty_scenario_is_a_clear_error_not_a_panic() {
+    for (flag, env) in [(true, None), (false, Some(""))] {
+        let ep = format!("tcp/127.0.0.1:{}", free_port());
+        let mut cmd = std::process::Command::new(BIN);
+        cmd.args(["-l", &ep, "--no-multicast-scouting", "--cell", "empty", "--fidelity", "kinematic"]);
+        if flag {
+            cmd.args(["--sequence", ""]);
+        }
+        if let Some(v) = env {
+            cmd.env("AIP_SIM_SEQUENCE", v);
+        }
+        let out = cmd.output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{err}");
+        assert!(err.contains("the sequence has no labels") && !err.contains("panicked"), "{err}");
+    }
+}

@@ -294,3 +294,13 @@ fn sim_compares_reactive_and_anticipative_on_the_embedded_data() {
     let e = fails(&["sim", "--mode", "sometimes"]);
     assert!(e.contains("anticipative or reactive"), "{e}");
 }
+
+/// `aip cell --sequence ""` and `aip sim --sequence ""`: a clear error naming the problem,
+/// never a panic.
+#[test]
+fn an_empty_scenario_is_a_clear_error() {
+    for cmd in ["cell", "sim"] {
+        let e = fails(&[cmd, "--sequence", "", "--fidelity", "kinematic"]);
+        assert!(e.contains("the sequence has no labels") && !e.contains("panicked"), "aip {cmd}: {e}");
+    }
+}
