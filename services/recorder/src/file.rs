@@ -2,8 +2,9 @@
 //! power cut of the process, a panic) leaves a file that every MCAP reader opens, indexed
 //! readers included, holding every message up to the last closed chunk.
 //!
-//! How: the data section grows by whole chunks. Each flush builds, in memory, the closed chunk
-//! (zstd), its message indexes, then a fresh `DataEnd`, summary (schemas, channels, statistics,
+//! How: the data section grows by whole chunks. Records go into the open chunk's zstd stream
+//! (in memory, multithreaded) as they come; each flush finishes that stream and builds the chunk
+//! record, its message indexes, then a fresh `DataEnd`, summary (schemas, channels, statistics,
 //! chunk and metadata indexes) and footer, and writes all of it in one `write` at the end of the
 //! data section, over the previous summary. The file only grows, so a reader always finds a
 //! footer that points at a summary describing chunks that are all on disk. (The `mcap` crate's
@@ -126,10 +127,71 @@ impl Channel {
     }
 }
 
-/// The chunk being filled: its uncompressed records and, per channel, where each message is.
-#[derive(Default)]
+/// The chunk being filled: its records go straight into a zstd stream (multithreaded, so the
+/// compression runs beside the recorder rather than in a burst when the chunk closes), with
+/// their CRC and length; and, per channel, where each message is.
 struct OpenChunk {
-    records: Vec<u8>,
+    encoder: zstd::stream::write::Encoder<'static, Vec<u8>>,
+    crc: crc32fast::Hasher,
+    len: u64,
+    start: u64,
+    end: u64,
+    messages: u64,
+    index: BTreeMap<u16, Vec<(u64, u64)>>,
+    /// Records appended since the last write to the encoder (a few KiB: one syscall-free
+    /// `write` to zstd per batch instead of per field).
+    buf: Vec<u8>,
+}
+
+impl OpenChunk {
+    fn new(workers: u32) -> std::io::Result<Self> {
+        let mut encoder = zstd::stream::write::Encoder::new(Vec::new(), 0)?;
+        if workers > 1 {
+            encoder.multithread(workers)?;
+        }
+        Ok(OpenChunk { encoder, crc: crc32fast::Hasher::new(), len: 0, start: 0, end: 0, messages: 0, index: BTreeMap::new(), buf: vec![] })
+    }
+
+    fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// The uncompressed offset of the next record.
+    fn offset(&self) -> u64 {
+        self.len
+    }
+
+    fn push(&mut self, bytes: &[u8]) -> std::io::Result<()> {
+        self.crc.update(bytes);
+        self.len += bytes.len() as u64;
+        self.buf.extend_from_slice(bytes);
+        if self.buf.len() >= 64 << 10 {
+            self.encoder.write_all(&self.buf)?;
+            self.buf.clear();
+        }
+        Ok(())
+    }
+
+    fn close(mut self) -> std::io::Result<ClosedChunk> {
+        self.encoder.write_all(&self.buf)?;
+        let compressed = self.encoder.finish()?;
+        Ok(ClosedChunk {
+            compressed,
+            len: self.len,
+            crc: self.crc.finalize(),
+            start: self.start,
+            end: self.end,
+            messages: self.messages,
+            index: self.index,
+        })
+    }
+}
+
+/// A closed chunk, compressed, waiting to be written.
+struct ClosedChunk {
+    compressed: Vec<u8>,
+    len: u64,
+    crc: u32,
     start: u64,
     end: u64,
     messages: u64,
@@ -156,10 +218,15 @@ pub struct McapFile {
     schemas: Vec<Schema>,
     channels: Vec<Channel>,
     chunk: OpenChunk,
+    /// A closed chunk whose write failed, written first at the next flush.
+    pending: Option<ClosedChunk>,
+    workers: u32,
     chunk_indexes: Vec<Vec<u8>>,
     metadata_indexes: Vec<Vec<u8>>,
     per_channel: BTreeMap<u16, u64>,
     totals: Totals,
+    /// A failure of the zstd stream, reported by the next flush.
+    failed: Option<String>,
 }
 
 impl McapFile {
@@ -174,6 +241,8 @@ impl McapFile {
         chunk_size: u64,
     ) -> Result<Self> {
         let file = File::create(path).with_context(|| format!("{}: cannot create", path.display()))?;
+        // zstd's worker threads: as many as the machine has cores, at most 4
+        let workers = std::thread::available_parallelism().map(|n| n.get().min(4) as u32).unwrap_or(1);
         let mut head = MAGIC.to_vec();
         let mut b = Body::default();
         b.str(profile).str(library);
@@ -195,11 +264,14 @@ impl McapFile {
             chunk_size: chunk_size.max(1024) as usize,
             schemas: vec![],
             channels: vec![],
-            chunk: OpenChunk::default(),
+            chunk: OpenChunk::new(workers).with_context(|| format!("{}: zstd", path.display()))?,
+            pending: None,
+            workers,
             chunk_indexes: vec![],
             metadata_indexes,
             per_channel: BTreeMap::new(),
             totals: Totals::default(),
+            failed: None,
         };
         f.write_tail(head)?;
         Ok(f)
@@ -209,9 +281,19 @@ impl McapFile {
     pub fn add_schema(&mut self, name: &str, encoding: &str, data: &[u8]) -> u16 {
         let id = self.schemas.len() as u16 + 1;
         let s = Schema { id, name: name.to_string(), encoding: encoding.to_string(), data: data.to_vec() };
-        s.write(&mut self.chunk.records);
+        let mut r = vec![];
+        s.write(&mut r);
         self.schemas.push(s);
+        self.pushed(&r);
         id
+    }
+
+    /// Appends records to the open chunk. A failure of zstd's stream (out of memory) is kept
+    /// and reported by the next flush.
+    fn pushed(&mut self, records: &[u8]) {
+        if let Err(e) = self.chunk.push(records) {
+            self.failed.get_or_insert(e.to_string());
+        }
     }
 
     /// Adds a channel on `topic` (schema 0: none); returns its id.
@@ -219,8 +301,10 @@ impl McapFile {
         let id = self.channels.len() as u16;
         let c =
             Channel { id, schema_id, topic: topic.to_string(), message_encoding: message_encoding.to_string(), metadata: metadata.clone() };
-        c.write(&mut self.chunk.records);
+        let mut r = vec![];
+        c.write(&mut r);
         self.channels.push(c);
+        self.pushed(&r);
         id
     }
 
@@ -240,14 +324,17 @@ impl McapFile {
         }
         c.start = c.start.min(log_time);
         c.end = c.end.max(log_time);
-        c.index.entry(channel).or_default().push((log_time, c.records.len() as u64));
+        let at = c.offset();
+        c.index.entry(channel).or_default().push((log_time, at));
+        c.messages += 1;
+        let mut r = Vec::with_capacity(9 + 22 + data.len());
         let mut b = Body::default();
         b.u16(channel).u32(sequence).u64(log_time).u64(publish_time);
         b.0.extend_from_slice(data);
-        record(&mut c.records, op::MESSAGE, &b.0);
-        c.messages += 1;
+        record(&mut r, op::MESSAGE, &b.0);
+        self.pushed(&r);
         *self.per_channel.entry(channel).or_insert(0) += 1;
-        if self.chunk.records.len() >= self.chunk_size {
+        if self.chunk.len >= self.chunk_size as u64 {
             self.flush()?;
         }
         Ok(())
@@ -255,29 +342,44 @@ impl McapFile {
 
     /// Closes the open chunk and writes it with a new summary and footer: from here on the file
     /// is complete with every message written so far. Nothing to do when no record is pending.
-    /// When the write fails, the chunk stays open (nothing accepted is dropped) and the file on
-    /// disk is as it was before, unless the failure was partway through the write.
+    /// When the write fails, the closed chunk is kept and written first by the next flush
+    /// (nothing accepted is dropped), and the file on disk is as it was before, unless the
+    /// failure was partway through the write.
     pub fn flush(&mut self) -> Result<()> {
-        if self.chunk.records.is_empty() {
+        if let Some(e) = self.failed.take() {
+            anyhow::bail!("{}: zstd: {e}", self.path.display());
+        }
+        // a chunk whose write failed goes first (its records precede the open chunk's); while it
+        // cannot be written, the open chunk stays open and keeps what it accepted
+        self.write_pending()?;
+        if self.chunk.is_empty() {
             return Ok(());
         }
-        let chunk = std::mem::take(&mut self.chunk);
+        let fresh = OpenChunk::new(self.workers).with_context(|| format!("{}: zstd", self.path.display()))?;
+        let closed = std::mem::replace(&mut self.chunk, fresh).close().with_context(|| format!("{}: zstd", self.path.display()))?;
+        self.pending = Some(closed);
+        self.write_pending()
+    }
+
+    /// Writes the pending closed chunk, if any; on failure it stays pending.
+    fn write_pending(&mut self) -> Result<()> {
+        let Some(chunk) = self.pending.take() else { return Ok(()) };
         let before = self.totals;
         let written = self.write_chunk(&chunk);
         if written.is_err() {
             self.totals = before;
-            self.chunk = chunk;
+            self.pending = Some(chunk);
         }
         written
     }
 
-    fn write_chunk(&mut self, chunk: &OpenChunk) -> Result<()> {
-        let compressed = zstd::bulk::compress(&chunk.records, 0).with_context(|| format!("{}: zstd", self.path.display()))?;
+    fn write_chunk(&mut self, chunk: &ClosedChunk) -> Result<()> {
+        let compressed = &chunk.compressed;
         let mut out = Vec::with_capacity(compressed.len() + 4096);
         let mut b = Body::default();
-        b.u64(chunk.start).u64(chunk.end).u64(chunk.records.len() as u64).u32(crc32fast::hash(&chunk.records)).str("zstd");
+        b.u64(chunk.start).u64(chunk.end).u64(chunk.len).u32(chunk.crc).str("zstd");
         b.u64(compressed.len() as u64);
-        b.0.extend_from_slice(&compressed);
+        b.0.extend_from_slice(compressed);
         record(&mut out, op::CHUNK, &b.0);
         let chunk_length = out.len() as u64;
         let mut index_offsets = BTreeMap::new();
@@ -293,7 +395,7 @@ impl McapFile {
         }
         let mut ix = Body::default();
         ix.u64(chunk.start).u64(chunk.end).u64(self.data_end).u64(chunk_length).u16_u64_map(&index_offsets);
-        ix.u64(out.len() as u64 - chunk_length).str("zstd").u64(compressed.len() as u64).u64(chunk.records.len() as u64);
+        ix.u64(out.len() as u64 - chunk_length).str("zstd").u64(compressed.len() as u64).u64(chunk.len);
         if chunk.messages > 0 {
             let t = &mut self.totals;
             if t.messages == 0 {
@@ -360,7 +462,7 @@ impl McapFile {
 
     /// Messages written so far (flushed or not).
     pub fn message_count(&self) -> u64 {
-        self.totals.messages + self.chunk.messages
+        self.totals.messages + self.chunk.messages + self.pending.as_ref().map_or(0, |c| c.messages)
     }
 }
 

@@ -206,13 +206,16 @@ pub fn decode_to_json(encoding: &str, bytes: &[u8]) -> Result<serde_json::Value,
             $(
                 if enc.schema == <$t as Message>::SCHEMA {
                     let m: $t = decode(encoding, bytes)?;
-                    // JSON has no NaN: always refused here, whatever the type's decoder does
-                    crate::finite::check(&m).map_err(|message| DecodeError::Malformed {
-                        schema: enc.schema.clone(),
-                        version: enc.version,
-                        codec: enc.codec,
-                        message,
-                    })?;
+                    // JSON has no NaN: refused here too for a type whose decoder leaves them
+                    // to its receiver (the others' decoders already refused them)
+                    if !<$t as Message>::DECODE_REFUSES_NON_FINITE {
+                        crate::finite::check(&m).map_err(|message| DecodeError::Malformed {
+                            schema: enc.schema.clone(),
+                            version: enc.version,
+                            codec: enc.codec,
+                            message,
+                        })?;
+                    }
                     return Ok(serde_json::to_value(&m).expect("aip messages convert to JSON"));
                 }
             )*
