@@ -429,6 +429,9 @@ pub fn recover(input: &Path, output: &Path, chunk_size: u64) -> Result<Recovered
     }
     let opts: mcap::read::Options = mcap::read::Options::IgnoreEndMagic;
     let (sane, mut cut) = sane_prefix(&bytes);
+    if cut.is_none() && (!bytes.ends_with(file::MAGIC) || !matches!(mcap::Summary::read(&bytes), Ok(Some(_)))) {
+        cut = Some("the data section is whole, but the summary or footer after it is missing or damaged".into());
+    }
     let bytes = &bytes[..sane];
     // the header and the metadata records are outside chunks: one linear pass over the records
     let (mut profile, mut library) = (String::new(), String::new());
