@@ -79,6 +79,12 @@ impl Drop for Service {
     }
 }
 
+/// The last `n` lines of a log.
+pub fn tail_lines(s: &str, n: usize) -> String {
+    let lines: Vec<&str> = s.lines().collect();
+    lines[lines.len().saturating_sub(n)..].join("\n")
+}
+
 /// A client session connected to `endpoint` only (no scouting).
 pub async fn client(endpoint: &str) -> zenoh::Session {
     let mut c = zenoh::Config::default();

@@ -98,8 +98,7 @@ impl TestCell {
 }
 
 fn tail(s: &str) -> String {
-    let lines: Vec<&str> = s.lines().collect();
-    lines[lines.len().saturating_sub(40)..].join("\n")
+    tail_lines(s, 40)
 }
 
 fn labels(s: &str) -> Vec<String> {

@@ -167,6 +167,5 @@ async fn eight_cells_on_one_router_with_one_sequencer_lose_no_handover() {
 }
 
 fn tail(s: &str) -> String {
-    let lines: Vec<&str> = s.lines().collect();
-    lines[lines.len().saturating_sub(15)..].join("\n")
+    tail_lines(s, 15)
 }

@@ -384,23 +384,25 @@ impl<M: Message> TypedPublisher<M> {
     /// still succeeds, so that one bad value never stops a service. Errors are zenoh's.
     pub async fn put(&self, msg: &M) -> Result<()> {
         if let Err(e) = aip_msgs::finite::check(msg) {
-            if let (n, Some(unlogged)) = self.refused.reject() {
-                tracing::error!(key = %self.inner.key_expr(), schema = M::SCHEMA, error = %e, refused = n, unlogged, "not published: a non-finite number");
-            }
+            self.refuse(&format!("a non-finite number: {e}"));
             return Ok(());
         }
         let bytes = aip_msgs::codec::encode_bytes(msg, self.codec);
         if bytes.len() > aip_msgs::codec::MAX_PAYLOAD_BYTES {
-            if let (n, Some(unlogged)) = self.refused.reject() {
-                let max = aip_msgs::codec::MAX_PAYLOAD_BYTES;
-                tracing::error!(key = %self.inner.key_expr(), schema = M::SCHEMA, bytes = bytes.len(), max, refused = n, unlogged, "not published: over the payload limit");
-            }
+            self.refuse(&format!("{} bytes, over the payload limit of {}", bytes.len(), aip_msgs::codec::MAX_PAYLOAD_BYTES));
             return Ok(());
         }
         self.inner.put(bytes).await.map_err(|e| anyhow!("publish on {}: {e}", self.inner.key_expr()))
     }
 
-    /// How many messages were not published because they held a non-finite number.
+    /// Counts a message not published, and logs why (rate-limited).
+    fn refuse(&self, why: &str) {
+        if let (n, Some(unlogged)) = self.refused.reject() {
+            tracing::error!(key = %self.inner.key_expr(), schema = M::SCHEMA, reason = why, refused = n, unlogged, "not published");
+        }
+    }
+
+    /// How many messages were not published (a non-finite number, or over the payload limit).
     pub fn refused(&self) -> u64 {
         self.refused.get()
     }
