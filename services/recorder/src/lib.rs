@@ -251,27 +251,66 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
     let output = if cfg.keep_existing { free_path(&cfg.output) } else { cfg.output.clone() };
     let mut rec = Recorder::create(&output, cfg.format, cfg.chunk_size)?;
     let key = node.keys.all();
-    let sub = node.session.declare_subscriber(key.as_str()).await.map_err(|e| anyhow!("subscribe {key}: {e}"))?;
+    // every key of the cell; the durable topics come from advanced subscribers of their own,
+    // which first ask the publishers' caches for their history (what was published before this
+    // recorder started, e.g. while it restarted) and then recover any gap (a router restart)
+    let sub = aip_node::subscribe(&node.session, &key, false, false).await?;
+    let (tx, mut durable) = tokio::sync::mpsc::channel::<zenoh::sample::Sample>(1024);
+    let (mut forwarders, mut durable_subs) = (vec![], vec![]);
+    for topic in aip_msgs::Topic::ALL.into_iter().filter(|t| t.is_durable()) {
+        let k = node.keys.key(topic);
+        let s = std::sync::Arc::new(aip_node::subscribe(&node.session, &k, true, true).await?);
+        durable_subs.push(s.clone());
+        let tx = tx.clone();
+        forwarders.push(tokio::spawn(async move {
+            while let Ok(sample) = s.recv_async().await {
+                if tx.send(sample).await.is_err() {
+                    break;
+                }
+            }
+        }));
+    }
+    drop(tx);
+    let is_durable = |k: &str| node.keys.topic_of(k).is_some_and(|t| t.is_durable());
     node.ready().await?;
     tracing::info!(output = %output.display(), format = ?cfg.format, %key, "recording");
     let mut flush = tokio::time::interval(Duration::from_secs_f64(cfg.flush_every));
     tokio::pin!(shutdown);
+    let record = |rec: &mut Recorder, s: &zenoh::sample::Sample| {
+        let enc = s.encoding().to_string();
+        if let Err(e) = rec.record(s.key_expr().as_str(), &enc, &s.payload().to_bytes()) {
+            tracing::warn!(error = %e, encoding = %enc, rejected = rec.counts().rejected, "not recorded");
+        }
+    };
     loop {
         tokio::select! {
             _ = &mut shutdown => break,
             _ = flush.tick() => rec.flush().with_context(|| format!("{}: cannot write", output.display()))?,
             s = sub.recv_async() => {
                 let Ok(s) = s else { break };
-                let enc = s.encoding().to_string();
-                if let Err(e) = rec.record(s.key_expr().as_str(), &enc, &s.payload().to_bytes()) {
-                    tracing::warn!(error = %e, encoding = %enc, rejected = rec.counts().rejected, "not recorded");
+                if !is_durable(s.key_expr().as_str()) {
+                    record(&mut rec, &s);
                 }
             }
+            Some(s) = durable.recv() => record(&mut rec, &s),
         }
     }
-    // what arrived before the shutdown is still in the queue: keep it
+    // what arrived before the shutdown is still in the queues: keep it
+    for f in &forwarders {
+        f.abort();
+    }
+    while let Ok(s) = durable.try_recv() {
+        record(&mut rec, &s);
+    }
+    for d in &durable_subs {
+        while let Ok(Some(s)) = d.try_recv() {
+            record(&mut rec, &s);
+        }
+    }
     while let Ok(Some(s)) = sub.try_recv() {
-        let _ = rec.record(s.key_expr().as_str(), &s.encoding().to_string(), &s.payload().to_bytes());
+        if !is_durable(s.key_expr().as_str()) {
+            record(&mut rec, &s);
+        }
     }
     let counts = rec.finish().with_context(|| format!("{}: cannot finish the recording", output.display()))?;
     let total: u64 = counts.per_key.values().sum();

@@ -91,6 +91,9 @@ fn node_args(cell: &str, wire: Codec, connect: &[String], listen: Vec<String>) -
         no_multicast_scouting: true,
         cell: cell.to_string(),
         wire,
+        // aip cell is one process tree on loopback: plain TCP (docs/deploy.md)
+        tls: None,
+        tls_name: None,
     }
 }
 

@@ -7,6 +7,7 @@ use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 
 mod cell_cmd;
+mod certs_cmd;
 mod data_cmd;
 mod eval_cmd;
 mod ipromp_cmd;
@@ -48,6 +49,8 @@ enum Cmd {
     Replay(replay_cmd::ReplayArgs),
     /// Rewrite a recording cut short (a killed recorder) into a complete, indexed MCAP file.
     Recover(replay_cmd::RecoverArgs),
+    /// Make a local CA and a certificate per service for TLS with mutual authentication (docs/deploy.md).
+    Certs(certs_cmd::CertsArgs),
     /// Print every sample on a key expression as a JSON line, decoded by its encoding.
     Watch(watch_cmd::WatchArgs),
     /// Convert a recording: `aip export foxglove IN OUT` adds the 3D scene in Foxglove's schemas.
@@ -74,6 +77,7 @@ fn main() -> ExitCode {
         Cmd::Cell(a) => cell_cmd::run(a),
         Cmd::Replay(a) => replay_cmd::run(a),
         Cmd::Recover(a) => replay_cmd::recover(a),
+        Cmd::Certs(a) => certs_cmd::run(a),
         Cmd::Watch(a) => watch_cmd::run(a),
         Cmd::Export(c) => viz_cmd::export(c),
         Cmd::Render(a) => viz_cmd::render_run(a),

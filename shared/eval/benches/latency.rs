@@ -27,6 +27,7 @@ fn args(hub: &[String], listen: String) -> NodeArgs {
         no_multicast_scouting: true,
         cell: "lat".into(),
         wire: Codec::Postcard,
+        ..NodeArgs::default()
     }
 }
 

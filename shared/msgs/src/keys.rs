@@ -53,6 +53,11 @@ pub enum Topic {
     VizLog,
 }
 
+/// How many samples the publisher of a durable topic keeps for late or reconnecting
+/// subscribers ([`Topic::is_durable`]): more than one whole assembly's actions, handovers,
+/// predictions and events; for commands and their status, the last minutes of a cell at 10x.
+pub const DURABLE_CACHE: usize = 512;
+
 /// The prefix (after `aip/{cell}/`) of the keys carrying Foxglove's schemas.
 pub const VIZ_PREFIX: &str = "viz/";
 
@@ -122,6 +127,25 @@ impl Topic {
                 | Topic::VizScene
                 | Topic::VizHandoverPath
                 | Topic::VizLog
+        )
+    }
+
+    /// Whether every sample on this topic matters to someone who joins late or lost the router
+    /// for a while: the task's actions and handovers, the robot's commands and their status, the
+    /// predictions and the simulator's events. Their publishers keep the last
+    /// [`DURABLE_CACHE`] samples and announce their sequence numbers; their subscribers notice a
+    /// gap and ask for what they missed (zenoh-ext's advanced publishers and subscribers, under
+    /// `aip/{cell}/{topic}/@adv/...`). The recorder also asks for the cached history when it
+    /// starts. Streams are superseded by the next sample and are not cached.
+    pub fn is_durable(self) -> bool {
+        matches!(
+            self,
+            Topic::TaskAction
+                | Topic::TaskHandover
+                | Topic::RobotCommand
+                | Topic::RobotStatus
+                | Topic::SequencePrediction
+                | Topic::SimEvent
         )
     }
 

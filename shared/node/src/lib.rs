@@ -19,6 +19,8 @@ use zenoh::liveliness::LivelinessToken;
 use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
 
+pub mod certs;
+
 /// The zenoh and cell options every aip binary takes.
 #[derive(Args, Debug, Clone, Default)]
 pub struct NodeArgs {
@@ -43,11 +45,26 @@ pub struct NodeArgs {
     /// Wire format of what this node publishes: postcard or json.
     #[arg(long, env = "AIP_WIRE", default_value = "postcard")]
     pub wire: Codec,
+    /// TLS with mutual authentication: a directory made by `aip certs` (ca.pem, NAME.pem,
+    /// NAME-key.pem). Endpoints are then quic/HOST:PORT (QUIC, zenoh#2557); the router knows this node by NAME.
+    #[arg(long, env = "AIP_TLS", value_name = "DIR")]
+    pub tls: Option<PathBuf>,
+    /// The certificate to use from --tls (default: the service's own name; `operator` for the
+    /// command line).
+    #[arg(long, env = "AIP_TLS_NAME", value_name = "NAME")]
+    pub tls_name: Option<String>,
 }
 
 impl NodeArgs {
-    /// The zenoh configuration these options describe.
+    /// The zenoh configuration these options describe, for the command line (with `--tls`, the
+    /// certificate `--tls-name` or else `operator`).
     pub fn zenoh_config(&self) -> Result<zenoh::Config> {
+        self.zenoh_config_as("operator")
+    }
+
+    /// The zenoh configuration these options describe, for the node `name` (with `--tls`, the
+    /// certificate `--tls-name` or else `name`).
+    pub fn zenoh_config_as(&self, name: &str) -> Result<zenoh::Config> {
         let mut c = match &self.config {
             Some(p) => zenoh::Config::from_file(p).map_err(|e| anyhow!("{}: not a usable zenoh config: {e}", p.display()))?,
             None if std::env::var_os("ZENOH_CONFIG").is_some() => zenoh::Config::from_env().map_err(|e| anyhow!("ZENOH_CONFIG: {e}"))?,
@@ -70,6 +87,33 @@ impl NodeArgs {
         }
         if self.no_multicast_scouting {
             set(&mut c, "scouting/multicast/enabled", "false".into())?;
+        }
+        if let Some(dir) = &self.tls {
+            let name = self.tls_name.as_deref().unwrap_or(name);
+            let (ca, cert, key) = (certs::ca_path(dir), certs::cert_path(dir, name), certs::key_path(dir, name));
+            for f in [&ca, &cert, &key] {
+                if !f.is_file() {
+                    return Err(anyhow!(
+                        "--tls {}: no {} (make it with `aip certs --out {} --name {name}`)",
+                        dir.display(),
+                        f.display(),
+                        dir.display()
+                    ));
+                }
+            }
+            let path = |p: &std::path::Path| serde_json::to_string(&p.to_string_lossy()).expect("a string serialises");
+            // the same certificate on both sides of a link: a client connects with it, a router
+            // or a peer listens with it; every link must show one signed by the CA
+            for (k, v) in [
+                ("transport/link/tls/root_ca_certificate", path(&ca)),
+                ("transport/link/tls/listen_certificate", path(&cert)),
+                ("transport/link/tls/listen_private_key", path(&key)),
+                ("transport/link/tls/connect_certificate", path(&cert)),
+                ("transport/link/tls/connect_private_key", path(&key)),
+                ("transport/link/tls/enable_mtls", "true".into()),
+            ] {
+                set(&mut c, k, v)?;
+            }
         }
         Ok(c)
     }
@@ -243,7 +287,7 @@ impl Node {
     /// subscribers and queryables are declared.
     pub async fn open(service: &str, args: &NodeArgs) -> Result<Self> {
         let keys = Keys::new(&args.cell)?;
-        let session = zenoh::open(args.zenoh_config()?).await.map_err(|e| anyhow!("cannot open the zenoh session: {e}"))?;
+        let session = zenoh::open(args.zenoh_config_as(service)?).await.map_err(|e| anyhow!("cannot open the zenoh session: {e}"))?;
         tracing::info!(service, cell = keys.cell(), zid = %session.zid(), wire = %args.wire, "node up");
         Ok(Node {
             session,
@@ -287,27 +331,48 @@ impl Node {
         wait_alive(&self.session, &self.keys.alive(service), timeout).await
     }
 
-    /// A typed publisher on a topic of the cell (`aip_msgs::topics`).
+    /// A typed publisher on a topic of the cell (`aip_msgs::topics`). On a durable topic
+    /// ([`Topic::is_durable`](aip_msgs::Topic::is_durable)) it is an advanced publisher: it keeps
+    /// the last [`aip_msgs::keys::DURABLE_CACHE`] samples for subscribers that missed them and
+    /// numbers its samples, so that a subscriber notices a gap and asks for what it missed
+    /// (every [`RECOVERY_PERIOD`], see [`subscribe`]).
     pub async fn publisher<M: Message>(&self, topic: TypedTopic<M>) -> Result<TypedPublisher<M>> {
         let key = self.keys.key(topic.topic);
         let (_, enc) = encoding_of::<M>(self.codec);
         // streams may drop under congestion; commands, actions and events never (Topic::is_stream)
         let congestion = if topic.topic.is_stream() { CongestionControl::Drop } else { CongestionControl::Block };
-        let p = self
-            .session
-            .declare_publisher(key.clone())
-            .encoding(enc)
-            .congestion_control(congestion)
-            .await
-            .map_err(|e| anyhow!("declare publisher {key}: {e}"))?;
-        Ok(TypedPublisher { inner: p, codec: M::CODEC.unwrap_or(self.codec), refused: Arc::new(RejectCounter::default()), _m: PhantomData })
+        let builder = self.session.declare_publisher(key.clone()).encoding(enc).congestion_control(congestion);
+        let inner = if topic.topic.is_durable() {
+            use zenoh_ext::{AdvancedPublisherBuilderExt, CacheConfig, MissDetectionConfig};
+            let p = builder
+                .cache(CacheConfig::default().max_samples(aip_msgs::keys::DURABLE_CACHE))
+                .sample_miss_detection(MissDetectionConfig::default())
+                .publisher_detection()
+                .await
+                .map_err(|e| anyhow!("declare publisher {key}: {e}"))?;
+            Publisher::Advanced(p)
+        } else {
+            Publisher::Plain(builder.await.map_err(|e| anyhow!("declare publisher {key}: {e}"))?)
+        };
+        Ok(TypedPublisher {
+            inner,
+            key,
+            codec: M::CODEC.unwrap_or(self.codec),
+            refused: Arc::new(RejectCounter::default()),
+            _m: PhantomData,
+        })
     }
 
-    /// A typed subscriber on a topic of the cell (`aip_msgs::topics`).
+    /// A typed subscriber on a topic of the cell (`aip_msgs::topics`). On a durable topic it is
+    /// an advanced subscriber: from the first sample of each publisher on, it asks that
+    /// publisher's cache every [`RECOVERY_PERIOD`] for anything newer it has not received, and
+    /// holds later samples back until a gap is filled, delivering in order; a sample no cache
+    /// holds any more is logged as missed. It does not ask for history: a service that starts acts
+    /// on what comes from then on.
     pub async fn subscriber<M: Message>(&self, topic: TypedTopic<M>) -> Result<TypedSubscriber<M>> {
         let key = self.keys.key(topic.topic);
-        let s = self.session.declare_subscriber(key.clone()).await.map_err(|e| anyhow!("declare subscriber {key}: {e}"))?;
-        Ok(TypedSubscriber { inner: s, rejected: self.rejected.clone(), key, _m: PhantomData })
+        let inner = subscribe(&self.session, &key, topic.topic.is_durable(), false).await?;
+        Ok(TypedSubscriber { inner, rejected: self.rejected.clone(), key, _m: PhantomData })
     }
 
     /// A typed queryable (`aip_msgs::topics::SEQUENCE_PREDICT`): requests that do not decode
@@ -368,9 +433,74 @@ pub fn decode_sample<M: Message>(sample: &Sample) -> Result<M, aip_msgs::DecodeE
     aip_msgs::decode::<M>(&enc, &sample.payload().to_bytes())
 }
 
+/// How often an advanced subscriber asks each publisher it knows for the samples after the last
+/// one it got: a lost last sample (also one published while the router was away) arrives within
+/// this time of the link coming back. One small query per known publisher and period.
+///
+/// Not zenoh-ext's heartbeat: a subscriber that hears a publisher's heartbeat before any of its
+/// samples asks for everything that publisher holds, so a service that starts (or restarts) late
+/// would be handed up to [`aip_msgs::keys::DURABLE_CACHE`] old samples: an arm-sim, old
+/// commands. Periodic queries start from the first sample it receives.
+pub const RECOVERY_PERIOD: std::time::Duration = std::time::Duration::from_millis(500);
+
+/// A zenoh publisher, advanced on durable topics.
+enum Publisher {
+    Plain(zenoh::pubsub::Publisher<'static>),
+    Advanced(zenoh_ext::AdvancedPublisher<'static>),
+}
+
+/// A zenoh subscriber, advanced on durable topics.
+pub enum Subscriber {
+    /// Every other topic.
+    Plain(zenoh::pubsub::Subscriber<FifoChannelHandler<Sample>>),
+    /// A durable topic ([`aip_msgs::Topic::is_durable`]).
+    Advanced(zenoh_ext::AdvancedSubscriber<FifoChannelHandler<Sample>>),
+}
+
+impl Subscriber {
+    /// The next sample; `Err` when the subscriber is closed.
+    pub async fn recv_async(&self) -> zenoh::Result<Sample> {
+        match self {
+            Subscriber::Plain(s) => s.recv_async().await,
+            Subscriber::Advanced(s) => s.recv_async().await,
+        }
+    }
+
+    /// A sample that is there already, without waiting.
+    pub fn try_recv(&self) -> zenoh::Result<Option<Sample>> {
+        match self {
+            Subscriber::Plain(s) => s.try_recv(),
+            Subscriber::Advanced(s) => s.try_recv(),
+        }
+    }
+}
+
+/// Subscribes to `key`: plainly, or (`durable`) with an advanced subscriber that recovers missed
+/// samples from the publishers' caches and, with `history`, first asks them for what they hold
+/// (the recorder, which must have every sample of a durable topic, also those published before
+/// it started). A sample that cannot be recovered any more is logged (`missed`).
+pub async fn subscribe(session: &zenoh::Session, key: &str, durable: bool, history: bool) -> Result<Subscriber> {
+    if !durable {
+        let s = session.declare_subscriber(key.to_string()).await.map_err(|e| anyhow!("declare subscriber {key}: {e}"))?;
+        return Ok(Subscriber::Plain(s));
+    }
+    use zenoh_ext::{AdvancedSubscriberBuilderExt, HistoryConfig, RecoveryConfig};
+    let b = session.declare_subscriber(key.to_string()).advanced().recovery(RecoveryConfig::default().periodic_queries(RECOVERY_PERIOD));
+    let b = if history { b.history(HistoryConfig::default().detect_late_publishers()) } else { b };
+    let s = b.await.map_err(|e| anyhow!("declare subscriber {key}: {e}"))?;
+    let k = key.to_string();
+    s.sample_miss_listener()
+        .callback(move |m| tracing::warn!(key = %k, publisher = %m.source().zid(), missed = m.nb(), "samples missed: no publisher's cache holds them any more"))
+        .background()
+        .await
+        .map_err(|e| anyhow!("declare the miss listener of {key}: {e}"))?;
+    Ok(Subscriber::Advanced(s))
+}
+
 /// Publishes `M` with its encoding.
 pub struct TypedPublisher<M> {
-    inner: zenoh::pubsub::Publisher<'static>,
+    inner: Publisher,
+    key: String,
     codec: Codec,
     refused: Arc<RejectCounter>,
     _m: PhantomData<M>,
@@ -392,13 +522,17 @@ impl<M: Message> TypedPublisher<M> {
             self.refuse(&format!("{} bytes, over the payload limit of {}", bytes.len(), aip_msgs::codec::MAX_PAYLOAD_BYTES));
             return Ok(());
         }
-        self.inner.put(bytes).await.map_err(|e| anyhow!("publish on {}: {e}", self.inner.key_expr()))
+        let r = match &self.inner {
+            Publisher::Plain(p) => p.put(bytes).await,
+            Publisher::Advanced(p) => p.put(bytes).await,
+        };
+        r.map_err(|e| anyhow!("publish on {}: {e}", self.key))
     }
 
     /// Counts a message not published, and logs why (rate-limited).
     fn refuse(&self, why: &str) {
         if let (n, Some(unlogged)) = self.refused.reject() {
-            tracing::error!(key = %self.inner.key_expr(), schema = M::SCHEMA, reason = why, refused = n, unlogged, "not published");
+            tracing::error!(key = %self.key, schema = M::SCHEMA, reason = why, refused = n, unlogged, "not published");
         }
     }
 
@@ -410,7 +544,7 @@ impl<M: Message> TypedPublisher<M> {
 
 /// Receives `M`: payloads that do not decode are counted, logged and skipped.
 pub struct TypedSubscriber<M> {
-    inner: zenoh::pubsub::Subscriber<FifoChannelHandler<Sample>>,
+    inner: Subscriber,
     rejected: Arc<RejectCounter>,
     key: String,
     _m: PhantomData<M>,
@@ -649,6 +783,90 @@ mod tests {
             b.close().await.unwrap();
             assert_eq!(tokio::time::timeout(Duration::from_secs(5), watch.recv()).await.unwrap(), Some(false));
             a.close().await.unwrap();
+        });
+    }
+    /// A client of a router at `ep` that waits for it forever and notices its loss quickly.
+    fn client_of(ep: &str, cell: &str) -> NodeArgs {
+        NodeArgs { mode: Some("client".into()), ..args(None, Some(ep), cell) }
+    }
+
+    async fn open_client(name: &str, ep: &str, cell: &str) -> Node {
+        let a = client_of(ep, cell);
+        let mut c = a.zenoh_config().unwrap();
+        for (k, v) in [
+            ("connect/timeout_ms", "-1"),
+            ("connect/exit_on_failure", "false"),
+            ("connect/retry", "{period_init_ms: 100, period_max_ms: 200, period_increase_factor: 1.5}"),
+        ] {
+            c.insert_json5(k, v).unwrap();
+        }
+        let session = zenoh::open(c).await.unwrap();
+        Node {
+            session,
+            keys: Keys::new(cell).unwrap(),
+            codec: a.wire,
+            rejected: Default::default(),
+            name: name.into(),
+            token: Default::default(),
+        }
+    }
+
+    async fn open_router(ep: &str) -> zenoh::Session {
+        let a = NodeArgs { mode: Some("router".into()), ..args(Some(ep), None, "x") };
+        zenoh::open(a.zenoh_config().unwrap()).await.unwrap()
+    }
+
+    #[test]
+    fn durable_topics_lose_nothing_across_a_router_restart_and_late_subscribers_get_the_history() {
+        let rt = runtime(2).unwrap();
+        rt.block_on(async {
+            let ep = free_port();
+            let router = open_router(&ep).await;
+            let p = open_client("pub", &ep, "durable").await;
+            let s = open_client("sub", &ep, "durable").await;
+            let publisher = p.publisher(topics::SEQUENCE_PREDICTION).await.unwrap();
+            let sub = s.subscriber(topics::SEQUENCE_PREDICTION).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(500)).await;
+            let msg = |i: u32| Prediction { history_len: i, ..Prediction::default() };
+            let next = async || tokio::time::timeout(Duration::from_secs(10), sub.recv()).await.expect("a prediction within 10 s").unwrap();
+            for i in 0..3 {
+                publisher.put(&msg(i)).await.unwrap();
+            }
+            for i in 0..3 {
+                assert_eq!(next().await.history_len, i);
+            }
+            // the router goes; what is published meanwhile reaches nobody, then the router
+            // comes back on the same port and the clients reconnect
+            router.close().await.unwrap();
+            tokio::time::sleep(Duration::from_millis(300)).await;
+            for i in 3..6 {
+                publisher.put(&msg(i)).await.unwrap();
+            }
+            let router = open_router(&ep).await;
+            for i in 3..6 {
+                assert_eq!(next().await.history_len, i, "recovered from the publisher's cache, in order");
+            }
+            // a service that subscribes late gets nothing from before (no replay of old samples,
+            // not even after a recovery period), then the live ones
+            let fresh = s.subscriber(topics::SEQUENCE_PREDICTION).await.unwrap();
+            tokio::time::sleep(RECOVERY_PERIOD * 3).await;
+            // live again, and a subscriber that comes late (the recorder) gets the history first
+            publisher.put(&msg(6)).await.unwrap();
+            assert_eq!(next().await.history_len, 6);
+            let first = tokio::time::timeout(Duration::from_secs(10), fresh.recv()).await.unwrap().unwrap();
+            assert_eq!(first.history_len, 6, "a late subscriber starts from the live samples");
+            let late = subscribe(&s.session, &s.keys.sequence_prediction(), true, true).await.unwrap();
+            let mut got = vec![];
+            while got.len() < 7 {
+                let sample = tokio::time::timeout(Duration::from_secs(10), late.recv_async()).await.expect("history within 10 s").unwrap();
+                got.push(decode_sample::<Prediction>(&sample).unwrap().history_len);
+            }
+            assert_eq!(got, (0..7).collect::<Vec<_>>());
+            drop((late, sub, fresh, publisher));
+            for n in [p, s] {
+                n.close().await.unwrap();
+            }
+            router.close().await.unwrap();
         });
     }
 }

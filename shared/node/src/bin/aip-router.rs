@@ -27,7 +27,7 @@ fn main() -> ExitCode {
         return ExitCode::from(2);
     }
     args.node.mode = Some("router".into());
-    let config = match args.node.zenoh_config() {
+    let config = match args.node.zenoh_config_as("router") {
         Ok(c) => c,
         Err(e) => {
             eprintln!("error: {e:#}");
