@@ -3,17 +3,28 @@
 address on the project network, and the test is an independent zenoh client (eclipse-zenoh from
 PyPI) on the host, reading through the router's port published on the host's loopback.
 
+Every link is TLS with mutual authentication, and the router's access control lets each service
+put and read only its own keys (deploy/zenoh/router.json5); the `certs` service makes the
+certificates into a folder of the host on `up`.
+
 One full assembly (user 19, 17 handovers), during which:
   1. every container is healthy, and the host sees task/handover (also through `aip watch` and
-     the PyPI zenoh CLI `zenoh subscribe`);
+     the PyPI zenoh CLI `zenoh subscribe`, with the operator's certificate);
+  1b. security: a client without a certificate cannot connect; one with the sequencer's
+     certificate cannot command the robot (the arm never sees it), nor can the recorder's or the
+     operator's publish anything; the executive's certificate can (on a probe cell);
+  1c. the recorder is stopped for a handover and started again: its new file recovers the
+     handover it missed from the executive's cache;
   2. the sequencer's container is stopped: the executive goes reactive (steps not pre-triggered)
      and no step is lost; it is started again: anticipation resumes;
   3. the sequencer is cut off the network (docker network disconnect): the same, and it rejoins;
   4. the router is restarted: every service reconnects by itself and the assembly finishes;
   5. after `docker compose down` the recorder's MCAP on the host is complete (the PyPI mcap
-     package reads it, summary included);
+     package reads it, summary included) and holds all 17 handovers, also those published
+     while the router was restarting;
   6. then the sequencer on another host (deploy/README.md's recipe): the cell without its
-     sequencer, and `aip-sequencer -e tcp/HOST:PORT` in a network namespace with its own address
+     sequencer, and `aip-sequencer --tls DIR -e quic/HOST:PORT` with a certificate of its own
+     (`aip certs --ca`) in a network namespace with its own address
      (ip netns + veth), reaching the cell only through the router's published port: it is seen,
      and the cell anticipates with it.
 Everything is torn down at the end, on failure too (the services' logs are printed then).
@@ -104,12 +115,28 @@ class Cell:
             return str(e)
 
 
+def client_config(endpoint, certs=None, name="operator", connect_once=False):
+    """deploy/zenoh/client.json5 pointed at `endpoint`, with the certificate `name` from the
+    folder `certs` (none: no client certificate at all, only the CA to check the router's)."""
+    conf = zenoh.Config.from_file(os.path.join(ROOT, "deploy", "zenoh", "client.json5"))
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    if certs is not None:
+        conf.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(os.path.join(certs, "ca.pem")))
+        if name is not None:
+            conf.insert_json5("transport/link/tls/connect_certificate", json.dumps(os.path.join(certs, f"{name}.pem")))
+            conf.insert_json5("transport/link/tls/connect_private_key", json.dumps(os.path.join(certs, f"{name}-key.pem")))
+            conf.insert_json5("transport/link/tls/enable_mtls", "true")
+    if connect_once:
+        conf.insert_json5("connect/timeout_ms", "3000")
+        conf.insert_json5("connect/exit_on_failure", "true")
+    return conf
+
+
 class Watcher:
     """The host's view: handovers, cell events and the services' liveliness tokens."""
 
-    def __init__(self, endpoint, cell):
-        conf = zenoh.Config.from_file(os.path.join(ROOT, "deploy", "zenoh", "client.json5"))
-        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    def __init__(self, endpoint, cell, certs):
+        conf = client_config(endpoint, certs)
         self.lock = threading.Condition()
         self.handovers = {}  # step -> payload (the last one seen)
         self.handover_count = 0
@@ -206,23 +233,102 @@ def tear_down(cell):
         print(f"teardown: {e}", flush=True)
 
 
+def security(cell, cell_id, endpoint, certs, watcher):
+    """Who may connect and publish, through the router's published port (the host is another
+    address than the containers): only what deploy/zenoh/router.json5 allows gets through."""
+    try:
+        s = zenoh.open(client_config(endpoint, certs, name=None, connect_once=True))
+        s.close()
+        raise Failure("a client without a certificate opened a session")
+    except zenoh.ZError as e:
+        log(f"ok: a client without a certificate is refused ({str(e)[:80]})")
+    try:
+        s = zenoh.open(client_config(f"tcp/{endpoint.split('/', 1)[1]}", connect_once=True))
+        s.close()
+        raise Failure("a plain TCP client opened a session")
+    except zenoh.ZError:
+        log("ok: plain TCP is refused")
+    probe = "probe"
+    seen = {"cmd": [], "other": []}
+    lock = threading.Lock()
+
+    def keep(kind):
+        def f(s):
+            with lock:
+                seen[kind].append((str(s.key_expr), json.loads(s.payload.to_bytes())))
+        return f
+
+    subs = [
+        watcher.session.declare_subscriber(f"aip/{probe}/robot/command", keep("cmd")),
+        watcher.session.declare_subscriber(f"aip/{cell_id}/robot/status", keep("other")),
+        watcher.session.declare_subscriber(f"aip/{probe}/task/**", keep("other")),
+    ]
+    time.sleep(1)
+    # an empty trajectory: the arm would answer Rejected if it ever saw one
+    cmd = lambda i: json.dumps({"id": i, "revision": 0, "purpose": "home", "step": 0, "part": "", "start": 0.0,
+                                "trajectory": {"joints": [], "points": []}, "grasp": None})
+    enc = "application/json;aip.RobotCommand/1"
+    sessions = {n: zenoh.open(client_config(endpoint, certs, name=n)) for n in ["sequencer", "recorder", "operator", "primitives"]}
+    try:
+        for n in ["sequencer", "recorder", "operator"]:
+            i = {"sequencer": 771001, "recorder": 771002, "operator": 771003}[n]
+            sessions[n].put(f"aip/{cell_id}/robot/command", cmd(i), encoding=enc)
+            sessions[n].put(f"aip/{probe}/robot/command", cmd(i), encoding=enc)
+            sessions[n].put(f"aip/{probe}/task/handover", json.dumps({"step": 99}), encoding="application/json")
+        sessions["primitives"].put(f"aip/{probe}/robot/command", cmd(771004), encoding=enc)
+        t0 = time.time()
+        while time.time() - t0 < 10:
+            with lock:
+                if seen["cmd"]:
+                    break
+            time.sleep(0.1)
+        time.sleep(2)
+    finally:
+        for s in sessions.values():
+            s.close()
+        for s in subs:
+            s.undeclare()
+    ids = [m["id"] for _, m in seen["cmd"]]
+    check(ids == [771004], f"only the executive's certificate puts robot/command (seen on the probe cell: {ids})")
+    statuses = [m for _, m in seen["other"] if m.get("id", 0) // 1000 == 771]
+    check(not statuses, f"the arm never answered the sequencer's, the recorder's or the operator's command: {statuses}")
+    handovers = [k for k, _ in seen["other"] if k.endswith("task/handover")]
+    check(not handovers, f"the recorder and the operator publish nothing: {handovers}")
+    arm_log = cell.logs("arm-sim")
+    check(all(str(i) not in arm_log for i in (771001, 771002, 771003)), "the arm-sim's log never mentions those commands")
+
+
+def recordings(rec_dir, cell_id):
+    """The recorder's files, in order (aip-CELL.mcap, then aip-CELL-1.mcap after a restart)."""
+    first = os.path.join(rec_dir, f"aip-{cell_id}.mcap")
+    more = sorted((p for p in os.listdir(rec_dir) if re.fullmatch(rf"aip-{cell_id}-\d+\.mcap", p)), key=lambda p: int(p.rsplit("-", 1)[1][:-5]))
+    return [first] + [os.path.join(rec_dir, p) for p in more]
+
+
+def recorded_steps(path, cell_id):
+    with open(path, "rb") as f:
+        return {json.loads(m.data)["step"] for _, _, m in make_reader(f).iter_messages(topics=[f"aip/{cell_id}/task/handover"])}
+
+
 def run(args):
     cell_id = "dock"
     port = free_port()
     rec_dir = tempfile.mkdtemp(prefix="aip-compose-rec-")
+    certs = tempfile.mkdtemp(prefix="aip-compose-certs-")
     project = f"aiptest{os.getpid()}"
     cell = Cell(project, {
         "AIP_IMAGE": args.image,
         "AIP_CELL": cell_id,
         "AIP_PORT": str(port),
         "AIP_RECORDINGS": rec_dir,
+        "AIP_CERTS": certs,
         "AIP_WIRE": "json",
         "AIP_FIDELITY": "kinematic",
         "AIP_TIME_SCALE": str(args.time_scale),
         "AIP_SIM_USER": "19",
         "RUST_LOG": "info,zenoh=warn",
     })
-    endpoint = f"tcp/127.0.0.1:{port}"
+    endpoint = f"quic/localhost:{port}"
     watcher = None
     ok = False
     t_start = time.time()
@@ -240,13 +346,19 @@ def run(args):
                 raise Failure(f"not all containers healthy after 120 s: {states}")
             time.sleep(1)
         log(f"ok: all 5 containers healthy ({time.time() - t_up:.1f} s after up): {states}")
-        watcher = Watcher(endpoint, cell_id)
+        check(all(os.path.exists(os.path.join(certs, f"{n}.pem")) for n in ["router"] + SERVICES + ["operator"]), f"the certs service made the certificates in {certs}")
+        watcher = Watcher(endpoint, cell_id, certs)
         watcher.wait(lambda: set(SERVICES) <= watcher.alive, 30, "the host sees every service's token through the router's port")
         if args.aip:
-            seen, tail = cli_sees_handover([args.aip, "watch", "-m", "client", "-e", endpoint, f"aip/{cell_id}/task/handover"], 90)
+            seen, tail = cli_sees_handover([args.aip, "watch", "-m", "client", "-e", endpoint, "--tls", certs, "--tls-name", "operator", f"aip/{cell_id}/task/handover"], 90)
             check(seen, f"`aip watch` on the host shows task/handover (last lines: {tail!r})")
         if shutil.which("zenoh"):
-            seen, tail = cli_sees_handover(["zenoh", "--mode", "client", "--connect", endpoint, "subscribe", "-k", f"aip/{cell_id}/task/handover", "--decoder", "text"], 90)
+            tls = [f"transport/link/tls/root_ca_certificate:{json.dumps(os.path.join(certs, 'ca.pem'))}",
+                   f"transport/link/tls/connect_certificate:{json.dumps(os.path.join(certs, 'operator.pem'))}",
+                   f"transport/link/tls/connect_private_key:{json.dumps(os.path.join(certs, 'operator-key.pem'))}",
+                   "transport/link/tls/enable_mtls:true"]
+            cfg = [a for c in tls for a in ("--cfg", c)]
+            seen, tail = cli_sees_handover(["zenoh", "--mode", "client", "--connect", endpoint, *cfg, "subscribe", "-k", f"aip/{cell_id}/task/handover", "--decoder", "text"], 90)
             check(seen, f"`zenoh subscribe` (PyPI zenoh-cli) on the host shows task/handover (last lines: {tail!r})")
         elif os.environ.get("CI"):
             raise Failure("the zenoh CLI (PyPI zenoh-cli) is not installed")
@@ -254,6 +366,15 @@ def run(args):
             log("SKIPPED the zenoh CLI check: pip install zenoh-cli (CI installs it)")
         watcher.wait(lambda: watcher.last_step() >= 1, 120, "handovers 0 and 1")
         check(watcher.handovers[0]["pretriggered"], "with the sequencer up, step 0 is pre-triggered")
+        # -- 1b. who may connect, command and publish
+        security(cell, cell_id, endpoint, certs, watcher)
+        # -- 1c. the recorder misses a handover, and recovers it when it is back
+        cell.compose("stop", "recorder")
+        before = watcher.handover_count
+        watcher.wait(lambda: watcher.handover_count > before, 120, "a handover while the recorder is stopped")
+        missed_step = watcher.last_step()
+        cell.compose("start", "recorder")
+        log(f"recorder stopped during step {missed_step}, started again")
 
         def outage(name, cut, heal):
             cut()
@@ -308,8 +429,13 @@ def run(args):
         t0 = time.time()
         cell.compose("down")
         log(f"compose down ({time.time() - t0:.1f} s)")
-        path = os.path.join(rec_dir, f"aip-{cell_id}.mcap")
-        check(os.path.exists(path), f"the recording {path} is on the host")
+        files = recordings(rec_dir, cell_id)
+        check(len(files) == 2 and all(os.path.exists(p) for p in files), f"the recordings before and after the recorder's restart are on the host: {files}")
+        first, second = recorded_steps(files[0], cell_id), recorded_steps(files[1], cell_id)
+        check(missed_step in second, f"the restarted recorder recovered step {missed_step}, handed over while it was stopped, from the executive's cache (its file has {sorted(second)})")
+        check(second == set(range(STEPS)), f"the recording holds all {STEPS} handovers, those around the router restart after step {restart_step} included (and those before the recorder started, from the cache): {sorted(second)}")
+        check(first | second == set(range(STEPS)), f"the two recordings hold all {STEPS} handovers: {sorted(first | second)}")
+        path = files[1]
         with open(path, "rb") as f:
             reader = make_reader(f)
             summary = reader.get_summary()
@@ -317,21 +443,21 @@ def run(args):
             topics = {c.topic for c in summary.channels.values()}
             for k in ["task/handover", "robot/command", "robot/status", "human/wrist", "sequence/prediction", "sim/event"]:
                 check(f"aip/{cell_id}/{k}" in topics, f"the recording has aip/{cell_id}/{k}")
-            steps = set()
-            for _, channel, message in reader.iter_messages(topics=[f"aip/{cell_id}/task/handover"]):
-                steps.add(json.loads(message.data)["step"])
-            check(set(range(restart_step + 1)) <= steps, f"the recording has the handovers of steps 0..{restart_step} (before the router restart): {sorted(steps)}")
             check(summary.statistics.message_count > 10000, f"{summary.statistics.message_count} messages recorded")
         ok = True
         log(f"PASSED: the cell in docker compose ({time.time() - t_start:.0f} s)")
     finally:
         close_quietly(watcher)
         if not ok:
-            print("---- the services' logs (last 60 lines each)", flush=True)
+            full = os.path.join(tempfile.gettempdir(), f"{project}-logs.txt")
+            with open(full, "w") as f:
+                f.write(cell.logs())
+            print(f"---- the services' logs (last 60 lines each; all of them in {full})", flush=True)
             for s in ["router"] + SERVICES:
                 print("\n".join(cell.logs(s).splitlines()[-60:]), flush=True)
         tear_down(cell)
         shutil.rmtree(rec_dir, ignore_errors=True)
+        shutil.rmtree(certs, ignore_errors=True)
     return ok
 
 
@@ -345,7 +471,8 @@ def sh(*argv):
 def run_remote(args):
     """The sequencer on another host, as deploy/README.md tells: the cell without its sequencer,
     the router's port published on an address of the cell's host, and `aip-sequencer -c
-    deploy/zenoh/client.json5 -e tcp/HOST:PORT` on another host: a network namespace with its
+    deploy/zenoh/client.json5 --tls DIR -e quic/HOST:PORT` on another host, with a certificate of
+    its own (`aip certs --ca CELL-CERTS --out DIR --name sequencer`): a network namespace with its
     own address behind a veth pair (ip netns), reaching the cell only through that port."""
     if not args.aip:
         log("SKIPPED the remote-sequencer check: give --aip (the sequencer binary is taken beside it)")
@@ -359,7 +486,12 @@ def run_remote(args):
     host_ip, other_ip = f"{net}.1", f"{net}.2"
     tag = f"aipremote{pid}"
     rec_dir = tempfile.mkdtemp(prefix="aip-remote-rec-")
+    certs = tempfile.mkdtemp(prefix="aip-remote-certs-")
+    other_certs = os.path.join(certs, "other-host")
     cell = Cell(tag, {
+        "AIP_CERTS": certs,
+        # the router's certificate must name the address the other host connects to
+        "AIP_CERT_HOSTS": host_ip,
         "AIP_IMAGE": args.image,
         "AIP_CELL": cell_id,
         "AIP_PORT": str(port),
@@ -387,14 +519,17 @@ def run_remote(args):
         sh("ip", "link", "set", vh, "up")
         for cmd in (["ip", "addr", "add", f"{other_ip}/24", "dev", vn], ["ip", "link", "set", vn, "up"], ["ip", "link", "set", "lo", "up"]):
             sh("ip", "netns", "exec", ns, *cmd)
-        endpoint = f"tcp/{host_ip}:{port}"
+        endpoint = f"quic/{host_ip}:{port}"
         log(f"the cell without its sequencer, its router on {endpoint}; the other host is {other_ip} (netns {ns})")
         cell.compose("up", "-d", "router", "primitives", "recorder", "arm-sim")
-        watcher = Watcher(endpoint, cell_id)
+        watcher = Watcher(endpoint, cell_id, certs)
         watcher.wait(lambda: {"primitives", "arm-sim", "recorder"} <= watcher.alive, 90, "the cell is up without a sequencer")
         check("sequencer" not in watcher.alive, "no sequencer in the cell")
+        # the other host's own certificate, signed by the cell's CA; it gets no CA key
+        sh(args.aip, "certs", "--ca", certs, "--out", other_certs, "--name", "sequencer")
+        check(not os.path.exists(os.path.join(other_certs, "ca-key.pem")), "the other host's folder holds no CA key")
         seq = subprocess.Popen(
-            ["ip", "netns", "exec", ns, seq_bin, "-c", os.path.join(ROOT, "deploy", "zenoh", "client.json5"), "-e", endpoint, "--cell", cell_id],
+            ["ip", "netns", "exec", ns, seq_bin, "-c", os.path.join(ROOT, "deploy", "zenoh", "client.json5"), "--tls", other_certs, "-e", endpoint, "--cell", cell_id],
             stdout=seq_log,
             stderr=seq_log,
         )
@@ -424,6 +559,7 @@ def run_remote(args):
         subprocess.run(["ip", "netns", "del", ns], capture_output=True)
         subprocess.run(["ip", "link", "del", vh], capture_output=True)
         shutil.rmtree(rec_dir, ignore_errors=True)
+        shutil.rmtree(certs, ignore_errors=True)
     return ok
 
 
