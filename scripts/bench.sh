@@ -40,6 +40,14 @@ echo "== building the benchmarks (profile $profile)"
 # each bench is built as it will be run (per package: a workspace-wide build unifies other
 # features, and the run would rebuild them while the machine should be quiet)
 benches=(aip-core:lookup aip-core:ipromp aip-arm-sim:rtf aip-eval:latency aip-eval:record aip-eval:render)
+if [ "$check" = 1 ]; then
+  # only whether they build: once, workspace-wide, with the features the test build unified
+  # (reusing what `cargo test --workspace` compiled; per package would rebuild zenoh and more)
+  args=()
+  for pb in "${benches[@]}"; do args+=(--bench "${pb##*:}"); done
+  cargo bench --quiet --no-run --profile "$profile" --workspace "${args[@]}"
+  benches=()
+fi
 for pb in "${benches[@]}"; do
   if ! cargo bench --quiet --no-run --profile "$profile" -p "${pb%%:*}" --bench "${pb##*:}" 2>/tmp/aip-bench-build.$$; then
     cat /tmp/aip-bench-build.$$ >&2; rm -f /tmp/aip-bench-build.$$
