@@ -115,17 +115,25 @@ class Cell:
             return str(e)
 
 
+def tls_settings(certs, name):
+    """The zenoh config keys (and JSON5 values) of mutual TLS with the certificate `name` from the
+    folder `certs` (none: only the CA, to check the router's certificate)."""
+    out = [("transport/link/tls/root_ca_certificate", json.dumps(os.path.join(certs, "ca.pem")))]
+    if name is not None:
+        out += [("transport/link/tls/connect_certificate", json.dumps(os.path.join(certs, f"{name}.pem"))),
+                ("transport/link/tls/connect_private_key", json.dumps(os.path.join(certs, f"{name}-key.pem"))),
+                ("transport/link/tls/enable_mtls", "true")]
+    return out
+
+
 def client_config(endpoint, certs=None, name="operator", connect_once=False):
     """deploy/zenoh/client.json5 pointed at `endpoint`, with the certificate `name` from the
     folder `certs` (none: no client certificate at all, only the CA to check the router's)."""
     conf = zenoh.Config.from_file(os.path.join(ROOT, "deploy", "zenoh", "client.json5"))
     conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
     if certs is not None:
-        conf.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(os.path.join(certs, "ca.pem")))
-        if name is not None:
-            conf.insert_json5("transport/link/tls/connect_certificate", json.dumps(os.path.join(certs, f"{name}.pem")))
-            conf.insert_json5("transport/link/tls/connect_private_key", json.dumps(os.path.join(certs, f"{name}-key.pem")))
-            conf.insert_json5("transport/link/tls/enable_mtls", "true")
+        for k, v in tls_settings(certs, name):
+            conf.insert_json5(k, v)
     if connect_once:
         conf.insert_json5("connect/timeout_ms", "3000")
         conf.insert_json5("connect/exit_on_failure", "true")
@@ -353,11 +361,7 @@ def run(args):
             seen, tail = cli_sees_handover([args.aip, "watch", "-m", "client", "-e", endpoint, "--tls", certs, "--tls-name", "operator", f"aip/{cell_id}/task/handover"], 90)
             check(seen, f"`aip watch` on the host shows task/handover (last lines: {tail!r})")
         if shutil.which("zenoh"):
-            tls = [f"transport/link/tls/root_ca_certificate:{json.dumps(os.path.join(certs, 'ca.pem'))}",
-                   f"transport/link/tls/connect_certificate:{json.dumps(os.path.join(certs, 'operator.pem'))}",
-                   f"transport/link/tls/connect_private_key:{json.dumps(os.path.join(certs, 'operator-key.pem'))}",
-                   "transport/link/tls/enable_mtls:true"]
-            cfg = [a for c in tls for a in ("--cfg", c)]
+            cfg = [a for k, v in tls_settings(certs, "operator") for a in ("--cfg", f"{k}:{v}")]
             seen, tail = cli_sees_handover(["zenoh", "--mode", "client", "--connect", endpoint, *cfg, "subscribe", "-k", f"aip/{cell_id}/task/handover", "--decoder", "text"], 90)
             check(seen, f"`zenoh subscribe` (PyPI zenoh-cli) on the host shows task/handover (last lines: {tail!r})")
         elif os.environ.get("CI"):

@@ -19,7 +19,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use rcgen::{BasicConstraints, CertificateParams, DnType, ExtendedKeyUsagePurpose, IsCa, Issuer, KeyPair, KeyUsagePurpose, SanType};
+use rcgen::{BasicConstraints, CertificateParams, DnType, ExtendedKeyUsagePurpose, IsCa, Issuer, KeyPair, KeyUsagePurpose};
 
 /// The services of a cell, each with its own certificate by default: the router, the four
 /// services and `operator` (a person's `aip watch` / `zenoh subscribe`: read-only).
@@ -167,19 +167,13 @@ pub fn make(req: &Request) -> Result<Made> {
             made.kept.push(name.clone());
             continue;
         }
-        let mut params = CertificateParams::default();
+        let mut sans = vec![name.clone()];
+        sans.extend(req.hosts.iter().filter(|h| *h != name).cloned());
+        // rcgen makes an IP address SAN of what parses as one, a DNS name SAN of the rest
+        let mut params = CertificateParams::new(sans).with_context(|| format!("{name}: a subject alt name is not a DNS name"))?;
         params.distinguished_name = rcgen::DistinguishedName::new();
         params.distinguished_name.push(DnType::CommonName, name.as_str());
         params.distinguished_name.push(DnType::OrganizationName, "aip");
-        let mut sans = vec![name.clone()];
-        sans.extend(req.hosts.iter().filter(|h| *h != name).cloned());
-        params.subject_alt_names = sans
-            .iter()
-            .map(|s| match s.parse::<std::net::IpAddr>() {
-                Ok(ip) => Ok(SanType::IpAddress(ip)),
-                Err(_) => Ok(SanType::DnsName(s.as_str().try_into().with_context(|| format!("{s:?}: not a DNS name"))?)),
-            })
-            .collect::<Result<_>>()?;
         params.key_usages = vec![KeyUsagePurpose::DigitalSignature, KeyUsagePurpose::KeyEncipherment];
         // every node both accepts (a router, a peer) and opens (a client) TLS links
         params.extended_key_usages = vec![ExtendedKeyUsagePurpose::ServerAuth, ExtendedKeyUsagePurpose::ClientAuth];
