@@ -112,6 +112,9 @@ services:
   recorder:
     <<: *aip
     command: ["aip-recorder", "--keep-existing", "-o", "/recordings/aip-${AIP_CELL:-cell}.mcap"]
+    # on SIGTERM the recorder writes every sample it has taken before it exits: a recorder that
+    # fell behind needs longer than the others' 10 s, and a SIGKILL would lose those samples
+    stop_grace_period: 60s
     environment:
       <<: *env
       AIP_TLS_NAME: recorder

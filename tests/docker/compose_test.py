@@ -348,6 +348,10 @@ def run(args):
         deadline = time.time() + 120
         while True:
             states = {s: cell.health(s) for s in ["router"] + SERVICES}
+            # the host watches from the router's first healthy moment: on a slow machine the
+            # cell is assembling before every container reports healthy
+            if watcher is None and states["router"] == "healthy":
+                watcher = Watcher(endpoint, cell_id, certs)
             if all(v == "healthy" for v in states.values()):
                 break
             if time.time() > deadline:
@@ -355,7 +359,6 @@ def run(args):
             time.sleep(1)
         log(f"ok: all 5 containers healthy ({time.time() - t_up:.1f} s after up): {states}")
         check(all(os.path.exists(os.path.join(certs, f"{n}.pem")) for n in ["router"] + SERVICES + ["operator"]), f"the certs service made the certificates in {certs}")
-        watcher = Watcher(endpoint, cell_id, certs)
         watcher.wait(lambda: set(SERVICES) <= watcher.alive, 30, "the host sees every service's token through the router's port")
         if args.aip:
             seen, tail = cli_sees_handover([args.aip, "watch", "-m", "client", "-e", endpoint, "--tls", certs, "--tls-name", "operator", f"aip/{cell_id}/task/handover"], 90)
@@ -379,6 +382,10 @@ def run(args):
         missed_step = watcher.last_step()
         cell.compose("start", "recorder")
         log(f"recorder stopped during step {missed_step}, started again")
+        # one fault at a time: the recorder back and a handover after it, before the next one
+        watcher.wait(lambda: "recorder" in watcher.alive, 60, "the restarted recorder's token")
+        back = watcher.handover_count
+        watcher.wait(lambda: watcher.handover_count > back, 120, "a handover with the restarted recorder")
 
         def outage(name, cut, heal):
             cut()

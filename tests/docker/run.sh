@@ -4,6 +4,9 @@
 # --profile dev): no registry, no release build.
 #   tests/docker/run.sh                 build the image, run the tests
 #   AIP_DOCKER_PROFILE=release tests/docker/run.sh
+#   AIP_DOCKER_NO_CARGO=1 tests/docker/run.sh   use the binaries already built (CI: those of
+#                                      the test build; a `cargo build -p ...` here would resolve
+#                                      features without the tests' and rebuild zenoh)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 
@@ -17,7 +20,9 @@ if ! docker compose version >/dev/null 2>&1 && ! command -v docker-compose >/dev
 fi
 profile=${AIP_DOCKER_PROFILE:-dev}
 image=aip:test-$$
-bash deploy/build-images.sh --profile "$profile" --tag "$image"
+nocargo=()
+[ "${AIP_DOCKER_NO_CARGO:-0}" = 1 ] && nocargo=(--no-cargo)
+bash deploy/build-images.sh --profile "$profile" --tag "$image" "${nocargo[@]}"
 dir=target/debug
 [ "$profile" = dev ] || dir=target/$profile
 rc=0

@@ -1,7 +1,8 @@
 //! The recorder binary over zenoh on loopback, killed with SIGKILL mid-recording: the file it
 //! leaves is read by the PyPI `mcap` package (an independent, indexed reader) and by `aip
 //! replay`'s reader, holds every message up to the last closed chunk, and loses at most a
-//! second of messages; `aip recover` rewrites it whole.
+//! second of messages; `aip recover` rewrites it whole. Stopped with SIGTERM right after a
+//! burst, it still records every message published before the signal (`--linger`).
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -71,6 +72,43 @@ async fn a_recorder_killed_mid_recording_leaves_a_complete_file_missing_at_most_
     let r = aip_recorder::recover(&file, &fixed, aip_recorder::DEFAULT_CHUNK_SIZE).unwrap();
     assert_eq!(r.messages as usize, back.len());
     assert_eq!(aip_recorder::read(&fixed).unwrap(), back);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A cell stopped as a whole (SIGTERM to every service at once, as `docker compose down` and the
+/// load test do) has its last messages still on their way to the recorder: in its socket, in
+/// its session's queues. The recorder lingers until they stop coming, so every message
+/// published before the signal is in the file. `AIP_IT_LINGER=0` shows the loss without it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_recorder_stopped_right_after_a_burst_records_every_message_published_before_the_signal() {
+    let dir = std::env::temp_dir().join(format!("aip-it-rec-term-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("stopped.mcap");
+    let ep = format!("tcp/127.0.0.1:{}", free_port());
+    let s = hub(&ep).await;
+    let args = cell_args(&ep, "st");
+    let mut a: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
+    let out = file.to_string_lossy().into_owned();
+    let linger = std::env::var("AIP_IT_LINGER").unwrap_or_else(|_| "1.0".into());
+    a.extend(["-o", &out, "--linger", &linger]);
+    let mut rec = Service::start(BIN, &a);
+    assert!(wait_alive(&s, "aip/st/alive/recorder", Duration::from_secs(20)).await, "{}", rec.log_text());
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    // a burst, as fast as the session takes it, then the signal at once
+    let sent = 3000u64;
+    for seq in 0..sent {
+        put(&s, "aip/st/human/wrist", &WristSample { stamp: seq as f64 * 1e-3, seq, position: [0.1, 0.2, 0.3] }, Codec::Postcard).await;
+    }
+    let st = rec.terminate(Duration::from_secs(20));
+    assert!(st.is_some_and(|s| s.success()), "the recorder did not stop cleanly: {st:?}\n{}", rec.log_text());
+    let seqs: Vec<u64> = aip_recorder::read(&file)
+        .unwrap()
+        .iter()
+        .filter(|m| m.key == "aip/st/human/wrist")
+        .map(|m| aip_msgs::decode::<WristSample>(&m.encoding, &m.payload).unwrap().seq)
+        .collect();
+    eprintln!("recorded {} of {sent} samples published before SIGTERM (--linger {linger})", seqs.len());
+    assert_eq!(seqs, (0..sent).collect::<Vec<_>>(), "every sample published before the signal, in order");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

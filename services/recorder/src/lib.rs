@@ -83,6 +83,12 @@ pub struct Config {
     /// Close the current chunk at least this often (wall seconds).
     #[arg(long, default_value_t = 1.0)]
     pub flush_every: f64,
+    /// After SIGINT / SIGTERM, keep recording what is still arriving for up to this long (wall
+    /// seconds), stopping as soon as [`QUIET`] passes with nothing new: what was published just
+    /// before the signal (the last handover of a cell stopped as a whole) is still on its way.
+    /// 0 stops at once.
+    #[arg(long, default_value_t = 1.0)]
+    pub linger: f64,
     /// Zenoh and cell options.
     #[command(flatten)]
     pub node: NodeArgs,
@@ -243,74 +249,117 @@ pub fn foxglove_stamp(value: &serde_json::Value) -> Option<f64> {
     ["transforms", "entities", "deletions"].iter().find_map(|k| time(value.get(*k)?.get(0)?.get("timestamp")?))
 }
 
-/// Records on an open node until `shutdown` resolves, then finishes the file.
+/// How many samples may wait for the file before the recorder warns that it falls behind.
+pub const BACKLOG_WARN: usize = 10_000;
+
+/// How long nothing may arrive after the signal before the recorder closes (see `--linger`).
+pub const QUIET: Duration = Duration::from_millis(250);
+
+/// Records on an open node until `shutdown` resolves, and what still arrives within `--linger`
+/// after it, then finishes the file.
 pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) -> Result<Counts> {
     if !(cfg.flush_every > 0.0 && cfg.flush_every.is_finite()) {
         bail!("--flush-every {}: must be a positive number of seconds", cfg.flush_every);
     }
+    if !(cfg.linger >= 0.0 && cfg.linger <= 60.0) {
+        bail!("--linger {}: must be between 0 and 60 seconds", cfg.linger);
+    }
     let output = if cfg.keep_existing { free_path(&cfg.output) } else { cfg.output.clone() };
     let mut rec = Recorder::create(&output, cfg.format, cfg.chunk_size)?;
     let key = node.keys.all();
-    // every key of the cell; the durable topics come from advanced subscribers of their own,
-    // which first ask the publishers' caches for their history (what was published before this
-    // recorder started, e.g. while it restarted) and then recover any gap (a router restart)
-    let sub = aip_node::subscribe(&node.session, &key, false, false).await?;
-    let (tx, mut durable) = tokio::sync::mpsc::channel::<zenoh::sample::Sample>(1024);
-    let (mut forwarders, mut durable_subs) = (vec![], vec![]);
-    for topic in aip_msgs::Topic::ALL.into_iter().filter(|t| t.is_durable()) {
-        let k = node.keys.key(topic);
-        let s = std::sync::Arc::new(aip_node::subscribe(&node.session, &k, true, true).await?);
-        durable_subs.push(s.clone());
-        let tx = tx.clone();
-        forwarders.push(tokio::spawn(async move {
-            while let Ok(sample) = s.recv_async().await {
-                if tx.send(sample).await.is_err() {
-                    break;
-                }
+    // Every sample goes from zenoh's thread into one unbounded queue: a subscription's callback
+    // never waits for the file. (zenoh's default bounded channel blocks the link's reader when
+    // the recording falls behind, e.g. under a restarted recorder's history; that pushed back
+    // through the router onto the executive until zenoh closed its link and the compose cell
+    // stalled.) A recording that cannot keep up grows in memory instead, and says so.
+    let (tx, mut queue) = tokio::sync::mpsc::unbounded_channel::<zenoh::sample::Sample>();
+    // every key of the cell, but the durable topics; those come from advanced subscribers of
+    // their own, which first ask the publishers' caches for their history (what was published
+    // before this recorder started, e.g. while it restarted) and then recover any gap (a router
+    // restart)
+    let durable_keys: std::collections::HashSet<String> =
+        Topic::ALL.into_iter().filter(|t| node.is_durable(*t)).map(|t| node.keys.key(t)).collect();
+    let mut subs = vec![];
+    let plain = {
+        let (tx, durable_keys) = (tx.clone(), durable_keys.clone());
+        move |s: zenoh::sample::Sample| {
+            if !durable_keys.contains(s.key_expr().as_str()) {
+                let _ = tx.send(s);
             }
-        }));
+        }
+    };
+    subs.push(aip_node::subscribe_callback(&node.session, &key, false, false, plain).await?);
+    for k in &durable_keys {
+        let tx = tx.clone();
+        // history of the small topics only: the commands' (64 whole trajectories, ~1.3 MB)
+        // replied at once to a restarted recorder held the executive's link in the compose cell
+        // until zenoh closed it, and the cell stalled (docs/deploy.md)
+        let history = node.keys.topic_of(k) != Some(Topic::RobotCommand);
+        subs.push(
+            aip_node::subscribe_callback(&node.session, k, true, history, move |s| {
+                let _ = tx.send(s);
+            })
+            .await?,
+        );
     }
     drop(tx);
-    let is_durable = |k: &str| node.keys.topic_of(k).is_some_and(|t| t.is_durable());
     node.ready().await?;
     tracing::info!(output = %output.display(), format = ?cfg.format, %key, "recording");
     let mut flush = tokio::time::interval(Duration::from_secs_f64(cfg.flush_every));
     tokio::pin!(shutdown);
-    let record = |rec: &mut Recorder, s: &zenoh::sample::Sample| {
+    let mut backlog_warned = 0usize;
+    let mut record = |rec: &mut Recorder, s: &zenoh::sample::Sample, backlog: usize| {
         let enc = s.encoding().to_string();
         if let Err(e) = rec.record(s.key_expr().as_str(), &enc, &s.payload().to_bytes()) {
             tracing::warn!(error = %e, encoding = %enc, rejected = rec.counts().rejected, "not recorded");
+        }
+        // warn at 10,000 waiting samples, then at each doubling
+        if backlog >= BACKLOG_WARN.max(backlog_warned * 2) {
+            backlog_warned = backlog;
+            tracing::warn!(waiting = backlog, "the recording falls behind: samples wait in memory");
         }
     };
     loop {
         tokio::select! {
             _ = &mut shutdown => break,
             _ = flush.tick() => rec.flush().with_context(|| format!("{}: cannot write", output.display()))?,
-            s = sub.recv_async() => {
-                let Ok(s) = s else { break };
-                if !is_durable(s.key_expr().as_str()) {
-                    record(&mut rec, &s);
-                }
+            s = queue.recv() => {
+                let Some(s) = s else { break };
+                let backlog = queue.len();
+                record(&mut rec, &s, backlog);
             }
-            Some(s) = durable.recv() => record(&mut rec, &s),
         }
     }
-    // what arrived before the shutdown is still in the queues: keep it
-    for f in &forwarders {
-        f.abort();
-    }
-    while let Ok(s) = durable.try_recv() {
-        record(&mut rec, &s);
-    }
-    for d in &durable_subs {
-        while let Ok(Some(s)) = d.try_recv() {
-            record(&mut rec, &s);
+    // linger: what was published just before the signal is still on its way (in the socket, in
+    // the router); keep it, until QUIET passes with nothing new or `--linger` is up
+    let end = tokio::time::Instant::now() + Duration::from_secs_f64(cfg.linger);
+    let mut lingered = 0u64;
+    loop {
+        let now = tokio::time::Instant::now();
+        if now >= end {
+            break;
+        }
+        tokio::select! {
+            _ = tokio::time::sleep(QUIET.min(end - now)) => break,
+            s = queue.recv() => {
+                let Some(s) = s else { break };
+                let backlog = queue.len();
+                record(&mut rec, &s, backlog);
+                lingered += 1;
+            }
         }
     }
-    while let Ok(Some(s)) = sub.try_recv() {
-        if !is_durable(s.key_expr().as_str()) {
-            record(&mut rec, &s);
-        }
+    // then no more: what is queued already is kept
+    drop(subs);
+    if !queue.is_empty() {
+        tracing::info!(waiting = queue.len(), "writing the samples still waiting before closing");
+    }
+    while let Ok(s) = queue.try_recv() {
+        record(&mut rec, &s, 0);
+        lingered += 1;
+    }
+    if lingered > 0 {
+        tracing::debug!(messages = lingered, "recorded after the signal");
     }
     let counts = rec.finish().with_context(|| format!("{}: cannot finish the recording", output.display()))?;
     let total: u64 = counts.per_key.values().sum();

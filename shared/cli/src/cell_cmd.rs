@@ -94,6 +94,8 @@ fn node_args(cell: &str, wire: Codec, connect: &[String], listen: Vec<String>) -
         // aip cell is one process tree on loopback: plain TCP (docs/deploy.md)
         tls: None,
         tls_name: None,
+        // one process, no router: nothing restarts alone, durability would only cost time
+        no_durable: true,
     }
 }
 
@@ -171,6 +173,7 @@ async fn one_run(mode: Mode, inp: &Inputs<'_>, monitor: &Node, record: Option<Pa
             format: aip_recorder::Format::Json,
             chunk_size: aip_recorder::DEFAULT_CHUNK_SIZE,
             flush_every: 1.0,
+            linger: 1.0,
             node: args("recorder"),
         };
         let stop = stopped(rx.clone());

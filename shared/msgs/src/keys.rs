@@ -58,6 +58,13 @@ pub enum Topic {
 /// predictions and events; for commands and their status, the last minutes of a cell at 10x.
 pub const DURABLE_CACHE: usize = 512;
 
+/// How many commands the executive's `robot/command` publisher keeps: a command is a whole
+/// trajectory (~20 kB), so 512 of them were ~10 MB, and the restarted recorder's history query
+/// had that much replied at once, which held the executive's link long enough for zenoh to close
+/// it (the compose cell stalled). 64 are more than a router restart's worth (the executive revises
+/// at most a few times a second), ~1.3 MB.
+pub const COMMAND_CACHE: usize = 64;
+
 /// The prefix (after `aip/{cell}/`) of the keys carrying Foxglove's schemas.
 pub const VIZ_PREFIX: &str = "viz/";
 
@@ -147,6 +154,16 @@ impl Topic {
                 | Topic::SequencePrediction
                 | Topic::SimEvent
         )
+    }
+
+    /// How many samples a durable topic's publisher keeps ([`DURABLE_CACHE`]; [`COMMAND_CACHE`]
+    /// for `robot/command`); 0 for the others.
+    pub fn cache_size(self) -> usize {
+        match self {
+            Topic::RobotCommand => COMMAND_CACHE,
+            t if t.is_durable() => DURABLE_CACHE,
+            _ => 0,
+        }
     }
 
     /// The schema name of the payload published on this topic (for `sequence/predict`, the reply).

@@ -53,6 +53,12 @@ pub struct NodeArgs {
     /// command line).
     #[arg(long, env = "AIP_TLS_NAME", value_name = "NAME")]
     pub tls_name: Option<String>,
+    /// Plain publishers and subscribers on the durable topics too: no caches, no sequence
+    /// numbers, no recovery queries. For a cell whose sessions share one process and no router
+    /// (`aip cell` sets it): nothing there can restart alone, and durability costs it ~9 s of
+    /// an assembly's wall time. A node with it and one without still talk to each other.
+    #[arg(long, env = "AIP_NO_DURABLE")]
+    pub no_durable: bool,
 }
 
 impl NodeArgs {
@@ -280,6 +286,7 @@ pub struct Node {
     pub rejected: Arc<RejectCounter>,
     name: String,
     token: tokio::sync::Mutex<Option<LivelinessToken>>,
+    durable: bool,
 }
 
 impl Node {
@@ -296,6 +303,7 @@ impl Node {
             rejected: Arc::new(RejectCounter::default()),
             name: service.to_string(),
             token: tokio::sync::Mutex::new(None),
+            durable: !args.no_durable,
         })
     }
 
@@ -310,7 +318,14 @@ impl Node {
             rejected: self.rejected.clone(),
             name: self.name.clone(),
             token: tokio::sync::Mutex::new(None),
+            durable: self.durable,
         })
+    }
+
+    /// Does this node publish and subscribe `topic` durably: a durable topic
+    /// ([`Topic::is_durable`](aip_msgs::Topic::is_durable)) on a node without `--no-durable`.
+    pub fn is_durable(&self, topic: aip_msgs::Topic) -> bool {
+        self.durable && topic.is_durable()
     }
 
     /// Declares the liveliness token `aip/{cell}/alive/{service}`: the service is ready (its
@@ -332,8 +347,8 @@ impl Node {
     }
 
     /// A typed publisher on a topic of the cell (`aip_msgs::topics`). On a durable topic
-    /// ([`Topic::is_durable`](aip_msgs::Topic::is_durable)) it is an advanced publisher: it keeps
-    /// the last [`aip_msgs::keys::DURABLE_CACHE`] samples for subscribers that missed them and
+    /// ([`Node::is_durable`]) it is an advanced publisher: it keeps
+    /// the last [`Topic::cache_size`](aip_msgs::Topic::cache_size) samples for subscribers that missed them and
     /// numbers its samples, so that a subscriber notices a gap and asks for what it missed
     /// (every [`RECOVERY_PERIOD`], see [`subscribe`]).
     pub async fn publisher<M: Message>(&self, topic: TypedTopic<M>) -> Result<TypedPublisher<M>> {
@@ -342,10 +357,16 @@ impl Node {
         // streams may drop under congestion; commands, actions and events never (Topic::is_stream)
         let congestion = if topic.topic.is_stream() { CongestionControl::Drop } else { CongestionControl::Block };
         let builder = self.session.declare_publisher(key.clone()).encoding(enc).congestion_control(congestion);
-        let inner = if topic.topic.is_durable() {
-            use zenoh_ext::{AdvancedPublisherBuilderExt, CacheConfig, MissDetectionConfig};
+        let inner = if self.is_durable(topic.topic) {
+            use zenoh_ext::{AdvancedPublisherBuilderExt, CacheConfig, MissDetectionConfig, RepliesConfig};
+            // the cache answers at a lower priority than live samples, and drops what a
+            // congested link cannot take rather than wait: a late subscriber's history (the
+            // restarted recorder's) must never hold the publisher's link (zenoh closes a link
+            // blocked for 5 s; the executive's was, and the compose cell stalled). A reply lost
+            // so is a sample the subscriber reports as missed.
+            let replies = RepliesConfig::default().priority(zenoh::qos::Priority::DataLow).congestion_control(CongestionControl::Drop);
             let p = builder
-                .cache(CacheConfig::default().max_samples(aip_msgs::keys::DURABLE_CACHE))
+                .cache(CacheConfig::default().max_samples(topic.topic.cache_size()).replies_config(replies))
                 .sample_miss_detection(MissDetectionConfig::default())
                 .publisher_detection()
                 .await
@@ -371,7 +392,7 @@ impl Node {
     /// on what comes from then on.
     pub async fn subscriber<M: Message>(&self, topic: TypedTopic<M>) -> Result<TypedSubscriber<M>> {
         let key = self.keys.key(topic.topic);
-        let inner = subscribe(&self.session, &key, topic.topic.is_durable(), false).await?;
+        let inner = subscribe(&self.session, &key, self.is_durable(topic.topic), false).await?;
         Ok(TypedSubscriber { inner, rejected: self.rejected.clone(), key, _m: PhantomData })
     }
 
@@ -435,13 +456,34 @@ pub fn decode_sample<M: Message>(sample: &Sample) -> Result<M, aip_msgs::DecodeE
 
 /// How often an advanced subscriber asks each publisher it knows for the samples after the last
 /// one it got: a lost last sample (also one published while the router was away) arrives within
-/// this time of the link coming back. One small query per known publisher and period.
+/// this time of the link coming back. One small query per known publisher and period. The
+/// services' own re-sends are faster where it matters: the arm re-announces its command's state
+/// every 0.5 s, the executive re-sends a command lost for 1.5 s (`docs/deploy.md`).
 ///
 /// Not zenoh-ext's heartbeat: a subscriber that hears a publisher's heartbeat before any of its
 /// samples asks for everything that publisher holds, so a service that starts (or restarts) late
 /// would be handed up to [`aip_msgs::keys::DURABLE_CACHE`] old samples: an arm-sim, old
 /// commands. Periodic queries start from the first sample it receives.
-pub const RECOVERY_PERIOD: std::time::Duration = std::time::Duration::from_millis(500);
+pub const RECOVERY_PERIOD: std::time::Duration = std::time::Duration::from_millis(2000);
+
+/// How long a recovery query waits for a publisher's cache (zenoh-ext's default is 10 s).
+/// Shorter than [`RECOVERY_PERIOD`], so that a service's queries never overlap: zenoh-ext holds
+/// every sample after a gap until no recovery query of that publisher is pending, so with
+/// queries that outlive the period (10 s queries every 0.5 s, as before) a cache that answered
+/// slowly or not at all held a service's input back for good. Now a gap that cannot be filled
+/// costs at most this, then the held samples are delivered and the gap is logged as missed.
+/// Long enough for a loaded machine: 8 cells on these 2 cores (load 25) had queries take more
+/// than 0.4 s by the thousand.
+pub const RECOVERY_TIMEOUT: std::time::Duration = std::time::Duration::from_millis(1500);
+
+/// The recovery period of a subscriber that asks for history (the recorder): its first query
+/// may fetch a whole cache ([`aip_msgs::keys::DURABLE_CACHE`] samples; ~1.3 MB of commands), so
+/// it waits longer ([`HISTORY_TIMEOUT`]), and asks less often so that its queries do not
+/// overlap either. A recording is not in the control loop: a gap filled within 5 s is enough.
+pub const HISTORY_RECOVERY_PERIOD: std::time::Duration = std::time::Duration::from_millis(5000);
+
+/// How long a history or recovery query of a subscriber with history waits.
+pub const HISTORY_TIMEOUT: std::time::Duration = std::time::Duration::from_millis(4000);
 
 /// A zenoh publisher, advanced on durable topics.
 enum Publisher {
@@ -478,23 +520,74 @@ impl Subscriber {
 /// Subscribes to `key`: plainly, or (`durable`) with an advanced subscriber that recovers missed
 /// samples from the publishers' caches and, with `history`, first asks them for what they hold
 /// (the recorder, which must have every sample of a durable topic, also those published before
-/// it started). A sample that cannot be recovered any more is logged (`missed`).
+/// it started). A sample that cannot be recovered any more, or not within [`RECOVERY_TIMEOUT`]
+/// ([`HISTORY_TIMEOUT`] with `history`), is logged (`missed`) and the samples after it are
+/// delivered.
 pub async fn subscribe(session: &zenoh::Session, key: &str, durable: bool, history: bool) -> Result<Subscriber> {
     if !durable {
         let s = session.declare_subscriber(key.to_string()).await.map_err(|e| anyhow!("declare subscriber {key}: {e}"))?;
         return Ok(Subscriber::Plain(s));
     }
+    let s = advanced(session, key, history).await.map_err(|e| anyhow!("declare subscriber {key}: {e}"))?;
+    miss_listener(&s, key).await?;
+    Ok(Subscriber::Advanced(s))
+}
+
+/// A subscriber that hands every sample to a callback ([`subscribe_callback`]); undeclared on drop.
+pub enum CallbackSubscriber {
+    /// Every other topic.
+    Plain(zenoh::pubsub::Subscriber<()>),
+    /// A durable topic.
+    Advanced(zenoh_ext::AdvancedSubscriber<()>),
+}
+
+/// [`subscribe`], with every sample handed to `callback` on zenoh's own thread instead of a
+/// bounded channel. The callback must not block: zenoh's default channel blocks the link's
+/// reader when it is full, which pushes back through the router onto the publishers (with
+/// `Block` congestion control up to closing their links). The recorder uses it with an
+/// unbounded queue, so that a recording that falls behind grows in memory instead of stalling the
+/// cell.
+pub async fn subscribe_callback(
+    session: &zenoh::Session,
+    key: &str,
+    durable: bool,
+    history: bool,
+    callback: impl Fn(Sample) + Send + Sync + 'static,
+) -> Result<CallbackSubscriber> {
+    if !durable {
+        let s =
+            session.declare_subscriber(key.to_string()).callback(callback).await.map_err(|e| anyhow!("declare subscriber {key}: {e}"))?;
+        return Ok(CallbackSubscriber::Plain(s));
+    }
+    let s = advanced(session, key, history).callback(callback).await.map_err(|e| anyhow!("declare subscriber {key}: {e}"))?;
+    miss_listener(&s, key).await?;
+    Ok(CallbackSubscriber::Advanced(s))
+}
+
+/// An advanced subscriber's builder on `key`: recovery by periodic queries, history if asked.
+fn advanced<'a>(
+    session: &'a zenoh::Session,
+    key: &str,
+    history: bool,
+) -> zenoh_ext::AdvancedSubscriberBuilder<'a, 'a, 'a, zenoh::handlers::DefaultHandler> {
     use zenoh_ext::{AdvancedSubscriberBuilderExt, HistoryConfig, RecoveryConfig};
-    let b = session.declare_subscriber(key.to_string()).advanced().recovery(RecoveryConfig::default().periodic_queries(RECOVERY_PERIOD));
-    let b = if history { b.history(HistoryConfig::default().detect_late_publishers()) } else { b };
-    let s = b.await.map_err(|e| anyhow!("declare subscriber {key}: {e}"))?;
+    let (period, timeout) = if history { (HISTORY_RECOVERY_PERIOD, HISTORY_TIMEOUT) } else { (RECOVERY_PERIOD, RECOVERY_TIMEOUT) };
+    let b = session
+        .declare_subscriber(key.to_string())
+        .advanced()
+        .recovery(RecoveryConfig::default().periodic_queries(period))
+        .query_timeout(timeout);
+    if history { b.history(HistoryConfig::default().detect_late_publishers()) } else { b }
+}
+
+/// Logs the samples of `key` that no cache could give back (`missed`).
+async fn miss_listener<H>(s: &zenoh_ext::AdvancedSubscriber<H>, key: &str) -> Result<()> {
     let k = key.to_string();
     s.sample_miss_listener()
         .callback(move |m| tracing::warn!(key = %k, publisher = %m.source().zid(), missed = m.nb(), "samples missed: no publisher's cache holds them any more"))
         .background()
         .await
-        .map_err(|e| anyhow!("declare the miss listener of {key}: {e}"))?;
-    Ok(Subscriber::Advanced(s))
+        .map_err(|e| anyhow!("declare the miss listener of {key}: {e}"))
 }
 
 /// Publishes `M` with its encoding.
@@ -808,12 +901,73 @@ mod tests {
             rejected: Default::default(),
             name: name.into(),
             token: Default::default(),
+            durable: true,
         }
     }
 
     async fn open_router(ep: &str) -> zenoh::Session {
         let a = NodeArgs { mode: Some("router".into()), ..args(Some(ep), None, "x") };
         zenoh::open(a.zenoh_config().unwrap()).await.unwrap()
+    }
+
+    /// A gap whose publisher's cache never answers (a stalled or hostile cache) holds the
+    /// samples after it back for at most one recovery query, not for good: they are delivered
+    /// in order and the gap is reported as missed. With zenoh-ext's default 10 s query timeout
+    /// and queries every 0.5 s, the queries overlapped and nothing after the gap ever came.
+    #[test]
+    fn a_gap_no_cache_fills_holds_later_samples_back_for_one_query_only() {
+        use zenoh::sample::SourceInfo;
+        let rt = runtime(2).unwrap();
+        rt.block_on(async {
+            let ep = free_port();
+            let router = open_router(&ep).await;
+            let p = open_client("pub", &ep, "gap").await;
+            let s = open_client("sub", &ep, "gap").await;
+            let key = s.keys.sequence_prediction();
+            let sub = subscribe(&s.session, &key, true, false).await.unwrap();
+            // a publisher that numbers its samples as an advanced one does, and a "cache" that
+            // takes every recovery query and never answers it
+            let publisher = p.session.declare_publisher(key.clone()).await.unwrap();
+            let (qtx, qrx) = std::sync::mpsc::channel();
+            let _cache = p
+                .session
+                .declare_queryable(format!("{key}/@adv/**"))
+                .callback(move |q| {
+                    let _ = qtx.send(q);
+                })
+                .await
+                .unwrap();
+            tokio::time::sleep(Duration::from_millis(500)).await;
+            let id = publisher.id();
+            for sn in [0u32, 1, 3, 4] {
+                let bytes = aip_msgs::codec::encode_bytes(&Prediction { history_len: sn, ..Prediction::default() }, Codec::Postcard);
+                publisher
+                    .put(bytes)
+                    .encoding(encoding_of::<Prediction>(Codec::Postcard).1)
+                    .source_info(SourceInfo::new(id, sn))
+                    .await
+                    .unwrap();
+            }
+            let t0 = std::time::Instant::now();
+            let mut got = vec![];
+            while got.len() < 4 {
+                let Ok(sample) = tokio::time::timeout(Duration::from_secs(8), sub.recv_async()).await else { break };
+                got.push(decode_sample::<Prediction>(&sample.unwrap()).unwrap().history_len);
+            }
+            let waited = t0.elapsed();
+            let held: Vec<zenoh::query::Query> = qrx.try_iter().collect();
+            assert!(!held.is_empty(), "the subscriber asked the cache for the gap");
+            assert_eq!(got, vec![0, 1, 3, 4], "the samples after the gap, in order, once no query is pending");
+            // the first query one period after the first sample, then its timeout
+            assert!(
+                waited < RECOVERY_PERIOD + RECOVERY_TIMEOUT * 2,
+                "held back {waited:?} (a query every {RECOVERY_PERIOD:?}, waiting {RECOVERY_TIMEOUT:?})"
+            );
+            drop((held, sub, publisher));
+            p.close().await.unwrap();
+            s.close().await.unwrap();
+            router.close().await.unwrap();
+        });
     }
 
     #[test]
