@@ -87,18 +87,16 @@ async fn arm_sim_streams_executes_rejects_and_stops_cleanly() {
         .await
         .unwrap();
     drop(long);
-    // a good one, stamped with the current cell time (the newest clock sample: trajectories are
-    // stamped in cell time, and one that says the arm should already be elsewhere is refused):
-    // accepted, progress, done, and the arm is there
+    // a good one, starting just after the current cell time (the newest clock sample:
+    // trajectories are stamped in cell time, and one that says the arm should already be
+    // elsewhere is refused; the clock sample read behind the 16 MiB payload above was 0.3 s of
+    // cell time old on a loaded CI machine, so the start is half a second ahead, where the arm
+    // still holds HOME): accepted, progress, done, and the arm is there
     while let Ok(Some(_)) = clock.try_recv() {}
     let now: Clock = aip_node::decode_sample(&clock.recv_async().await.unwrap()).unwrap();
-    let good = motion(
-        &layout,
-        Move { id: 8, purpose: Purpose::PreGrasp, step: 0, part: "FP", start: now.t, grasp: Some(false) },
-        &HOME,
-        &pre,
-        2.0,
-    );
+    let start = now.t + 0.5;
+    let good =
+        motion(&layout, Move { id: 8, purpose: Purpose::PreGrasp, step: 0, part: "FP", start, grasp: Some(false) }, &HOME, &pre, 2.0);
     put(&s, "aip/as1/robot/command", &good, Codec::Json).await;
     assert_eq!(next_status(&status, 8).await.state, CommandState::Accepted);
     loop {
@@ -111,7 +109,7 @@ async fn arm_sim_streams_executes_rejects_and_stops_cleanly() {
     tokio::time::sleep(Duration::from_millis(100)).await;
     let js: JointState = loop {
         let j: JointState = aip_node::decode_sample(&joints.recv_async().await.unwrap()).unwrap();
-        if j.stamp > now.t + 2.0 {
+        if j.stamp > start + 2.0 {
             break j;
         }
     };
