@@ -1,6 +1,6 @@
 """Reads an aip MCAP recording with the `mcap` package from PyPI (an independent reader) and
 prints, as JSON: messages per channel, each channel's schema name and encodings, the schema and message encodings used, the steps of the
-task/handover messages, and the file's summary statistics."""
+task/handover messages, the file's summary statistics and its metadata records."""
 
 import json
 import sys
@@ -33,6 +33,7 @@ def main(path):
             value = json.loads(message.data)  # every message is JSON
             if channel.topic.endswith("/task/handover"):
                 steps.append(value["step"])
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
     stats = summary.statistics if summary else None
     print(json.dumps({
         "counts": counts,
@@ -43,6 +44,7 @@ def main(path):
         "handover_steps": sorted(steps),
         "message_count": stats.message_count if stats else None,
         "channel_count": stats.channel_count if stats else None,
+        "metadata": metadata,
     }))
 
 

@@ -449,6 +449,24 @@ impl McapFile {
         Ok(())
     }
 
+    /// Appends a metadata record (`name`, key/values) to the data section, after the messages
+    /// written so far (the open chunk is closed first), and indexes it in the summary.
+    pub fn add_metadata(&mut self, name: &str, map: &BTreeMap<String, String>) -> Result<()> {
+        self.flush()?;
+        let mut out = vec![];
+        let mut b = Body::default();
+        b.str(name).string_map(map);
+        record(&mut out, op::METADATA, &b.0);
+        let mut ix = Body::default();
+        ix.u64(self.data_end).u64(out.len() as u64).str(name);
+        self.metadata_indexes.push(ix.0);
+        let written = self.write_tail(out);
+        if written.is_err() {
+            self.metadata_indexes.pop();
+        }
+        written
+    }
+
     /// Flushes and asks the OS to put the file on the disk.
     pub fn sync(&mut self) -> Result<()> {
         self.flush()?;

@@ -89,6 +89,12 @@ pub struct Config {
     /// 0 stops at once.
     #[arg(long, default_value_t = 1.0)]
     pub linger: f64,
+    /// A stream sample (wrist, joint states, clock, recognition, scene, viz: superseded by the
+    /// next one) that has waited longer than this for the file (wall seconds) is dropped
+    /// unrecorded and counted (the `aip.dropped` metadata record), so that a recorder that
+    /// cannot keep up stays current and stops promptly; every other sample is always recorded.
+    #[arg(long, default_value_t = DEFAULT_MAX_STREAM_LAG)]
+    pub max_stream_lag: f64,
     /// Zenoh and cell options.
     #[command(flatten)]
     pub node: NodeArgs,
@@ -111,7 +117,16 @@ pub struct Counts {
     pub per_key: BTreeMap<String, u64>,
     /// Samples not recorded (unknown key, wrong schema, garbage).
     pub rejected: u64,
+    /// Stream samples dropped per key because the recording fell behind (`--max-stream-lag`).
+    pub dropped: BTreeMap<String, u64>,
 }
+
+/// The MCAP metadata record naming, per key, how many stream samples a recording that fell
+/// behind dropped (`--max-stream-lag`); written at the end, only when some were.
+pub const DROPPED_METADATA: &str = "aip.dropped";
+
+/// The default `--max-stream-lag` (wall s).
+pub const DEFAULT_MAX_STREAM_LAG: f64 = 1.0;
 
 /// An MCAP file being written: complete on disk after every flush ([`file::McapFile`]).
 pub struct Recorder {
@@ -232,8 +247,18 @@ impl Recorder {
         self.writer.flush()
     }
 
-    /// Flushes and syncs the file to the disk.
-    pub fn finish(self) -> Result<Counts> {
+    /// Counts a stream sample on `key` dropped unrecorded because it waited too long.
+    pub fn dropped(&mut self, key: &str) {
+        *self.counts.dropped.entry(key.to_string()).or_insert(0) += 1;
+    }
+
+    /// Flushes and syncs the file to the disk; the dropped samples' counts, if any, go into the
+    /// [`DROPPED_METADATA`] record first.
+    pub fn finish(mut self) -> Result<Counts> {
+        if !self.counts.dropped.is_empty() {
+            let map = self.counts.dropped.iter().map(|(k, n)| (k.clone(), n.to_string())).collect();
+            self.writer.add_metadata(DROPPED_METADATA, &map)?;
+        }
         self.writer.finish()?;
         Ok(self.counts)
     }
@@ -247,6 +272,13 @@ pub fn foxglove_stamp(value: &serde_json::Value) -> Option<f64> {
         return time(t);
     }
     ["transforms", "entities", "deletions"].iter().find_map(|k| time(value.get(*k)?.get(0)?.get("timestamp")?))
+}
+
+/// A sample waiting for the file: when it came, and whether it is a stream's (droppable).
+struct Queued {
+    sample: zenoh::sample::Sample,
+    arrived: std::time::Instant,
+    stream: bool,
 }
 
 /// How many samples may wait for the file before the recorder warns that it falls behind.
@@ -264,6 +296,10 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
     if !(cfg.linger >= 0.0 && cfg.linger <= 60.0) {
         bail!("--linger {}: must be between 0 and 60 seconds", cfg.linger);
     }
+    if cfg.max_stream_lag.is_nan() || cfg.max_stream_lag <= 0.0 {
+        bail!("--max-stream-lag {}: must be a positive number of seconds (inf: never drop)", cfg.max_stream_lag);
+    }
+    let max_lag = Duration::try_from_secs_f64(cfg.max_stream_lag).unwrap_or(Duration::MAX);
     let output = if cfg.keep_existing { free_path(&cfg.output) } else { cfg.output.clone() };
     let mut rec = Recorder::create(&output, cfg.format, cfg.chunk_size)?;
     let key = node.keys.all();
@@ -272,32 +308,40 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
     // the recording falls behind, e.g. under a restarted recorder's history; that pushed back
     // through the router onto the executive until zenoh closed its link and the compose cell
     // stalled.) A recording that cannot keep up grows in memory instead, and says so.
-    let (tx, mut queue) = tokio::sync::mpsc::unbounded_channel::<zenoh::sample::Sample>();
+    // Stream samples are superseded by the next one: one that waited more than
+    // `--max-stream-lag` is dropped when it comes out of the queue, unrecorded and counted, so a
+    // recorder that falls behind (8 cells on 2 cores) neither grows without bound nor takes
+    // minutes to write its backlog when stopped. Nothing else is ever dropped.
+    let (tx, mut queue) = tokio::sync::mpsc::unbounded_channel::<Queued>();
+    let stream_keys: std::collections::HashSet<String> =
+        Topic::ALL.into_iter().filter(|t| t.is_stream()).map(|t| node.keys.key(t)).collect();
     // every key of the cell, but the durable topics; those come from advanced subscribers of
     // their own, which first ask the publishers' caches for their history (what was published
     // before this recorder started, e.g. while it restarted) and then recover any gap (a router
     // restart)
-    let durable_keys: std::collections::HashSet<String> =
-        Topic::ALL.into_iter().filter(|t| node.is_durable(*t)).map(|t| node.keys.key(t)).collect();
+    let durable: Vec<Topic> = Topic::ALL.into_iter().filter(|t| node.is_durable(*t)).collect();
+    let durable_keys: std::collections::HashSet<String> = durable.iter().map(|t| node.keys.key(*t)).collect();
     let mut subs = vec![];
     let plain = {
         let (tx, durable_keys) = (tx.clone(), durable_keys.clone());
         move |s: zenoh::sample::Sample| {
-            if !durable_keys.contains(s.key_expr().as_str()) {
-                let _ = tx.send(s);
+            let key = s.key_expr().as_str();
+            if !durable_keys.contains(key) {
+                let stream = stream_keys.contains(key);
+                let _ = tx.send(Queued { sample: s, arrived: std::time::Instant::now(), stream });
             }
         }
     };
     subs.push(aip_node::subscribe_callback(&node.session, &key, false, false, plain).await?);
-    for k in &durable_keys {
+    for topic in durable {
         let tx = tx.clone();
         // history of the small topics only: the commands' (64 whole trajectories, ~1.3 MB)
         // replied at once to a restarted recorder held the executive's link in the compose cell
         // until zenoh closed it, and the cell stalled (docs/deploy.md)
-        let history = node.keys.topic_of(k) != Some(Topic::RobotCommand);
+        let history = topic != Topic::RobotCommand;
         subs.push(
-            aip_node::subscribe_callback(&node.session, k, true, history, move |s| {
-                let _ = tx.send(s);
+            aip_node::subscribe_callback(&node.session, &node.keys.key(topic), true, history, move |s| {
+                let _ = tx.send(Queued { sample: s, arrived: std::time::Instant::now(), stream: false });
             })
             .await?,
         );
@@ -308,7 +352,24 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
     let mut flush = tokio::time::interval(Duration::from_secs_f64(cfg.flush_every));
     tokio::pin!(shutdown);
     let mut backlog_warned = 0usize;
-    let mut record = |rec: &mut Recorder, s: &zenoh::sample::Sample, backlog: usize| {
+    let mut dropped_warned = 0u64;
+    let mut record = |rec: &mut Recorder, q: &Queued, backlog: usize| {
+        let s = &q.sample;
+        if q.stream && q.arrived.elapsed() > max_lag {
+            rec.dropped(s.key_expr().as_str());
+            // warn at the first, then at each doubling
+            let n: u64 = rec.counts().dropped.values().sum();
+            if n > dropped_warned * 2 || dropped_warned == 0 {
+                dropped_warned = n;
+                tracing::warn!(
+                    dropped = n,
+                    waiting = backlog,
+                    max_stream_lag = cfg.max_stream_lag,
+                    "the recording falls behind: stream samples dropped"
+                );
+            }
+            return;
+        }
         let enc = s.encoding().to_string();
         if let Err(e) = rec.record(s.key_expr().as_str(), &enc, &s.payload().to_bytes()) {
             tracing::warn!(error = %e, encoding = %enc, rejected = rec.counts().rejected, "not recorded");
@@ -363,7 +424,8 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
     }
     let counts = rec.finish().with_context(|| format!("{}: cannot finish the recording", output.display()))?;
     let total: u64 = counts.per_key.values().sum();
-    tracing::info!(output = %output.display(), messages = total, channels = counts.per_key.len(), rejected = counts.rejected, "recording closed");
+    let dropped: u64 = counts.dropped.values().sum();
+    tracing::info!(output = %output.display(), messages = total, channels = counts.per_key.len(), rejected = counts.rejected, dropped, "recording closed");
     Ok(counts)
 }
 

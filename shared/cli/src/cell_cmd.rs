@@ -174,6 +174,7 @@ async fn one_run(mode: Mode, inp: &Inputs<'_>, monitor: &Node, record: Option<Pa
             chunk_size: aip_recorder::DEFAULT_CHUNK_SIZE,
             flush_every: 1.0,
             linger: 1.0,
+            max_stream_lag: aip_recorder::DEFAULT_MAX_STREAM_LAG,
             node: args("recorder"),
         };
         let stop = stopped(rx.clone());

@@ -55,9 +55,9 @@ fn aip_cell_runs_a_short_assembly_reports_table_1_and_serves_outside_clients() {
         // the reactive baseline waits pre-grasp + grasp + handover (Table 1: 27 s / 31 s)
         let rw = t["reactive_wait_s"].as_f64().unwrap();
         let table1 = if ty == "plate" { 27.0 } else { 31.0 };
-        assert!((rw - table1).abs() < 1.5, "{ty} reactive wait {rw}");
+        assert!((rw - table1).abs() < 1.5, "{ty} reactive wait {rw}\n{}", warnings(&stderr));
         let pg = t["pregrasp_s"].as_f64().unwrap();
-        assert!((pg - if ty == "plate" { 10.0 } else { 11.0 }).abs() < 0.5, "{ty} pre-grasp {pg}");
+        assert!((pg - if ty == "plate" { 10.0 } else { 11.0 }).abs() < 0.5, "{ty} pre-grasp {pg}\n{}", warnings(&stderr));
     }
     // a right pre-trigger saves the pre-grasp time
     let plate = &s["per_type"]["plate"];
@@ -101,4 +101,9 @@ fn aip_cell_runs_a_short_assembly_reports_table_1_and_serves_outside_clients() {
         }
         Err(e) => panic!("cannot run python3: {e}"),
     }
+}
+
+/// The cell's warnings and errors, for a failed check.
+fn warnings(stderr: &str) -> String {
+    stderr.lines().filter(|l| l.contains("WARN") || l.contains("ERROR")).collect::<Vec<_>>().join("\n")
 }
