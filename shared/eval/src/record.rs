@@ -65,12 +65,19 @@ pub struct RunOut {
 
 /// The robot's motion durations as Table 1 counts them, from the commands and statuses a run
 /// passed: pre-grasp from its start to its end; grasp + handover from the grasp's start to the
-/// end of the handover. Only a command's first `done` counts: the arm re-announces its newest
-/// command's state. Shared by `aip cell` (zenoh) and `aip eval` (in one process).
+/// end of the handover. A motion starts with the earliest of its revisions that the arm did not
+/// reject: a command the arm refused (it came too late to start where the arm was) and that the
+/// executive sent again, starting later, moved the arm only from the later start. Only a
+/// command's first `done` counts: the arm re-announces its newest command's state. Shared by
+/// `aip cell` (zenoh) and `aip eval` (in one process).
 #[derive(Debug, Default)]
 pub struct MotionTimes {
-    /// Every command by id, its start the earliest of its revisions.
+    /// Every command by id, its start the earliest of its revisions not rejected (of all of
+    /// them while every one was).
     pub cmds: BTreeMap<u64, RobotCommand>,
+    /// Per command id, each revision's start.
+    starts: BTreeMap<u64, BTreeMap<u32, f64>>,
+    rejected: BTreeSet<(u64, u32)>,
     grasp_start: BTreeMap<u32, f64>,
     done: BTreeSet<u64>,
 }
@@ -78,12 +85,29 @@ pub struct MotionTimes {
 impl MotionTimes {
     /// A command (or a revision of one) sent.
     pub fn command(&mut self, c: &RobotCommand) {
-        let start = self.cmds.get(&c.id).map(|o| o.start.min(c.start)).unwrap_or(c.start);
+        self.starts.entry(c.id).or_default().insert(c.revision, c.start);
+        let start = self.start_of(c.id).unwrap_or(c.start);
         self.cmds.insert(c.id, RobotCommand { start, ..c.clone() });
     }
 
-    /// A status: a command's first `done` adds its duration to `out` (`ty`: a part's type).
+    /// The earliest start of command `id`'s revisions not rejected; of all of them while every
+    /// one was.
+    fn start_of(&self, id: u64) -> Option<f64> {
+        let revs = self.starts.get(&id)?;
+        let earliest = |ok: &dyn Fn(u32) -> bool| revs.iter().filter(|(r, _)| ok(**r)).map(|(_, s)| *s).reduce(f64::min);
+        earliest(&|r| !self.rejected.contains(&(id, r))).or_else(|| earliest(&|_| true))
+    }
+
+    /// A status: a rejection takes that revision out of the motion's start; a command's first
+    /// `done` adds its duration to `out` (`ty`: a part's type).
     pub fn status(&mut self, s: &RobotStatus, out: &mut RunOut, ty: impl Fn(&str) -> String) {
+        if let CommandState::Rejected { .. } = s.state
+            && self.rejected.insert((s.id, s.revision))
+            && let Some(start) = self.start_of(s.id)
+            && let Some(c) = self.cmds.get_mut(&s.id)
+        {
+            c.start = start;
+        }
         if s.state != CommandState::Done || !self.done.insert(s.id) {
             return;
         }
@@ -204,7 +228,8 @@ impl RunRecorder {
         self.out.cell_s = self.out.cell_s.max(t);
     }
 
-    /// Every command seen, by id (its start the earliest of its revisions).
+    /// Every command seen, by id (its start the earliest of its revisions the arm did not
+    /// reject, [`MotionTimes`]).
     pub fn commands(&self) -> &BTreeMap<u64, RobotCommand> {
         &self.motions.cmds
     }
@@ -343,5 +368,20 @@ mod tests {
         assert_eq!(r.out.handover, vec![("plate".to_string(), 17.0)], "grasp start to the part taken");
         assert_eq!(r.commands()[&3].start, 30.0, "the earliest start of its revisions");
         assert_eq!(r.ends[&1], 10.0);
+        // a pre-grasp refused (it came 1.6 s late) and sent again starting at 43.0: the arm
+        // moved from 43.0, and that is the motion's 10 s (the wait counts the delay, not this)
+        r.command(&cmd(4, Purpose::PreGrasp, Some(false), 40.0));
+        let rejected = CommandState::Rejected { reason: "starts 0.062 rad away".into() };
+        r.status(&RobotStatus { stamp: 41.6, id: 4, revision: 0, state: rejected.clone() }, ty);
+        assert_eq!(r.commands()[&4].start, 40.0, "while every revision was refused, the earliest");
+        r.command(&RobotCommand { revision: 1, ..cmd(4, Purpose::PreGrasp, Some(false), 43.0) });
+        r.status(&RobotStatus { stamp: 43.0, id: 4, revision: 1, state: CommandState::Accepted }, ty);
+        r.status(&RobotStatus { stamp: 53.0, id: 4, revision: 1, state: CommandState::Done }, ty);
+        assert_eq!(r.out.pregrasp[1], ("plate".to_string(), 10.0), "from the start of the revision that ran");
+        // a handover revision refused (the arm keeps the previous one): the start stays
+        r.command(&cmd(5, Purpose::Handover, Some(false), 60.0));
+        r.command(&RobotCommand { revision: 1, ..cmd(5, Purpose::Handover, Some(false), 61.0) });
+        r.status(&RobotStatus { stamp: 61.0, id: 5, revision: 1, state: rejected }, ty);
+        assert_eq!(r.commands()[&5].start, 60.0);
     }
 }
