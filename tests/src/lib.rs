@@ -172,37 +172,38 @@ impl Seen {
 /// Collects what cell `cell` publishes into a shared [`Seen`] until the session closes.
 pub async fn watch_cell(s: &zenoh::Session, cell: &str) -> std::sync::Arc<std::sync::Mutex<Seen>> {
     let seen = std::sync::Arc::new(std::sync::Mutex::new(Seen::default()));
-    let sub = s.declare_subscriber(format!("aip/{cell}/**")).await.unwrap();
     let out = seen.clone();
-    tokio::spawn(async move {
-        while let Ok(smp) = sub.recv_async().await {
-            let key = smp.key_expr().as_str().to_string();
-            let mut g = out.lock().unwrap();
-            if key.ends_with("/task/handover") {
-                if let Ok(h) = aip_node::decode_sample(&smp) {
-                    g.handovers.push(h);
-                }
-            } else if key.ends_with("/sim/event") {
-                if let Ok(e) = aip_node::decode_sample(&smp) {
-                    g.events.push(e);
-                }
-            } else if key.ends_with("/robot/command") {
-                if let Ok(c) = aip_node::decode_sample::<aip_msgs::RobotCommand>(&smp)
-                    && c.revision == 0
-                {
-                    g.commands.push(c);
-                }
-            } else if key.ends_with("/task/action") {
-                if let Ok(a) = aip_node::decode_sample(&smp) {
-                    g.actions.push(a);
-                }
-            } else if key.ends_with("/sequence/prediction")
-                && let Ok(p) = aip_node::decode_sample(&smp)
-            {
-                g.predictions.push(p);
+    // a callback, run by zenoh's receiving thread: a bounded channel drained by a task of the
+    // test's runtime once held both of the process's receiving threads (full, the task not
+    // draining it) and the clean-clone CI's garbage test hung for 25 minutes
+    let on_sample = move |smp: zenoh::sample::Sample| {
+        let key = smp.key_expr().as_str().to_string();
+        let mut g = out.lock().unwrap();
+        if key.ends_with("/task/handover") {
+            if let Ok(h) = aip_node::decode_sample(&smp) {
+                g.handovers.push(h);
             }
+        } else if key.ends_with("/sim/event") {
+            if let Ok(e) = aip_node::decode_sample(&smp) {
+                g.events.push(e);
+            }
+        } else if key.ends_with("/robot/command") {
+            if let Ok(c) = aip_node::decode_sample::<aip_msgs::RobotCommand>(&smp)
+                && c.revision == 0
+            {
+                g.commands.push(c);
+            }
+        } else if key.ends_with("/task/action") {
+            if let Ok(a) = aip_node::decode_sample(&smp) {
+                g.actions.push(a);
+            }
+        } else if key.ends_with("/sequence/prediction")
+            && let Ok(p) = aip_node::decode_sample(&smp)
+        {
+            g.predictions.push(p);
         }
-    });
+    };
+    s.declare_subscriber(format!("aip/{cell}/**")).callback(on_sample).background().await.unwrap();
     seen
 }
 
