@@ -352,17 +352,17 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
     let mut flush = tokio::time::interval(Duration::from_secs_f64(cfg.flush_every));
     tokio::pin!(shutdown);
     let mut backlog_warned = 0usize;
-    let mut dropped_warned = 0u64;
+    let (mut dropped, mut dropped_warned) = (0u64, 0u64);
     let mut record = |rec: &mut Recorder, q: &Queued, backlog: usize| {
         let s = &q.sample;
         if q.stream && q.arrived.elapsed() > max_lag {
             rec.dropped(s.key_expr().as_str());
+            dropped += 1;
             // warn at the first, then at each doubling
-            let n: u64 = rec.counts().dropped.values().sum();
-            if n > dropped_warned * 2 || dropped_warned == 0 {
-                dropped_warned = n;
+            if dropped > dropped_warned * 2 || dropped_warned == 0 {
+                dropped_warned = dropped;
                 tracing::warn!(
-                    dropped = n,
+                    dropped,
                     waiting = backlog,
                     max_stream_lag = cfg.max_stream_lag,
                     "the recording falls behind: stream samples dropped"

@@ -910,6 +910,14 @@ mod tests {
         zenoh::open(a.zenoh_config().unwrap()).await.unwrap()
     }
 
+    /// A router on a free port (its endpoint) and two clients of cell `cell`, "pub" and "sub".
+    async fn router_and_two_clients(cell: &str) -> (String, zenoh::Session, Node, Node) {
+        let ep = free_port();
+        let router = open_router(&ep).await;
+        let (p, s) = (open_client("pub", &ep, cell).await, open_client("sub", &ep, cell).await);
+        (ep, router, p, s)
+    }
+
     /// A gap whose publisher's cache never answers (a stalled or hostile cache) holds the
     /// samples after it back for at most one recovery query, not for good: they are delivered
     /// in order and the gap is reported as missed. With zenoh-ext's default 10 s query timeout
@@ -919,10 +927,7 @@ mod tests {
         use zenoh::sample::SourceInfo;
         let rt = runtime(2).unwrap();
         rt.block_on(async {
-            let ep = free_port();
-            let router = open_router(&ep).await;
-            let p = open_client("pub", &ep, "gap").await;
-            let s = open_client("sub", &ep, "gap").await;
+            let (_, router, p, s) = router_and_two_clients("gap").await;
             let key = s.keys.sequence_prediction();
             let sub = subscribe(&s.session, &key, true, false).await.unwrap();
             // a publisher that numbers its samples as an advanced one does, and a "cache" that
@@ -974,10 +979,7 @@ mod tests {
     fn durable_topics_lose_nothing_across_a_router_restart_and_late_subscribers_get_the_history() {
         let rt = runtime(2).unwrap();
         rt.block_on(async {
-            let ep = free_port();
-            let router = open_router(&ep).await;
-            let p = open_client("pub", &ep, "durable").await;
-            let s = open_client("sub", &ep, "durable").await;
+            let (ep, router, p, s) = router_and_two_clients("durable").await;
             let publisher = p.publisher(topics::SEQUENCE_PREDICTION).await.unwrap();
             let sub = s.subscriber(topics::SEQUENCE_PREDICTION).await.unwrap();
             tokio::time::sleep(Duration::from_millis(500)).await;
