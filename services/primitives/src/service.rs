@@ -18,7 +18,7 @@ use aip_node::{Node, NodeArgs, TypedPublisher};
 use anyhow::{Result, anyhow};
 use clap::Parser;
 
-use crate::executive::{ExecConfig, Executive, Mode, Output};
+use crate::executive::{ExecConfig, Executive, Mode, Output, Pretrigger};
 use crate::node::{ExecutiveNode, Input};
 
 /// `aip-primitives` options.
@@ -36,6 +36,10 @@ pub struct Config {
     /// anticipative (pre-trigger the predicted part while the sequencer is alive) or reactive.
     #[arg(long = "exec-mode", env = "AIP_MODE", default_value = "anticipative")]
     pub exec_mode: Mode,
+    /// When to pre-trigger while the human works: always (the paper: pre-grasp the predicted
+    /// part) or expected (the motion of the least expected wait: pre-grasp, hedge or rest).
+    #[arg(long, env = "AIP_PRETRIGGER", default_value = "always")]
+    pub pretrigger: Pretrigger,
     /// Posterior at which recognition decides (eq. 6).
     #[arg(long, default_value_t = 0.9)]
     pub confidence: f64,
@@ -82,6 +86,7 @@ pub fn executive(cfg: &Config) -> Result<Executive> {
     }
     let ec = ExecConfig {
         mode: cfg.exec_mode,
+        pretrigger: cfg.pretrigger,
         confidence: cfg.confidence,
         revision_period: cfg.revision_period,
         revision_tolerance: cfg.revision_tolerance,
@@ -96,6 +101,7 @@ struct Outputs {
     recognition: TypedPublisher<Recognition>,
     handover: TypedPublisher<Handover>,
     point: TypedPublisher<aip_msgs::HandoverPoint>,
+    decision: TypedPublisher<aip_msgs::Decision>,
 }
 
 impl Outputs {
@@ -114,6 +120,10 @@ impl Outputs {
                 }
                 Output::Recognition(r) => self.recognition.put(&r).await?,
                 Output::HandoverPoint(p) => self.point.put(&p).await?,
+                Output::Decision(d) => {
+                    tracing::info!(step = d.step, rule = %d.rule, motion = %d.motion, part = ?d.part, gain = d.expected_gain_s, "decision");
+                    self.decision.put(&d).await?
+                }
                 Output::Handover(h) => {
                     tracing::info!(step = h.step, label = %h.label, wait = h.wait_s, pretriggered = h.pretriggered, correct = h.correct, "handover");
                     self.handover.put(&h).await?
@@ -181,6 +191,7 @@ async fn executive_loop(node: &Node, exec: Executive, mut stop: tokio::sync::wat
         recognition: node.publisher(topics::PRIMITIVES_RECOGNITION).await?,
         handover: node.publisher(topics::TASK_HANDOVER).await?,
         point: node.publisher(topics::PRIMITIVES_HANDOVER_POINT).await?,
+        decision: node.publisher(topics::PRIMITIVES_DECISION).await?,
     };
     let caught_up = node.publisher(topics::PRIMITIVES_CAUGHT_UP).await?;
     let mut handled = Handled::default();

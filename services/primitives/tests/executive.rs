@@ -386,3 +386,86 @@ fn the_handover_is_revised_while_the_hand_moves_and_not_once_it_has_settled() {
         .fold(0.0, f64::max);
     assert!(moved > 1e-3, "the end moved {moved} rad");
 }
+
+/// A forecast: `P(FP) = p`, `P(SC) = 1 - p`.
+fn forecast(k: u32, p: f64) -> Prediction {
+    let prob = |name: &str, p: f64| aip_msgs::Probability { name: name.into(), p };
+    Prediction {
+        predictor: "forecast".into(),
+        labels: vec![prob("FP", p), prob("SC", 1.0 - p)],
+        types: vec![prob("plate", p), prob("screw", 1.0 - p)],
+        confidence: Some(p),
+        ..prediction(k, if p >= 0.5 { "FP" } else { "SC" })
+    }
+}
+
+fn decisions(out: &[Output]) -> Vec<&aip_msgs::Decision> {
+    out.iter().filter_map(|o| if let Output::Decision(d) = o { Some(d) } else { None }).collect()
+}
+
+#[test]
+fn the_expected_wait_rule_hedges_on_an_unsure_forecast_and_pre_grasps_from_the_hedge_in_a_short_move() {
+    use aip_primitives::executive::Pretrigger;
+    let layout = CellLayout::default_cell();
+    let cfg = ExecConfig { pretrigger: Pretrigger::Expected, ..ExecConfig::default() };
+    // a sure forecast: the plate's pre-grasp, in the toolbox's 10 s
+    let mut sure = Executive::new(cfg.clone(), layout.clone(), model(), table()).unwrap();
+    let out = sure.on_prediction(&forecast(0, 0.995), 0.0);
+    let d = decisions(&out);
+    assert_eq!((d.len(), d[0].rule.as_str(), d[0].motion.as_str(), d[0].part.as_deref()), (1, "expected", "pregrasp", Some("FP")));
+    let c = commands(&out);
+    assert_eq!((c.len(), c[0].purpose, c[0].part.as_str()), (1, Purpose::PreGrasp, "FP"));
+    assert!((c[0].trajectory.points.last().unwrap().t - 10.0).abs() < 1e-9);
+    // every motion weighed, the one taken the least expected wait, and it saves against rest
+    let motions: Vec<(&str, Option<&str>)> = d[0].options.iter().map(|o| (o.motion.as_str(), o.interaction.as_deref())).collect();
+    assert_eq!(motions, [("rest", None), ("hedge", None), ("pregrasp", Some("plate")), ("pregrasp", Some("screw"))]);
+    let least = d[0].options.iter().map(|o| o.expected_wait_s).fold(f64::INFINITY, f64::min);
+    assert_eq!(d[0].options[2].expected_wait_s, least);
+    assert!(d[0].expected_gain_s < -8.0, "{}", d[0].expected_gain_s);
+    assert_eq!((d[0].work_samples, d[0].remaining_s), (0, None), "no work time observed yet: the paper's long-working human");
+
+    // an unsure one: to the hedge above the stations' middle, nothing pre-triggered
+    let mut exec = Executive::new(cfg, layout.clone(), model(), table()).unwrap();
+    let out = exec.on_prediction(&forecast(0, 0.6), 0.0);
+    let d = decisions(&out);
+    assert_eq!((d[0].motion.as_str(), d[0].part.as_deref()), ("hedge", None));
+    assert!(d[0].options[1].expected_wait_s < d[0].options[2].expected_wait_s.min(d[0].options[3].expected_wait_s));
+    let hedge = commands(&out)[0].clone();
+    assert_eq!((hedge.purpose, hedge.part.as_str(), hedge.grasp), (Purpose::Hedge, "", Some(false)));
+    let to = hedge.trajectory.points.last().unwrap().q.clone();
+    assert!(to.iter().zip(&layout.hedge().unwrap()).all(|(a, b)| (a - b).abs() < 1e-9));
+    exec.on_joints(&to);
+    assert!(exec.on_status(&done(&hedge, 12.0)).is_empty(), "at the hedge, waiting for the request");
+    // the human reaches for a plate: its pre-grasp from the hedge is a short move, then the grasp
+    let mut out = vec![];
+    for w in reach("plate", 20.0) {
+        out.extend(exec.on_wrist(&w));
+    }
+    let pre = commands(&out).into_iter().find(|c| c.purpose == Purpose::PreGrasp).expect("a pre-grasp from the hedge").clone();
+    let took = pre.trajectory.points.last().unwrap().t;
+    assert!(took > 0.1 && took < 2.0, "hedge -> plate pre-grasp in {took} s (10 s from rest)");
+    assert!(pre.trajectory.points[0].q.iter().zip(&to).all(|(a, b)| (a - b).abs() < 1e-9), "it starts at the hedge");
+    exec.on_joints(&pre.trajectory.points.last().unwrap().q);
+    let grasp = commands(&exec.on_status(&done(&pre, pre.start + took)))[0].clone();
+    assert_eq!((grasp.purpose, grasp.grasp), (Purpose::Handover, Some(true)));
+}
+
+#[test]
+fn the_rule_learns_the_human_s_work_time_and_rule_always_still_reports_what_it_weighed() {
+    let layout = CellLayout::default_cell();
+    let mut exec = Executive::new(ExecConfig::default(), layout.clone(), model(), table()).unwrap();
+    // rule always: the paper's pre-grasp even on an unsure forecast, with the weighing published
+    let out = exec.on_prediction(&forecast(0, 0.6), 3.0);
+    let d = decisions(&out);
+    assert_eq!((d[0].rule.as_str(), d[0].motion.as_str(), d[0].part.as_deref()), ("always", "pregrasp", Some("FP")));
+    assert!(d[0].expected_gain_s > d[0].options[1].expected_wait_s - d[0].options[0].expected_wait_s, "the hedge would have been better");
+    let pre = commands(&out)[0].clone();
+    exec.on_joints(&pre.trajectory.points.last().unwrap().q);
+    exec.on_status(&done(&pre, 13.0));
+    // the human asks 20 s after the first prediction: a work time of ~20 s observed
+    for w in reach("plate", 23.0) {
+        exec.on_wrist(&w);
+    }
+    assert_eq!(exec.work_times().len(), 1);
+    assert!((exec.work_times()[0] - 20.0).abs() < 0.3, "{:?}", exec.work_times());
+}

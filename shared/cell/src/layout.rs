@@ -157,6 +157,37 @@ impl CellLayout {
         Ok(s.q.iter().copied().collect())
     }
 
+    /// The hedging posture: above the middle of the stations (the mean of their pre-grasp
+    /// points), fingers down, from the joint-space mean of the pre-grasp postures. From here
+    /// every pre-grasp is a short move; the executive may wait here when its forecast of the
+    /// next part is too unsure to pre-grasp one (`aip_core::pretrigger`). An error when a
+    /// station is out of reach, or the middle is.
+    pub fn hedge(&self) -> Result<Vec<f64>, String> {
+        let types: Vec<&String> = self.toolbox.stations.keys().collect();
+        if types.is_empty() {
+            return Err("the toolbox has no station".into());
+        }
+        let mut mean_q = vec![0.0; self.dof()];
+        let mut target = Vector3::zeros();
+        for ty in &types {
+            let q = self.pregrasp(ty)?;
+            for (m, x) in mean_q.iter_mut().zip(&q) {
+                *m += x / types.len() as f64;
+            }
+            let st = self.toolbox.stations[*ty];
+            target += Vector3::new(st[0], st[1], st[2] + PREGRASP_HEIGHT) / types.len() as f64;
+        }
+        let s = self.ik(&target, &pregrasp_rotation(), &mean_q);
+        if !s.converged {
+            return Err(format!(
+                "the hedge above the stations' middle {:?} is out of reach (IK error {:.3} m)",
+                target.as_slice(),
+                s.position_error
+            ));
+        }
+        Ok(s.q.iter().copied().collect())
+    }
+
     /// The ready posture of an interaction: the part held in front of the robot,
     /// [`READY_STANDOFF`] short of the mean handover point, fingers towards the human. The
     /// handover primitive starts here (the grasp trajectory ends here).

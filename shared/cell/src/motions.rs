@@ -67,6 +67,37 @@ impl Timings {
     }
 }
 
+/// The largest joint excursion between two postures (rad).
+pub fn excursion(from: &[f64], to: &[f64]) -> f64 {
+    from.iter().zip(to).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max)
+}
+
+impl Timings {
+    /// How long a move from `from` to `to` takes at the peak joint speed of the toolbox's rest
+    /// → pre-grasp move of `interaction` (its configured duration over its largest joint
+    /// excursion): a minimum-jerk move's duration grows linearly with its largest excursion at
+    /// a given peak speed. The rest → pre-grasp move itself takes exactly its configured time.
+    pub fn scaled(&self, layout: &CellLayout, interaction: &str, from: &[f64], to: &[f64]) -> Result<f64, String> {
+        let pg = layout.pregrasp(interaction)?;
+        let reference = excursion(layout.home(), &pg);
+        let d = self.pregrasp_of(interaction)?;
+        if reference <= 0.0 {
+            return Ok(d);
+        }
+        Ok(d * excursion(from, to) / reference)
+    }
+
+    /// How long the move from rest to the hedging posture takes: at the slowest of the types'
+    /// pre-grasp speeds ([`Timings::scaled`]).
+    pub fn to_hedge(&self, layout: &CellLayout, hedge: &[f64]) -> Result<f64, String> {
+        let mut d: f64 = 0.0;
+        for ty in self.pregrasp.keys() {
+            d = d.max(self.scaled(layout, ty, layout.home(), hedge)?);
+        }
+        Ok(d)
+    }
+}
+
 /// The station's grasp posture (the hand at the part, fingers down), from the pre-grasp.
 pub fn grasp_posture(layout: &CellLayout, interaction: &str, q_pregrasp: &[f64]) -> Result<Vec<f64>, String> {
     let st = layout.toolbox.stations.get(interaction).ok_or_else(|| format!("no station for {interaction:?}"))?;
@@ -163,6 +194,35 @@ mod tests {
         assert_eq!(t.handover_of("plate"), Ok(17.0));
         assert_eq!(t.handover_of("screw"), Ok(20.0));
         assert!(t.handover_of("bolt").unwrap_err().contains("bolt"));
+    }
+
+    #[test]
+    fn scaled_moves_keep_the_pre_grasp_speed_and_the_hedge_is_between_the_stations() {
+        let layout = CellLayout::default_cell();
+        let t = Timings::default();
+        for ty in ["plate", "screw"] {
+            let pg = layout.pregrasp(ty).unwrap();
+            // the configured move takes its configured time; half the excursion half of it
+            assert!((t.scaled(&layout, ty, layout.home(), &pg).unwrap() - t.pregrasp_of(ty).unwrap()).abs() < 1e-12);
+            let half: Vec<f64> = layout.home().iter().zip(&pg).map(|(a, b)| (a + b) / 2.0).collect();
+            assert!((t.scaled(&layout, ty, &half, &pg).unwrap() - t.pregrasp_of(ty).unwrap() / 2.0).abs() < 1e-9);
+            assert_eq!(t.scaled(&layout, ty, &pg, &pg).unwrap(), 0.0);
+        }
+        assert!(t.scaled(&layout, "bolt", layout.home(), layout.home()).is_err());
+        let hedge = layout.hedge().unwrap();
+        // fingers down above the middle of the two stations
+        let st = &layout.toolbox.stations;
+        let mid = (Vector3::from(st["plate"]) + Vector3::from(st["screw"])) / 2.0 + Vector3::new(0.0, 0.0, crate::layout::PREGRASP_HEIGHT);
+        let at = layout.arm.forward(&hedge);
+        assert!((at.translation.vector - mid).norm() < 1e-3, "{:?}", at.translation.vector);
+        // from the hedge both pre-grasps are shorter than from rest
+        for ty in ["plate", "screw"] {
+            let pg = layout.pregrasp(ty).unwrap();
+            let from_hedge = t.scaled(&layout, ty, &hedge, &pg).unwrap();
+            assert!(from_hedge < 0.8 * t.pregrasp_of(ty).unwrap(), "{ty}: {from_hedge} s from the hedge");
+        }
+        let g = t.to_hedge(&layout, &hedge).unwrap();
+        assert!(g > 0.0 && g.is_finite());
     }
 
     #[test]

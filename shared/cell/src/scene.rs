@@ -585,6 +585,7 @@ impl SceneBuilder {
                     Purpose::Handover => format!("handover {}", c.part),
                     Purpose::Return => format!("back off {}", c.part),
                     Purpose::Home => "home".into(),
+                    Purpose::Hedge => "hedge between the stations".into(),
                 };
                 self.doing = what;
                 // a revision of the same command within PATH_EVERY_S is not drawn again

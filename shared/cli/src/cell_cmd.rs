@@ -20,7 +20,7 @@ use aip_core::model::Model;
 use aip_eval::{RunOut, RunRecorder, print_table, progress_line, summarize};
 use aip_msgs::{Codec, SimEventKind, topics};
 use aip_node::{Node, NodeArgs};
-use aip_primitives::executive::{ExecConfig, Executive, Mode};
+use aip_primitives::executive::{ExecConfig, Executive, Mode, Pretrigger};
 use anyhow::{Context, Result, anyhow, bail};
 use clap::Args;
 use tokio::task::JoinHandle;
@@ -76,6 +76,11 @@ pub struct CellArgs {
     /// or nn (eq. 1 of the paper).
     #[arg(long, default_value_t = PredictorKind::Forecast)]
     predictor: PredictorKind,
+    /// When the robot pre-triggers while the human works: always (the paper: pre-grasp the
+    /// predicted part) or expected (the motion of the least expected wait: pre-grasp, hedge
+    /// between the stations, or rest; each decision is published on primitives/decision).
+    #[arg(long, default_value = "always")]
+    pretrigger: Pretrigger,
     /// The sequencer learns: every finished assembly is appended to this table file and
     /// predicted from (as `aip-sequencer --learn`); run the cell twice for a returning user.
     #[arg(long)]
@@ -162,6 +167,7 @@ async fn one_run(mode: Mode, inp: &Inputs<'_>, monitor: &Node, record: Option<Pa
     let commands = monitor.subscriber(topics::ROBOT_COMMAND).await?;
     let statuses = monitor.subscriber(topics::ROBOT_STATUS).await?;
     let clock = monitor.subscriber(topics::CLOCK).await?;
+    let decisions = monitor.subscriber(topics::PRIMITIVES_DECISION).await?;
 
     let (tx, rx) = tokio::sync::watch::channel(false);
     let mut tasks: Vec<(&str, JoinHandle<Result<()>>)> = vec![];
@@ -198,8 +204,13 @@ async fn one_run(mode: Mode, inp: &Inputs<'_>, monitor: &Node, record: Option<Pa
             aip_sequencer::run_learning(&node, predictor, learner, stop).await
         }),
     ));
-    let exec = Executive::new(ExecConfig { mode, ..ExecConfig::default() }, layout.clone(), inp.model.clone(), inp.table.clone())
-        .map_err(anyhow::Error::msg)?;
+    let exec = Executive::new(
+        ExecConfig { mode, pretrigger: a.pretrigger, ..ExecConfig::default() },
+        layout.clone(),
+        inp.model.clone(),
+        inp.table.clone(),
+    )
+    .map_err(anyhow::Error::msg)?;
     let stop = stopped(rx.clone());
     tasks.push((
         "primitives",
@@ -259,6 +270,7 @@ async fn one_run(mode: Mode, inp: &Inputs<'_>, monitor: &Node, record: Option<Pa
             p = predictions.recv() => if let Some(p) = p { rec.prediction(&p) },
             r = recognitions.recv() => if let Some(r) = r { rec.recognition(&r) },
             x = actions.recv() => if let Some(x) = x { rec.action(&x) },
+            d = decisions.recv() => if let Some(d) = d { rec.decision(&d) },
             e = events.recv() => if let Some(e) = e {
                 if e.event == SimEventKind::Finished {
                     finished_at = Some(Instant::now());

@@ -19,7 +19,7 @@ use aip_core::lookup::{Init, LookupTable};
 use aip_core::model::Model;
 use aip_eval::{RunOptions, RunOut, Seen};
 use aip_msgs::Purpose;
-use aip_primitives::executive::{ExecConfig, Executive, Mode};
+use aip_primitives::executive::{ExecConfig, Executive, Mode, Pretrigger};
 use anyhow::{Context, Result, anyhow, bail};
 use clap::Args;
 
@@ -92,6 +92,7 @@ fn fractions(text: &str) -> Result<Vec<f64>> {
 }
 
 /// What every simulated assembly of an evaluation shares.
+#[derive(Clone, Copy)]
 struct Setup<'a> {
     /// The table the executive falls back on (the user held out).
     exec_table: &'a LookupTable,
@@ -100,6 +101,8 @@ struct Setup<'a> {
     layout: &'a CellLayout,
     /// How long the human works between requests (default: the world's, 15-30 s).
     work_time: Option<(f64, f64)>,
+    /// When the executive pre-triggers.
+    pretrigger: Pretrigger,
 }
 
 /// One simulated assembly with a predictor; the run as `aip cell` measures it, and its timeline.
@@ -110,13 +113,13 @@ fn assemble(
     mut predict: impl FnMut(&[String]) -> Option<aip_core::Prediction>,
     tap: Option<aip_eval::Tap>,
 ) -> Result<(RunOut, Vec<Segment>)> {
-    let Setup { exec_table, model, a, layout, work_time } = *setup;
+    let Setup { exec_table, model, a, layout, work_time, pretrigger } = *setup;
     let mut cfg = WorldConfig { fidelity: a.fidelity, seed: a.seed, ..WorldConfig::default() };
     if let Some(w) = work_time {
         cfg.work_time = w;
     }
     let mut world = World::with_layout(layout.clone(), cfg, labels.to_vec()).map_err(|e| anyhow!(e))?;
-    let exec = Executive::new(ExecConfig { mode, ..ExecConfig::default() }, layout.clone(), model.clone(), exec_table.clone())
+    let exec = Executive::new(ExecConfig { mode, pretrigger, ..ExecConfig::default() }, layout.clone(), model.clone(), exec_table.clone())
         .map_err(|e| anyhow!(e))?;
     let mut human: Vec<Segment> = vec![];
     let mut last_delivery = 0.0;
@@ -172,6 +175,7 @@ fn assemble(
             (Purpose::Handover, _) => "handover",
             (Purpose::Return, _) => "back off",
             (Purpose::Home, _) => "home",
+            (Purpose::Hedge, _) => "hedge",
         };
         segs.push(Segment { lane: "robot".into(), kind: kind.into(), start: c.start, end, label: c.part.clone() });
     }
@@ -308,7 +312,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
 
     // -- Table 1: reactive, nearest neighbour (leave-one-user-out) and oracle assemblies
     let t = Instant::now();
-    let (mut reactive, mut nn, mut fc, mut orc) = (vec![], vec![], vec![], vec![]);
+    let (mut reactive, mut nn, mut fc, mut fe, mut orc) = (vec![], vec![], vec![], vec![], vec![]);
     let mut returning = vec![];
     let mut timeline = vec![];
     let mut eval_users: Vec<usize> = (0..users).collect();
@@ -319,7 +323,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
     for (i, &u) in eval_users.iter().enumerate() {
         let truth = table.row(u).expect("in range");
         let rest = table.without_row(u)?;
-        let setup = Setup { exec_table: &rest, model: &model, a: &a, layout: &layout, work_time: None };
+        let setup = Setup { exec_table: &rest, model: &model, a: &a, layout: &layout, work_time: None, pretrigger: Pretrigger::Always };
         let (r, seg_r) = assemble(Mode::Reactive, &truth, &setup, |_| None, None)?;
         // the timeline user's anticipative run is also recorded, for the storyboard
         let mut recorder = if u == a.timeline_user { Some(StoryRecorder::create(&a.out)?) } else { None };
@@ -335,6 +339,8 @@ pub fn run(a: EvalArgs) -> Result<()> {
         }
         let forecaster = Forecaster::new(rest.clone(), &layout.toolbox, ForecastParams::default()).map_err(|e| anyhow!(e))?;
         let (f, _) = assemble(Mode::Anticipative, &truth, &setup, |h| forecaster.predict(h).ok(), None)?;
+        let expected = Setup { pretrigger: Pretrigger::Expected, ..setup };
+        let (e, _) = assemble(Mode::Anticipative, &truth, &expected, |h| forecaster.predict(h).ok(), None)?;
         let (o, _) = assemble(Mode::Anticipative, &truth, &setup, oracle(&truth), None)?;
         let wait = aip_eval::results::total_wait;
         progress(
@@ -342,10 +348,11 @@ pub fn run(a: EvalArgs) -> Result<()> {
             i + 1,
             total,
             &format!(
-                "user {u}: waiting reactive {:.0} s, nearest neighbour {:.0} s, forecast {:.0} s, oracle {:.0} s",
+                "user {u}: waiting reactive {:.0} s, nearest neighbour {:.0} s, forecast {:.0} s, forecast + expected-wait pre-trigger {:.0} s, oracle {:.0} s",
                 wait(&r),
                 wait(&n),
                 wait(&f),
+                wait(&e),
                 wait(&o)
             ),
         );
@@ -362,7 +369,8 @@ pub fn run(a: EvalArgs) -> Result<()> {
             let (r2, _) = assemble(Mode::Reactive, &second, &setup, |_| None, None)?;
             let (f2, _) = assemble(Mode::Anticipative, &second, &setup, |h| fl.predict(h).ok(), None)?;
             let (o2, _) = assemble(Mode::Anticipative, &second, &setup, oracle(&second), None)?;
-            returning.push(aip_eval::results::Returning::of(u, &truth, &second, &r, &f, &r2, &f2, &o2, &o));
+            let (e2, _) = assemble(Mode::Anticipative, &second, &expected, |h| fl.predict(h).ok(), None)?;
+            returning.push(aip_eval::results::Returning::of(u, &truth, &second, &r, &f, &r2, &f2, &o2, &o, &e2));
         }
         if u == a.timeline_user {
             timeline.push(TimelineRun { mode: "reactive".into(), total_wait_s: wait(&r), end_s: r.cell_s, segments: seg_r });
@@ -372,12 +380,14 @@ pub fn run(a: EvalArgs) -> Result<()> {
             reactive.push(r);
             nn.push(n);
             fc.push(f);
+            fe.push(e);
             orc.push(o);
         }
     }
     let table1_nn = table1(&nn, &reactive, &layout);
     let table1_oracle = table1(&orc, &reactive, &layout);
     let table1_forecast = table1(&fc, &reactive, &layout);
+    let table1_expected = table1(&fe, &reactive, &layout);
     walls.insert("table1".into(), t.elapsed().as_secs_f64());
 
     // -- sensitivity: waiting saved against how long the human works between requests
@@ -400,15 +410,19 @@ pub fn run(a: EvalArgs) -> Result<()> {
         for u in 0..su {
             let truth = table.row(u).expect("in range");
             let rest = table.without_row(u)?;
-            let setup = Setup { exec_table: &rest, model: &model, a: &a, layout: &layout, work_time: Some((w, w)) };
+            let setup =
+                Setup { exec_table: &rest, model: &model, a: &a, layout: &layout, work_time: Some((w, w)), pretrigger: Pretrigger::Always };
             let wait = aip_eval::results::total_wait;
             let (r, _) = assemble(Mode::Reactive, &truth, &setup, |_| None, None)?;
             let (n, _) = assemble(Mode::Anticipative, &truth, &setup, |h| rest.predict(h, Init::MostFrequent).ok(), None)?;
             let forecaster = Forecaster::new(rest.clone(), &layout.toolbox, ForecastParams::default()).map_err(|e| anyhow!(e))?;
             let (f, _) = assemble(Mode::Anticipative, &truth, &setup, |h| forecaster.predict(h).ok(), None)?;
+            let expected = Setup { pretrigger: Pretrigger::Expected, ..setup };
+            let (e, _) = assemble(Mode::Anticipative, &truth, &expected, |h| forecaster.predict(h).ok(), None)?;
             let (o, _) = assemble(Mode::Anticipative, &truth, &setup, oracle(&truth), None)?;
             saved.nn_saved_s += (wait(&r) - wait(&n)) / su as f64;
             saved.forecast_saved_s += (wait(&r) - wait(&f)) / su as f64;
+            saved.expected_saved_s += (wait(&r) - wait(&e)) / su as f64;
             saved.oracle_saved_s += (wait(&r) - wait(&o)) / su as f64;
         }
         progress(
@@ -416,8 +430,8 @@ pub fn run(a: EvalArgs) -> Result<()> {
             i + 1,
             work_times.len(),
             &format!(
-                "work {w} s: saved per toolbox nn {:.0} s, forecast {:.0} s, oracle {:.0} s ({su} users)",
-                saved.nn_saved_s, saved.forecast_saved_s, saved.oracle_saved_s
+                "work {w} s: saved per toolbox nn {:.0} s, forecast {:.0} s, forecast + expected-wait pre-trigger {:.0} s, oracle {:.0} s ({su} users)",
+                saved.nn_saved_s, saved.forecast_saved_s, saved.expected_saved_s, saved.oracle_saved_s
             ),
         );
         sensitivity.push(saved);
@@ -461,6 +475,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
         table1_oracle,
         table1_nearest_neighbour: table1_nn,
         table1_forecast,
+        table1_expected,
         predictors,
         returning: aip_eval::results::ReturningSummary::of(returning),
         sensitivity,

@@ -14,7 +14,7 @@ use aip_core::forecast::{NextPart, PredictorKind};
 use aip_core::lookup::Init;
 use aip_core::model::Model;
 use aip_eval::{RunOptions, RunOut, print_table, progress_line, summarize};
-use aip_primitives::executive::{ExecConfig, Executive, Mode};
+use aip_primitives::executive::{ExecConfig, Executive, Mode, Pretrigger};
 use anyhow::{Result, bail};
 use clap::Args;
 
@@ -49,6 +49,10 @@ pub struct SimArgs {
     /// or nn (eq. 1 of the paper), as `aip cell --predictor`.
     #[arg(long, default_value_t = PredictorKind::Forecast)]
     predictor: PredictorKind,
+    /// When the robot pre-triggers: always (the paper) or expected (the least expected wait:
+    /// pre-grasp, hedge or rest), as `aip cell --pretrigger`.
+    #[arg(long, default_value = "always")]
+    pretrigger: Pretrigger,
 }
 
 /// The model of `path`, or the cell's default (trained from the shipped demonstrations).
@@ -77,6 +81,8 @@ pub struct SimRun<'a> {
     pub time_scale: f64,
     /// The sequencer's predictor (over `table`).
     pub predictor: PredictorKind,
+    /// When the executive pre-triggers.
+    pub pretrigger: Pretrigger,
 }
 
 impl SimRun<'_> {
@@ -84,9 +90,13 @@ impl SimRun<'_> {
     pub fn run(&self, mode: Mode) -> Result<RunOut> {
         let cfg = WorldConfig { fidelity: self.fidelity, seed: self.seed, ..WorldConfig::default() };
         let mut world = World::with_layout(self.layout.clone(), cfg, self.labels.to_vec()).map_err(anyhow::Error::msg)?;
-        let exec =
-            Executive::new(ExecConfig { mode, ..ExecConfig::default() }, self.layout.clone(), self.model.clone(), self.table.clone())
-                .map_err(anyhow::Error::msg)?;
+        let exec = Executive::new(
+            ExecConfig { mode, pretrigger: self.pretrigger, ..ExecConfig::default() },
+            self.layout.clone(),
+            self.model.clone(),
+            self.table.clone(),
+        )
+        .map_err(anyhow::Error::msg)?;
         let pacer = Pacer::new(self.time_scale);
         let predictor =
             NextPart::new(self.predictor, self.table.clone(), &self.layout.toolbox, Init::MostFrequent).map_err(anyhow::Error::msg)?;
@@ -132,6 +142,7 @@ pub fn run(a: SimArgs) -> Result<()> {
         seed: a.seed,
         time_scale: a.time_scale.unwrap_or(f64::INFINITY),
         predictor: a.predictor,
+        pretrigger: a.pretrigger,
     };
     let baseline = match baseline_mode {
         Some(b) => {

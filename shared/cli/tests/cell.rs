@@ -103,6 +103,61 @@ fn aip_cell_runs_a_short_assembly_reports_table_1_and_serves_outside_clients() {
     }
 }
 
+/// `aip cell --pretrigger expected` over zenoh: the executive hedges where the forecast is unsure
+/// and pre-grasps where it is sure, every decision is published on `primitives/decision` with
+/// its expected waits, recorded, and in the summary.
+#[test]
+fn aip_cell_with_the_expected_wait_rule_hedges_when_unsure_and_records_its_decisions() {
+    let dir = tempfile::tempdir().unwrap();
+    let summary = dir.path().join("summary.json");
+    let record = dir.path().join("run.mcap");
+    let out = Command::new(env!("CARGO_BIN_EXE_aip"))
+        .args(["cell", "--sequence", "FP SP SC SC", "--fidelity", "kinematic", "--pretrigger", "expected", "--no-baseline"])
+        .args(["--cell", "clitest-expected", "--summary", summary.to_str().unwrap(), "--record", record.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
+    let stderr = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(out.status.success(), "aip cell failed:\n{stdout}\n{stderr}");
+    assert!(stdout.contains("hedged"), "no hedged handover in:\n{stdout}");
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+    let steps = s["handovers"].as_array().unwrap();
+    assert_eq!(steps.len(), 4, "{s}");
+    let kinds: Vec<&str> = steps.iter().map(|h| h["decision"].as_str().unwrap_or("none")).collect();
+    assert!(kinds.contains(&"hedge") && kinds.contains(&"pregrasp"), "{kinds:?}\n{}", warnings(&stderr));
+    for h in steps {
+        assert!(h["expected_gain_s"].as_f64().unwrap() <= 0.0, "a decision never expects to lose against rest: {h}");
+        if h["decision"] == "hedge" {
+            assert_eq!(h["pretriggered"], false, "{h}");
+        }
+    }
+    // the recording holds every decision, with its schema, and the hedge commands
+    let bytes = std::fs::read(&record).unwrap();
+    let mut decisions = vec![];
+    let mut hedges = 0;
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        if m.channel.topic.ends_with("/primitives/decision") {
+            assert_eq!(m.channel.schema.as_ref().unwrap().name, "aip.Decision");
+            decisions.push(serde_json::from_slice::<serde_json::Value>(&m.data).unwrap());
+        }
+        if m.channel.topic.ends_with("/robot/command")
+            && serde_json::from_slice::<serde_json::Value>(&m.data).unwrap()["purpose"] == "hedge"
+        {
+            hedges += 1;
+        }
+    }
+    assert!(decisions.len() >= 4, "{} decisions recorded", decisions.len());
+    for d in &decisions {
+        assert_eq!(d["rule"], "expected");
+        let least = d["options"].as_array().unwrap().iter().map(|o| o["expected_wait_s"].as_f64().unwrap()).fold(f64::INFINITY, f64::min);
+        let taken =
+            d["options"].as_array().unwrap().iter().find(|o| o["motion"] == d["motion"] && o["interaction"] == d["interaction"]).unwrap();
+        assert_eq!(taken["expected_wait_s"].as_f64().unwrap(), least, "{d}");
+    }
+    assert_eq!(hedges, kinds.iter().filter(|k| **k == "hedge").count(), "one hedge command per hedged step");
+}
+
 /// The cell's warnings and errors, for a failed check.
 fn warnings(stderr: &str) -> String {
     stderr.lines().filter(|l| l.contains("WARN") || l.contains("ERROR")).collect::<Vec<_>>().join("\n")

@@ -9,6 +9,7 @@
 //! | eq. (2), (3): basis, ridge fit, weight distribution | [`basis`], [`promp`] |
 //! | eq. (4)–(6): recognition | [`ipromp::recognize`] |
 //! | eq. (5), (7): likelihood, conditioning | [`promp`] (dense reference and fast low-rank form), [`ipromp`] |
+//! | beyond the paper: pre-trigger only when it pays (expected waits) | [`pretrigger`] |
 //! | demonstrations, model files | [`demos`], [`model`] |
 
 pub mod basis;
@@ -21,6 +22,7 @@ pub mod kinematics;
 pub mod lookup;
 pub mod model;
 pub mod phase;
+pub mod pretrigger;
 pub mod promp;
 pub mod stats;
 pub mod task;

@@ -167,6 +167,10 @@ pub fn run_tapped(
                         rec.recognition(&r)
                     }
                     Output::HandoverPoint(p) => put!(Topic::PrimitivesHandoverPoint, &p),
+                    Output::Decision(d) => {
+                        put!(Topic::PrimitivesDecision, &d);
+                        rec.decision(&d)
+                    }
                     Output::Handover(h) => {
                         put!(Topic::TaskHandover, &h);
                         rec.handover(&h)

@@ -414,6 +414,7 @@ fn kind_color(kind: &str) -> RGBColor {
         "grasp" => ORANGE_,
         "handover" => GREEN_,
         "back off" => PURPLE_,
+        "hedge" => RGBColor(0, 160, 160),
         _ => GRAY_,
     }
 }
@@ -471,7 +472,7 @@ fn draw_timeline<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, user: usize,
             }
         }
     }
-    for kind in ["working", "waiting", "pre-grasp", "grasp", "handover", "back off", "home"] {
+    for kind in ["working", "waiting", "pre-grasp", "hedge", "grasp", "handover", "back off", "home"] {
         let col = kind_color(kind);
         c.draw_series(std::iter::once(Rectangle::new([(0.0, -1.0), (0.0, -1.0)], col.filled())))
             .map_err(e)?

@@ -5,7 +5,9 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
-use aip_msgs::{CommandState, Handover, Prediction, Purpose, Recognition, RobotCommand, RobotStatus, SimEvent, SimEventKind, TaskAction};
+use aip_msgs::{
+    CommandState, Decision, Handover, Prediction, Purpose, Recognition, RobotCommand, RobotStatus, SimEvent, SimEventKind, TaskAction,
+};
 use aip_primitives::executive::Mode;
 use serde::Serialize;
 
@@ -42,6 +44,11 @@ pub struct StepRecord {
     pub report_wait_s: Option<f64>,
     /// The reach onset the executive detected (its `requested_at`).
     pub report_requested_at: Option<f64>,
+    /// What the robot did while the human worked (`primitives/decision`): `rest`, `hedge` or
+    /// `pregrasp`; `None` when it made no decision (reactive, or no prediction).
+    pub decision: Option<String>,
+    /// The decision's expected wait minus staying at rest's (s).
+    pub expected_gain_s: Option<f64>,
 }
 
 /// What one run measured.
@@ -210,6 +217,13 @@ impl RunRecorder {
         }
     }
 
+    /// `primitives/decision`: the newest for its step.
+    pub fn decision(&mut self, d: &Decision) {
+        let s = self.step(d.step);
+        s.decision = Some(d.motion.clone());
+        s.expected_gain_s = Some(d.expected_gain_s);
+    }
+
     /// `robot/command`.
     pub fn command(&mut self, c: &RobotCommand) {
         self.motions.command(c);
@@ -239,6 +253,7 @@ impl RunRecorder {
 pub fn progress_line(r: &StepRecord, n: usize) -> String {
     let o = |v: &Option<String>| v.clone().unwrap_or_else(|| "-".into());
     let pre = match (r.pretriggered, r.correct) {
+        (false, _) if r.decision.as_deref() == Some("hedge") => "hedged",
         (false, _) => "reactive",
         (true, true) => "pre-trigger right",
         (true, false) => "pre-trigger WRONG",

@@ -95,11 +95,31 @@ fn forecast_md(o: &mut String, r: &Results) {
         "\n**The forecast in the cell, leave-one-user-out** (pre-grasping the most probable type, as eq. (1) does; the cell's default):\n"
     );
     table1_md(o, &r.table1_forecast, &r.paper);
+    let _ = writeln!(
+        o,
+        "**The forecast with the expected-wait pre-trigger** (`--pretrigger expected`, `aip_core::pretrigger`): at each prediction the \
+         robot takes the motion of the least expected wait over the forecast's type probabilities: pre-grasp a type, move to the hedging \
+         posture above the middle of the stations (from which either pre-grasp is a short move at the same joint speed), or stay at \
+         rest. The right pre-grasps and their waits are counted as above; the hedged handovers are below the table.\n"
+    );
+    table1_md(o, &r.table1_expected, &r.paper);
+    let e = &r.table1_expected;
+    let _ = writeln!(
+        o,
+        "{:.2} hedges per assembly; hedged handovers: {}.\n",
+        e.hedges_per_assembly,
+        if e.hedged.is_empty() {
+            "none".to_string()
+        } else {
+            e.hedged.iter().map(|(ty, h)| format!("{ty} {} (mean wait {} s)", h.count, secs(h.wait_s))).collect::<Vec<_>>().join(", ")
+        }
+    );
     let longer = |t: &Table1| t.users_waiting_longer;
     let _ = writeln!(
         o,
-        "Users who waited longer in all than under the reactive baseline: {} with the forecast, {} with eq. (1).\n",
+        "Users who waited longer in all than under the reactive baseline: {} with the forecast, {} with the forecast and the expected-wait pre-trigger, {} with eq. (1).\n",
         longer(&r.table1_forecast),
+        longer(&r.table1_expected),
         longer(&r.table1_nearest_neighbour)
     );
     if let Some(rel) = r.predictors.iter().find(|p| p.histories == "cell" && p.scores.predictor == "forecast") {
@@ -126,6 +146,13 @@ fn forecast_md(o: &mut String, r: &Results) {
             rt.second_share_of_oracle * 100.0,
             rt.min_second_share_of_oracle * 100.0
         );
+        let _ = writeln!(
+            o,
+            "With the expected-wait pre-trigger on the second toolbox: {:.0} s saved, {:.1} % of the oracle's saving on average, {:.1} % for the worst user.\n",
+            rt.second_expected_saved_s,
+            rt.second_expected_share_of_oracle * 100.0,
+            rt.min_second_expected_share_of_oracle * 100.0
+        );
     }
 }
 
@@ -140,9 +167,16 @@ fn sensitivity_md(o: &mut String, r: &Results) {
          cell's human works 15-30 s, longer than any pre-grasp), over the first {} users, leave-one-user-out:\n",
         r.sensitivity[0].users
     );
-    let _ = writeln!(o, "| work (s) | eq. (1) (s) | forecast (s) | oracle (s) |\n|---|---|---|---|");
+    let _ = writeln!(
+        o,
+        "| work (s) | eq. (1) (s) | forecast (s) | forecast, expected-wait pre-trigger (s) | oracle (s) |\n|---|---|---|---|---|"
+    );
     for s in &r.sensitivity {
-        let _ = writeln!(o, "| {:.0} | {:.0} | {:.0} | {:.0} |", s.work_s, s.nn_saved_s, s.forecast_saved_s, s.oracle_saved_s);
+        let _ = writeln!(
+            o,
+            "| {:.0} | {:.0} | {:.0} | {:.0} | {:.0} |",
+            s.work_s, s.nn_saved_s, s.forecast_saved_s, s.expected_saved_s, s.oracle_saved_s
+        );
     }
     let _ = writeln!(o);
 }
@@ -397,7 +431,7 @@ pub fn headline(r: &Results) -> String {
     let red = |t: &Table1, ty: &str| pct(t.per_type.get(ty).and_then(|s| s.reduction));
     format!(
         "Table 1 (nearest neighbour, leave-one-user-out): plate {}, screw {}, saved {} s per toolbox; oracle: plate {}, screw {}, saved {} s; paper: {}, {}, ~{:.0} s. \
-         The forecast, leave-one-user-out: saved {} s per toolbox, {:.2} wrong-type pre-grasps per assembly. \
+         The forecast, leave-one-user-out: saved {} s per toolbox, {:.2} wrong-type pre-grasps per assembly; with the expected-wait pre-trigger: saved {} s, {:.2} wrong-type pre-grasps, {:.2} hedges. \
          Recognition at 30 % observed: {:.2}; recognition + conditioning {:.0} µs.",
         red(nn, "plate"),
         red(nn, "screw"),
@@ -410,6 +444,9 @@ pub fn headline(r: &Results) -> String {
         PAPER_SAVED_S,
         r.table1_forecast.saved_per_toolbox_s.map(|v| format!("{v:.0}")).unwrap_or_else(|| "-".into()),
         r.table1_forecast.mismatches_per_assembly,
+        r.table1_expected.saved_per_toolbox_s.map(|v| format!("{v:.0}")).unwrap_or_else(|| "-".into()),
+        r.table1_expected.mismatches_per_assembly,
+        r.table1_expected.hedges_per_assembly,
         r.recognition.iter().find(|f| (f.fraction - 0.3).abs() < 1e-9).map(|f| f.accuracy).unwrap_or(f64::NAN),
         r.speed.median_us
     )

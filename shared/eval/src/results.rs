@@ -43,6 +43,18 @@ pub struct Table1 {
     pub extra_wait_per_user_s: Vec<f64>,
     /// Users who waited longer in all than under the reactive baseline.
     pub users_waiting_longer: usize,
+    /// Hedges per assembly: steps where the robot waited at the hedging posture instead of
+    /// pre-grasping (the pre-trigger rule `expected`; 0 for `always`).
+    pub hedges_per_assembly: f64,
+    /// Per part type, the handovers the robot hedged for and their mean wait (s).
+    pub hedged: BTreeMap<String, Hedged>,
+}
+
+/// The handovers of one type that the robot hedged for.
+#[derive(Debug, Clone, Serialize, Default)]
+pub struct Hedged {
+    pub count: usize,
+    pub wait_s: Option<f64>,
 }
 
 /// Next-action accuracy of eq. (1) at one step.
@@ -140,6 +152,8 @@ pub struct Results {
     /// The probabilistic predictor (`aip_core::forecast`), leave-one-user-out, pre-triggering
     /// on its most probable type.
     pub table1_forecast: Table1,
+    /// The forecast with the decision-theoretic pre-trigger (`--pretrigger expected`).
+    pub table1_expected: Table1,
     /// Eq. (1) and the forecast scored leave-one-user-out, on the users' own histories and on
     /// the histories the cell confirms.
     pub predictors: Vec<PredictorScores>,
@@ -195,6 +209,10 @@ pub struct Returning {
     pub second_oracle_saved_s: f64,
     /// `second_saved_s / second_oracle_saved_s`.
     pub second_share_of_oracle: f64,
+    /// The second toolbox with the expected-wait pre-trigger (`--pretrigger expected`), and
+    /// its share of the oracle's saving.
+    pub second_expected_saved_s: f64,
+    pub second_expected_share_of_oracle: f64,
 }
 
 /// A run's total waiting (s): the sum of its handovers' waits.
@@ -215,9 +233,11 @@ impl Returning {
         f2: &RunOut,
         o2: &RunOut,
         o1: &RunOut,
+        e2: &RunOut,
     ) -> Self {
         let s2 = total_wait(r2) - total_wait(f2);
         let o2s = total_wait(r2) - total_wait(o2);
+        let e2s = total_wait(r2) - total_wait(e2);
         Returning {
             user,
             whims: first.iter().zip(second).filter(|(a, b)| a != b).count(),
@@ -226,6 +246,8 @@ impl Returning {
             second_saved_s: s2,
             second_oracle_saved_s: o2s,
             second_share_of_oracle: s2 / o2s.max(1e-9),
+            second_expected_saved_s: e2s,
+            second_expected_share_of_oracle: e2s / o2s.max(1e-9),
         }
     }
 }
@@ -238,6 +260,8 @@ pub struct Sensitivity {
     pub users: usize,
     pub nn_saved_s: f64,
     pub forecast_saved_s: f64,
+    /// The forecast with the pre-trigger rule `expected`.
+    pub expected_saved_s: f64,
     pub oracle_saved_s: f64,
 }
 
@@ -253,6 +277,10 @@ pub struct ReturningSummary {
     pub second_share_of_oracle: f64,
     /// The smallest per-user share (the goal: every user at 95 % or more).
     pub min_second_share_of_oracle: f64,
+    /// The same with the expected-wait pre-trigger on the second toolbox.
+    pub second_expected_saved_s: f64,
+    pub second_expected_share_of_oracle: f64,
+    pub min_second_expected_share_of_oracle: f64,
 }
 
 impl ReturningSummary {
@@ -265,6 +293,9 @@ impl ReturningSummary {
             second_oracle_saved_s: mean(|r| r.second_oracle_saved_s),
             second_share_of_oracle: mean(|r| r.second_share_of_oracle),
             min_second_share_of_oracle: users.iter().map(|r| r.second_share_of_oracle).fold(f64::INFINITY, f64::min),
+            second_expected_saved_s: mean(|r| r.second_expected_saved_s),
+            second_expected_share_of_oracle: mean(|r| r.second_expected_share_of_oracle),
+            min_second_expected_share_of_oracle: users.iter().map(|r| r.second_expected_share_of_oracle).fold(f64::INFINITY, f64::min),
             users,
         }
     }
@@ -318,7 +349,20 @@ pub fn table1(main: &[RunOut], baseline: &[RunOut], layout: &CellLayout) -> Tabl
         unfinished: main.iter().chain(baseline).filter(|r| !r.finished).count(),
         extra_wait_per_user_s: extra.clone(),
         users_waiting_longer: extra.iter().filter(|e| **e > 0.0).count(),
+        hedges_per_assembly: main.iter().flat_map(|r| r.steps.values()).filter(|s| s.decision.as_deref() == Some("hedge")).count() as f64
+            / users.max(1) as f64,
+        hedged: hedged(main),
     }
+}
+
+fn hedged(runs: &[RunOut]) -> BTreeMap<String, Hedged> {
+    let mut waits: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+    for s in runs.iter().flat_map(|r| r.steps.values()).filter(|s| s.decision.as_deref() == Some("hedge")) {
+        if let (Some(ty), Some(w)) = (&s.interaction, s.wait_s) {
+            waits.entry(ty.clone()).or_default().push(w);
+        }
+    }
+    waits.into_iter().map(|(ty, w)| (ty, Hedged { count: w.len(), wait_s: Some(w.iter().sum::<f64>() / w.len() as f64) })).collect()
 }
 
 pub fn sequence_scores(table: &LookupTable, init: Init, layout: &CellLayout) -> Result<SequenceScores, String> {

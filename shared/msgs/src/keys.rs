@@ -43,6 +43,8 @@ pub enum Topic {
     PrimitivesHandoverPoint,
     /// `primitives/caught_up`: the newest cell time the executive has handled (the older of its newest wrist and joint-state stamps), primitives → arm-sim, which does not run ahead of it by more than its `--max-ahead`. Payload [`crate::Clock`]. A real robot does not wait.
     PrimitivesCaughtUp,
+    /// `primitives/decision`: what the robot does while the human works (rest, hedge, pre-grasp) and the expected waits it weighed, primitives → recorder, anyone. Payload [`crate::Decision`].
+    PrimitivesDecision,
     /// `viz/tf`: every link's transform, one message per joint-state sample taken, robot-state publisher → Foxglove. Payload `foxglove.FrameTransforms`.
     VizTransforms,
     /// `viz/scene`: the cell as 3D entities (robot links, table, stations, parts, human, handover point, label). Payload `foxglove.SceneUpdate`.
@@ -70,7 +72,7 @@ pub const VIZ_PREFIX: &str = "viz/";
 
 impl Topic {
     /// Every topic.
-    pub const ALL: [Topic; 18] = [
+    pub const ALL: [Topic; 19] = [
         Topic::Clock,
         Topic::HumanWrist,
         Topic::RobotJointState,
@@ -85,6 +87,7 @@ impl Topic {
         Topic::SimScene,
         Topic::PrimitivesHandoverPoint,
         Topic::PrimitivesCaughtUp,
+        Topic::PrimitivesDecision,
         Topic::VizTransforms,
         Topic::VizScene,
         Topic::VizHandoverPath,
@@ -108,6 +111,7 @@ impl Topic {
             Topic::SimScene => "sim/scene",
             Topic::PrimitivesHandoverPoint => "primitives/handover_point",
             Topic::PrimitivesCaughtUp => "primitives/caught_up",
+            Topic::PrimitivesDecision => "primitives/decision",
             Topic::VizTransforms => "viz/tf",
             Topic::VizScene => "viz/scene",
             Topic::VizHandoverPath => "viz/handover_path",
@@ -152,6 +156,7 @@ impl Topic {
                 | Topic::RobotCommand
                 | Topic::RobotStatus
                 | Topic::SequencePrediction
+                | Topic::PrimitivesDecision
                 | Topic::SimEvent
         )
     }
@@ -184,6 +189,7 @@ impl Topic {
             Topic::SimScene => crate::SimScene::SCHEMA,
             Topic::PrimitivesHandoverPoint => crate::HandoverPoint::SCHEMA,
             Topic::PrimitivesCaughtUp => crate::Clock::SCHEMA,
+            Topic::PrimitivesDecision => crate::Decision::SCHEMA,
             Topic::VizTransforms => crate::foxglove::FrameTransforms::SCHEMA,
             Topic::VizScene => crate::foxglove::SceneUpdate::SCHEMA,
             Topic::VizHandoverPath => crate::foxglove::PosesInFrame::SCHEMA,
@@ -268,6 +274,8 @@ pub mod topics {
     pub const PRIMITIVES_HANDOVER_POINT: TypedTopic<HandoverPoint> = TypedTopic::new(Topic::PrimitivesHandoverPoint);
     /// `primitives/caught_up`: the cell time the executive has caught up with, primitives → arm-sim.
     pub const PRIMITIVES_CAUGHT_UP: TypedTopic<Clock> = TypedTopic::new(Topic::PrimitivesCaughtUp);
+    /// `primitives/decision`: what the robot does while the human works and why, primitives → recorder, anyone.
+    pub const PRIMITIVES_DECISION: TypedTopic<Decision> = TypedTopic::new(Topic::PrimitivesDecision);
     /// `viz/tf`
     pub const VIZ_TRANSFORMS: TypedTopic<foxglove::FrameTransforms> = TypedTopic::new(Topic::VizTransforms);
     /// `viz/scene`
@@ -435,6 +443,7 @@ mod tests {
             check(topics::SIM_SCENE),
             check(topics::PRIMITIVES_HANDOVER_POINT),
             check(topics::PRIMITIVES_CAUGHT_UP),
+            check(topics::PRIMITIVES_DECISION),
             check(topics::VIZ_TRANSFORMS),
             check(topics::VIZ_SCENE),
             check(topics::VIZ_HANDOVER_PATH),

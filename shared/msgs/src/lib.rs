@@ -59,6 +59,7 @@ macro_rules! for_each_message {
             $crate::SimEvent,
             $crate::SimScene,
             $crate::HandoverPoint,
+            $crate::Decision,
             $crate::foxglove::FrameTransforms,
             $crate::foxglove::SceneUpdate,
             $crate::foxglove::PosesInFrame,
@@ -84,7 +85,8 @@ macro_rules! for_each_aip_message {
             Handover,
             SimEvent,
             SimScene,
-            HandoverPoint
+            HandoverPoint,
+            Decision
         )
     };
 }

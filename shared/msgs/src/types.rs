@@ -69,6 +69,9 @@ pub enum Purpose {
     Return,
     /// Back to the rest posture.
     Home,
+    /// Version 2: to the hedging posture between the stations, to wait there while the
+    /// forecast of the next part is too unsure to pre-grasp one (`primitives/decision`).
+    Hedge,
 }
 
 /// One point of a joint trajectory.
@@ -113,10 +116,16 @@ pub struct RobotCommand {
 }
 impl Message for RobotCommand {
     const SCHEMA: &'static str = "aip.RobotCommand";
-    const VERSION: u32 = 1;
+    /// Version 2 adds the purpose `hedge`.
+    const VERSION: u32 = 2;
     // the arm validates every number (aip_cell::trajectory) and answers `Rejected` with the
     // point and the joint, which a decoder's refusal could not tell the sender
     const DECODE_REFUSES_NON_FINITE: bool = false;
+
+    /// Version 1 is version 2 without the purpose `hedge`: read as it is.
+    fn decode_version(version: u32, bytes: &[u8], codec: crate::Codec) -> Option<Result<Self, String>> {
+        (version == 1).then(|| crate::codec::decode_bytes::<RobotCommand>(bytes, codec))
+    }
 }
 
 /// State of a command.
@@ -236,6 +245,52 @@ impl Message for Prediction {
         })
     }
 }
+
+/// One motion the executive weighed while the human works, and its expected wait.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct DecisionOption {
+    /// `rest`, `hedge` or `pregrasp`.
+    pub motion: String,
+    /// The interaction type pre-grasped (`pregrasp` only).
+    pub interaction: Option<String>,
+    /// Expected wait (s) from the human's reach onset to the part in the hand.
+    pub expected_wait_s: f64,
+}
+
+/// `primitives/decision`: what the robot does while the human works, before the request, and
+/// the expected waits it was chosen on (`aip_core::pretrigger`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct Decision {
+    /// Cell time.
+    pub stamp: f64,
+    /// Task step (0-based) the decision is for.
+    pub step: u32,
+    /// `always` (the paper: pre-grasp the predicted part) or `expected` (the motion of the
+    /// least expected wait).
+    pub rule: String,
+    /// The motion taken: `rest`, `hedge` or `pregrasp`.
+    pub motion: String,
+    /// The interaction type pre-grasped (`pregrasp`).
+    pub interaction: Option<String>,
+    /// The part pre-grasped (`pregrasp`).
+    pub part: Option<String>,
+    /// `P(type)` the expectation is over: the forecast's, or one-hot on eq. (1)'s prediction.
+    pub types: Vec<Probability>,
+    /// How long the human has been working since the last handover (s).
+    pub worked_s: f64,
+    /// The expected remaining work (s), over the work times observed so far; `None` when none
+    /// is observed yet (taken as longer than any motion).
+    pub remaining_s: Option<f64>,
+    /// The work times observed so far that the expectation is over.
+    pub work_samples: u32,
+    /// The time recognition is expected to take from the reach onset to its decision (s).
+    pub decide_s: f64,
+    /// Every motion weighed: rest, the hedge (when the cell has one), a pre-grasp per type.
+    pub options: Vec<DecisionOption>,
+    /// Expected wait of the motion taken minus that of staying at rest (s; negative = saves).
+    pub expected_gain_s: f64,
+}
+message!(Decision, "aip.Decision", 1);
 
 /// `sequence/predict` request.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]

@@ -235,7 +235,7 @@ fn every_topic_has_a_json_schema_and_a_known_version() {
         }
         assert_eq!(v["$schema"], "https://json-schema.org/draft/2020-12/schema", "{}", t.schema());
         assert!(v["properties"].is_object() || v["oneOf"].is_array(), "{}: {v}", t.schema());
-        let want = if ["aip.Recognition", "aip.Prediction"].contains(&t.schema()) { 2 } else { 1 };
+        let want = if ["aip.Recognition", "aip.Prediction", "aip.RobotCommand"].contains(&t.schema()) { 2 } else { 1 };
         assert_eq!(aip_msgs::schema_version(t.schema()), Some(want), "{}", t.schema());
     }
     assert_eq!(aip_msgs::json_schema("aip.Nothing"), None);
@@ -315,5 +315,47 @@ fn a_version_1_prediction_is_still_read() {
         assert!(p.predictor.is_empty() && p.labels.is_empty() && p.types.is_empty());
         let e = decode::<Prediction>(&format!("{mime};aip.Prediction/3"), &bytes).unwrap_err();
         assert!(e.to_string().contains('3'), "{e}");
+    }
+}
+
+/// A version 1 robot command (no `hedge` purpose yet) is still read in both codecs; a version
+/// 2 command with the new purpose and the decision message round-trip; version 3 is refused.
+#[test]
+fn a_version_1_robot_command_is_still_read_and_a_decision_round_trips() {
+    let (_, c, _, _) = samples();
+    for (codec, mime) in [(Codec::Postcard, "application/octet-stream"), (Codec::Json, "application/json")] {
+        let bytes = aip_msgs::codec::encode_bytes(&c, codec);
+        let old: RobotCommand = decode(&format!("{mime};aip.RobotCommand/1"), &bytes).unwrap();
+        assert_eq!(old, c);
+        let e = decode::<RobotCommand>(&format!("{mime};aip.RobotCommand/3"), &bytes).unwrap_err();
+        assert!(e.to_string().contains('3'), "{e}");
+        let hedge = RobotCommand { purpose: Purpose::Hedge, part: String::new(), ..c.clone() };
+        let (b, enc) = encode(&hedge, codec);
+        assert!(enc.ends_with("aip.RobotCommand/2"), "{enc}");
+        assert_eq!(decode::<RobotCommand>(&enc, &b).unwrap(), hedge);
+        let d = Decision {
+            stamp: 40.0,
+            step: 3,
+            rule: "expected".into(),
+            motion: "hedge".into(),
+            interaction: None,
+            part: None,
+            types: vec![Probability { name: "plate".into(), p: 0.6 }, Probability { name: "screw".into(), p: 0.4 }],
+            worked_s: 5.0,
+            remaining_s: Some(12.5),
+            work_samples: 3,
+            decide_s: 0.41,
+            options: vec![
+                DecisionOption { motion: "rest".into(), interaction: None, expected_wait_s: 29.0 },
+                DecisionOption { motion: "hedge".into(), interaction: None, expected_wait_s: 19.5 },
+                DecisionOption { motion: "pregrasp".into(), interaction: Some("plate".into()), expected_wait_s: 24.0 },
+            ],
+            expected_gain_s: -9.5,
+        };
+        let (b, enc) = encode(&d, codec);
+        assert!(enc.ends_with("aip.Decision/1"), "{enc}");
+        assert_eq!(decode::<Decision>(&enc, &b).unwrap(), d);
+        let j = decode_to_json(&enc, &b).unwrap();
+        assert_eq!(j["options"][1]["expected_wait_s"], 19.5);
     }
 }

@@ -23,9 +23,10 @@ pub mod recognition;
 pub mod step;
 
 use aip_cell::CellLayout;
-use aip_cell::motions::{HANDOVER_SPLIT, Move, Timings, back_off, grasp_posture, motion};
+use aip_cell::motions::{HANDOVER_SPLIT, MOTION_RATE, Move, Timings, back_off, grasp_posture, motion};
 use aip_core::LookupTable;
 use aip_core::model::Model;
+use aip_core::pretrigger::{self, Motion};
 use aip_msgs::{
     CommandState, Handover, InteractionScore, JointTrajectory, Prediction, Purpose, Recognition, RobotCommand, RobotStatus, TaskAction,
     TrajectoryPoint, WristSample,
@@ -131,6 +132,47 @@ impl std::str::FromStr for Mode {
     }
 }
 
+/// When to pre-trigger while the human works.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pretrigger {
+    /// Pre-grasp the predicted part on every prediction (the paper, Figure 2).
+    Always,
+    /// Take the motion of the least expected wait: pre-grasp a type, move to the hedging
+    /// posture between the stations, or stay at rest (`aip_core::pretrigger`), over the
+    /// forecast's type probabilities (one-hot on eq. (1)'s prediction), the cell's motion
+    /// times, recognition's observed delay and the human's observed work times.
+    Expected,
+}
+
+impl std::str::FromStr for Pretrigger {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "always" => Ok(Pretrigger::Always),
+            "expected" => Ok(Pretrigger::Expected),
+            _ => Err(format!("unknown pre-trigger rule {s:?}: use always or expected")),
+        }
+    }
+}
+
+impl Pretrigger {
+    /// Its name on the command line and in `primitives/decision`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Pretrigger::Always => "always",
+            Pretrigger::Expected => "expected",
+        }
+    }
+}
+
+/// The pre-trigger rule weighs the human's remaining work over this many of the newest
+/// observed work times (from a handover to the next reach onset), and recognition's delay over
+/// this many of its newest decisions.
+pub const WORK_MEMORY: usize = 20;
+
+/// The shortest motion sent (s): two trajectory points.
+pub const MIN_MOTION_S: f64 = 2.0 / MOTION_RATE;
+
 /// Parameters of the executive.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ExecConfig {
@@ -168,6 +210,8 @@ pub struct ExecConfig {
     /// hand has settled, eq. (7) keeps giving the same trajectory (to ~1e-5 rad): sending it
     /// ten times a second is load on the arm, the network and the recording, not control.
     pub revision_tolerance: f64,
+    /// When to pre-trigger: always (the paper) or when the expected wait says it pays.
+    pub pretrigger: Pretrigger,
 }
 
 impl Default for ExecConfig {
@@ -184,6 +228,7 @@ impl Default for ExecConfig {
             offer_timeout: 4.0,
             revision_period: 0.05,
             revision_tolerance: 1e-3,
+            pretrigger: Pretrigger::Always,
         }
     }
 }
@@ -201,6 +246,8 @@ pub enum Output {
     Handover(Handover),
     /// Where eq. (7) expects the handover, each time the handover is (re-)conditioned.
     HandoverPoint(aip_msgs::HandoverPoint),
+    /// What the robot does while the human works, and the expected waits it weighed.
+    Decision(aip_msgs::Decision),
     /// Ask the sequencer for the prediction after this confirmed history (`sequence/predict`;
     /// the reply goes back in as a prediction). Only the [`crate::node::ExecutiveNode`] asks.
     AskPrediction(Vec<String>),
@@ -238,6 +285,45 @@ pub struct Executive {
     lateness: Lateness,
     /// The handover point of the newest conditioning, not yet output.
     point: Option<aip_msgs::HandoverPoint>,
+    /// The interaction types, in the toolbox's order (the pre-trigger rule's indices).
+    types: Vec<String>,
+    /// `P(type | history)` of the newest prediction (empty from eq. 1), and the history
+    /// length it is about.
+    type_probs: (u32, Vec<aip_msgs::Probability>),
+    /// The hedging posture, if the cell has one.
+    hedge: Option<Hedge>,
+    /// When the human started the current work (the last handover; the first prediction for
+    /// the first step).
+    work_since: Option<f64>,
+    /// The newest observed work times (s), at most [`WORK_MEMORY`].
+    work_times: Vec<f64>,
+    /// The newest observed delays from a reach onset to recognition's decision (s).
+    decide_delays: Vec<f64>,
+}
+
+/// The hedging posture and the motion times around it.
+#[derive(Debug, Clone)]
+struct Hedge {
+    q: Vec<f64>,
+    /// Rest → hedge (s).
+    reach: f64,
+    /// Hedge → pre-grasp, per type in `Executive::types` order (s).
+    to_pregrasp: Vec<f64>,
+}
+
+/// What the pre-trigger rule weighed: the expected waits, the type probabilities and the
+/// remaining-work samples they are over.
+struct Weighed {
+    choice: pretrigger::Choice,
+    p: Vec<f64>,
+    remaining: Vec<f64>,
+}
+
+fn push_newest(v: &mut Vec<f64>, x: f64) {
+    v.push(x);
+    if v.len() > WORK_MEMORY {
+        v.remove(0);
+    }
 }
 
 impl Executive {
@@ -260,6 +346,21 @@ impl Executive {
         }
         let timings = Timings::from_toolbox(&layout.toolbox);
         let q = layout.home().to_vec();
+        let types: Vec<String> = timings.pregrasp.keys().cloned().collect();
+        let hedge = layout.hedge().and_then(|q| {
+            let to_pregrasp = types
+                .iter()
+                .map(|ty| layout.pregrasp(ty).and_then(|pg| timings.scaled(&layout, ty, &q, &pg)).map(|d| d.max(MIN_MOTION_S)))
+                .collect::<Result<Vec<f64>, String>>()?;
+            Ok(Hedge { reach: timings.to_hedge(&layout, &q)?.max(MIN_MOTION_S), q, to_pregrasp })
+        });
+        let hedge = match hedge {
+            Ok(h) => Some(h),
+            Err(e) => {
+                tracing::info!(reason = %e, "no hedging posture in this cell");
+                None
+            }
+        };
         Ok(Executive {
             cfg,
             timings,
@@ -280,6 +381,12 @@ impl Executive {
             active: None,
             lateness: Lateness::default(),
             point: None,
+            types,
+            type_probs: (0, vec![]),
+            hedge,
+            work_since: None,
+            work_times: vec![],
+            decide_delays: vec![],
         })
     }
 
@@ -421,30 +528,156 @@ impl Executive {
         }
         self.prediction = p.next.clone();
         self.label_probs = (p.history_len, p.labels.clone());
+        self.type_probs = (p.history_len, p.types.clone());
         self.maybe_pretrigger(now)
     }
 
+    /// The human's work times observed so far, for the pre-trigger rule.
+    pub fn work_times(&self) -> &[f64] {
+        &self.work_times
+    }
+
+    /// How long recognition is expected to take from a reach onset to its decision: the mean
+    /// of the newest observed delays; before any, the least observed fraction it may decide at
+    /// of the interactions' mean duration.
+    fn decide_delay(&self) -> f64 {
+        if self.decide_delays.is_empty() {
+            let n = self.model.interactions.len().max(1) as f64;
+            return self.cfg.min_fraction * self.model.interactions.iter().map(|m| m.duration.mean).sum::<f64>() / n;
+        }
+        self.decide_delays.iter().sum::<f64>() / self.decide_delays.len() as f64
+    }
+
+    /// The expected wait of every motion the robot can make now ([`pretrigger::choose`]), with
+    /// the type probabilities it used and the remaining-work samples.
+    fn weigh(&self, predicted: &Part, worked: f64) -> Result<Weighed, String> {
+        let (k, probs) = &self.type_probs;
+        let p: Vec<f64> = if *k as usize == self.history.len() && probs.iter().any(|p| p.p > 0.0) {
+            self.types.iter().map(|ty| probs.iter().find(|p| &p.name == ty).map(|p| p.p).unwrap_or(0.0)).collect()
+        } else {
+            self.types.iter().map(|ty| if *ty == predicted.ty { 1.0 } else { 0.0 }).collect()
+        };
+        let types = self
+            .types
+            .iter()
+            .enumerate()
+            .map(|(i, ty)| {
+                Ok(pretrigger::TypeTimes {
+                    pregrasp: self.timings.pregrasp_of(ty)?,
+                    handover: self.timings.handover_of(ty)?,
+                    from_hedge: self.hedge.as_ref().map(|h| h.to_pregrasp[i]).unwrap_or(0.0),
+                })
+            })
+            .collect::<Result<Vec<_>, String>>()?;
+        let times = pretrigger::Times {
+            types,
+            back_off: self.timings.back_off,
+            hedge: self.hedge.as_ref().map(|h| h.reach),
+            decide: self.decide_delay(),
+        };
+        let remaining: Vec<f64> = if self.work_times.is_empty() {
+            vec![]
+        } else {
+            let left: Vec<f64> = self.work_times.iter().filter(|w| **w > worked).map(|w| w - worked).collect();
+            // every human observed so far would have asked by now: the request is imminent
+            if left.is_empty() { vec![0.0] } else { left }
+        };
+        let choice = pretrigger::choose(&times, &p, &remaining).map_err(|e| e.to_string())?;
+        Ok(Weighed { choice, p, remaining })
+    }
+
+    fn decision_message(&self, now: f64, w: &Weighed, worked: f64, taken: Motion, part: Option<&Part>) -> aip_msgs::Decision {
+        let name = |m: Motion| match m {
+            Motion::Rest => ("rest".to_string(), None),
+            Motion::Hedge => ("hedge".to_string(), None),
+            Motion::PreGrasp(i) => ("pregrasp".to_string(), Some(self.types[i].clone())),
+        };
+        let (motion, interaction) = name(taken);
+        let Weighed { choice, p, remaining } = w;
+        let wait_of = |m: Motion| choice.wait_of(m).unwrap_or(f64::NAN);
+        aip_msgs::Decision {
+            stamp: now,
+            step: self.history.len() as u32,
+            rule: self.cfg.pretrigger.name().to_string(),
+            motion,
+            interaction,
+            part: part.map(|p| p.label.clone()),
+            types: self.types.iter().zip(p).map(|(ty, p)| aip_msgs::Probability { name: ty.clone(), p: *p }).collect(),
+            worked_s: worked,
+            remaining_s: (!remaining.is_empty()).then(|| remaining.iter().sum::<f64>() / remaining.len() as f64),
+            work_samples: self.work_times.len() as u32,
+            decide_s: self.decide_delay(),
+            options: choice
+                .options
+                .iter()
+                .map(|o| {
+                    let (motion, interaction) = name(o.motion);
+                    aip_msgs::DecisionOption { motion, interaction, expected_wait_s: o.expected_wait }
+                })
+                .collect(),
+            expected_gain_s: wait_of(taken) - wait_of(Motion::Rest),
+        }
+    }
+
+    /// At rest with a prediction, while the human works: pre-grasp the predicted part (rule
+    /// `always`), or the motion of the least expected wait (rule `expected`); either way the
+    /// decision goes out with the expected waits of every motion.
     fn maybe_pretrigger(&mut self, now: f64) -> Vec<Output> {
         if self.cfg.mode != Mode::Anticipative || self.phase != Phase::Rest || self.recog.is_some() {
             return vec![];
         }
-        let Some(part) = self.prediction.as_deref().and_then(|l| self.part(l)) else { return vec![] };
-        match self.pregrasp(&part, now) {
-            Ok(out) => {
-                let step = self.history.len() as u32;
-                self.current.get_or_insert_with(|| Step::new(step)).pretriggered = Some(part.label);
-                out
-            }
-            Err(e) => {
-                tracing::warn!(part = %part.label, error = %e, "no pre-trigger");
-                vec![]
-            }
+        let Some(predicted) = self.prediction.as_deref().and_then(|l| self.part(l)) else { return vec![] };
+        let worked = (now - *self.work_since.get_or_insert(now)).max(0.0);
+        let weighed = self.weigh(&predicted, worked);
+        if let Err(e) = &weighed {
+            tracing::warn!(error = %e, "cannot weigh the pre-trigger: pre-grasping the prediction");
         }
+        let predicted_motion = Motion::PreGrasp(self.types.iter().position(|t| *t == predicted.ty).unwrap_or(0));
+        let motion = match (&weighed, self.cfg.pretrigger) {
+            (Ok(w), Pretrigger::Expected) => w.choice.motion(),
+            _ => predicted_motion,
+        };
+        let part = match motion {
+            Motion::PreGrasp(_) if motion == predicted_motion => Some(predicted),
+            Motion::PreGrasp(i) => Some(Part { label: self.label_for(&self.types[i]), ty: self.types[i].clone() }),
+            _ => None,
+        };
+        let mut out = vec![];
+        if let Ok(w) = &weighed {
+            out.push(Output::Decision(self.decision_message(now, w, worked, motion, part.as_ref())));
+        }
+        let step = self.history.len() as u32;
+        match (motion, part) {
+            (Motion::PreGrasp(_), Some(part)) => match self.pregrasp(&part, now) {
+                Ok(o) => {
+                    out.extend(o);
+                    self.current.get_or_insert_with(|| Step::new(step)).pretriggered = Some(part.label);
+                }
+                Err(e) => tracing::warn!(part = %part.label, error = %e, "no pre-trigger"),
+            },
+            (Motion::Hedge, _) => {
+                if let Some(h) = self.hedge.clone() {
+                    let id = self.id();
+                    out.push(Output::Command(self.go(self.what(id, Purpose::Hedge, "", now, Some(false)), &h.q, h.reach)));
+                    self.phase = Phase::Hedge { id };
+                    self.current.get_or_insert_with(|| Step::new(step));
+                }
+            }
+            _ => {}
+        }
+        out
     }
 
+    /// To the pre-grasp of a part: from rest in the toolbox's time; from the hedge (or on the
+    /// way to it) at the same peak joint speed ([`Timings::scaled`]).
     fn pregrasp(&mut self, part: &Part, now: f64) -> Result<Vec<Output>, String> {
         let target = self.layout.pregrasp(&part.ty)?;
-        let d = self.timings.pregrasp_of(&part.ty)?;
+        let d = match self.phase {
+            Phase::Hedge { .. } | Phase::AtHedge => {
+                self.timings.scaled(&self.layout, &part.ty, &self.position_at(now), &target)?.max(MIN_MOTION_S)
+            }
+            _ => self.timings.pregrasp_of(&part.ty)?,
+        };
         let id = self.id();
         let c = self.go(self.what(id, Purpose::PreGrasp, &part.label, now, Some(false)), &target, d);
         self.phase = Phase::PreGrasp { id, part: part.clone() };
@@ -550,6 +783,11 @@ impl Executive {
         }
         let step = self.history.len() as u32;
         self.current.get_or_insert_with(|| Step::new(step)).requested_at = Some(onset);
+        if let Some(since) = self.work_since.take()
+            && onset >= since
+        {
+            push_newest(&mut self.work_times, onset - since);
+        }
         let backlog: Vec<(f64, Vector3<f64>)> = self.buffer.iter().filter(|(t, _)| *t >= onset).cloned().collect();
         let mut out = vec![];
         for (t, p) in backlog {
@@ -589,6 +827,7 @@ impl Executive {
         let mut out = vec![Output::Recognition(rec)];
         if should_decide(&self.cfg, r.samples.len(), &u, t - r.onset, longest) {
             r.decided = Some(u.best);
+            push_newest(&mut self.decide_delays, t - r.onset);
             out.extend(self.decided(self.model.interactions[u.best].name.clone(), t));
         }
         out
@@ -615,7 +854,7 @@ impl Executive {
             Phase::AtPreGrasp { part: at } if at.ty == ty => out.extend(self.grasp(&part, now)),
             Phase::PreGrasp { part: going, .. } if going.ty == ty => {} // grasp when the pre-grasp is reached
             Phase::PreGrasp { .. } | Phase::AtPreGrasp { .. } => out.push(self.back_off(&label, now)), // mismatch
-            Phase::Rest => match self.pregrasp(&part, now) {
+            Phase::Rest | Phase::Hedge { .. } | Phase::AtHedge => match self.pregrasp(&part, now) {
                 Ok(o) => out.extend(o),
                 Err(e) => tracing::warn!(%ty, error = %e, "no pre-grasp"),
             },
@@ -846,7 +1085,11 @@ impl Executive {
                 // the part is in the human's hand
                 let mut out = vec![];
                 match self.current.take() {
-                    Some(c) => out.push(Output::Handover(self.report(&c, &o.part, now))),
+                    Some(c) => {
+                        // the human works from here to the next request
+                        self.work_since = Some(now);
+                        out.push(Output::Handover(self.report(&c, &o.part, now)))
+                    }
                     None => tracing::warn!(id = o.id, "a part was handed over outside a step; not reported"),
                 }
                 self.recog = None;
@@ -860,7 +1103,11 @@ impl Executive {
                 self.phase = Phase::Rest;
                 self.maybe_pretrigger(now)
             }
-            Phase::Rest | Phase::AtPreGrasp { .. } => vec![],
+            Phase::Hedge { .. } => {
+                self.phase = Phase::AtHedge;
+                vec![]
+            }
+            Phase::Rest | Phase::AtPreGrasp { .. } | Phase::AtHedge => vec![],
         }
     }
 

@@ -22,6 +22,11 @@ pub enum Phase {
     PreGrasp { id: u64, part: Part },
     /// Waiting at the pre-grasp of a part.
     AtPreGrasp { part: Part },
+    /// Moving to the hedging posture between the stations (command id): the forecast was too
+    /// unsure to pre-grasp one part (`aip_core::pretrigger`).
+    Hedge { id: u64 },
+    /// Waiting at the hedging posture.
+    AtHedge,
     /// Backing off a wrong pre-grasp (or with a refused part).
     BackOff { id: u64 },
     /// Descending and closing the hand on a part.
@@ -56,17 +61,20 @@ impl Phase {
     /// The command id the phase waits on, if it waits on one.
     pub fn command(&self) -> Option<u64> {
         match self {
-            Phase::PreGrasp { id, .. } | Phase::BackOff { id } | Phase::Grasp { id, .. } | Phase::Lift { id, .. } | Phase::Home { id } => {
-                Some(*id)
-            }
+            Phase::PreGrasp { id, .. }
+            | Phase::Hedge { id }
+            | Phase::BackOff { id }
+            | Phase::Grasp { id, .. }
+            | Phase::Lift { id, .. }
+            | Phase::Home { id } => Some(*id),
             Phase::Offer(o) => Some(o.id),
-            Phase::Rest | Phase::AtPreGrasp { .. } => None,
+            Phase::Rest | Phase::AtPreGrasp { .. } | Phase::AtHedge => None,
         }
     }
 
-    /// Whether the robot is free to take a request (at rest or about a pre-grasp).
+    /// Whether the robot is free to take a request (at rest, hedging or about a pre-grasp).
     pub fn takes_requests(&self) -> bool {
-        matches!(self, Phase::Rest | Phase::PreGrasp { .. } | Phase::AtPreGrasp { .. })
+        matches!(self, Phase::Rest | Phase::PreGrasp { .. } | Phase::AtPreGrasp { .. } | Phase::Hedge { .. } | Phase::AtHedge)
     }
 }
 
@@ -106,6 +114,9 @@ mod tests {
         assert!(Phase::Rest.takes_requests() && Phase::PreGrasp { id: 1, part: p.clone() }.takes_requests());
         assert!(!Phase::Lift { id: 2, part: p }.takes_requests());
         assert!(!Phase::BackOff { id: 3 }.takes_requests());
+        assert_eq!(Phase::Hedge { id: 6 }.command(), Some(6));
+        assert_eq!(Phase::AtHedge.command(), None);
+        assert!(Phase::Hedge { id: 6 }.takes_requests() && Phase::AtHedge.takes_requests());
         let s = Step::new(5);
         assert_eq!((s.step, s.requested_at, s.confirmed), (5, None, None));
     }
