@@ -69,6 +69,19 @@ fn eval_on_a_small_setting_writes_results_figures_and_report() {
     assert_eq!((fc["users"].as_u64(), fc["unfinished"].as_u64()), (Some(1), Some(0)), "{fc}");
     assert!(saved("table1_oracle") >= saved("table1_forecast") - 1e-9);
     assert_eq!(r["table1_forecast"]["extra_wait_per_user_s"].as_array().unwrap().len(), 1);
+    // the forecast with the expected-wait pre-trigger: it hedges, and never waits longer than
+    // the reactive baseline
+    let ex = &r["table1_expected"];
+    assert_eq!((ex["users"].as_u64(), ex["unfinished"].as_u64()), (Some(1), Some(0)), "{ex}");
+    assert!(ex["hedges_per_assembly"].as_f64().unwrap() > 0.0, "{ex}");
+    assert_eq!(r["table1_forecast"]["hedges_per_assembly"], 0.0, "rule always never hedges");
+    let hedged: u64 = ex["hedged"].as_object().unwrap().values().map(|h| h["count"].as_u64().unwrap()).sum();
+    assert_eq!(hedged as f64, ex["hedges_per_assembly"].as_f64().unwrap(), "{ex}");
+    // the oracle pre-grasps every part right: no rule saves more (up to the cell's timing, 0.1 s a step)
+    assert!(saved("table1_expected") > 0.0 && saved("table1_oracle") >= saved("table1_expected") - 1.7, "{ex}");
+    assert_eq!(ex["users_waiting_longer"], 0, "{ex}");
+    assert!(r["returning"]["users"][0]["second_expected_saved_s"].as_f64().is_some());
+    assert!(r["sensitivity"][1]["expected_saved_s"].as_f64().unwrap() > 0.0);
     let preds = r["predictors"].as_array().unwrap();
     assert_eq!(preds.len(), 4, "eq. (1) and the forecast on own and cell histories");
     for p in preds {
