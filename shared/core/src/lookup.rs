@@ -364,7 +364,7 @@ impl LookupTable {
         Ok(self.predict_codes(&codes, Init::MostFrequent, |u| allowed[self.unique_codes[u * self.len + k] as usize]))
     }
 
-    fn predict_codes(&self, codes: &[u16], init: Init, allow: impl Fn(usize) -> bool) -> Prediction {
+    fn predict_codes(&self, codes: &[u16], init: Init, allow: impl Fn(usize) -> bool + Sync) -> Prediction {
         let k = codes.len();
         if k == 0 && init == Init::Wait {
             return Prediction {
@@ -389,48 +389,27 @@ impl LookupTable {
         let (next_word, next_shift) = (k / per_word, (k % per_word) as u32 * self.bits);
         let field = if self.bits == 64 { u64::MAX } else { (1u64 << self.bits) - 1 };
         let n = self.distinct();
-        let plane = |i: usize| &self.packed[i * n..(i + 1) * n];
-
-        let mut best_d = u32::MAX;
-        let mut best_u = usize::MAX;
-        let mut best_count = 0u32;
-        let mut total = 0u64;
-        let mut next_counts = vec![0u64; if has_next { self.alphabet.len() } else { 0 }];
-        let mut dist = vec![0u32; SCAN_BLOCK];
-        for start in (0..n).step_by(SCAN_BLOCK) {
-            let end = (start + SCAN_BLOCK).min(n);
-            let dist = &mut dist[..end - start];
-            dist.iter_mut().for_each(|d| *d = 0);
-            for i in 0..dist_words {
-                let (lo, hi, h) = (low[i], high[i], hist[i]);
-                for (d, &w) in dist.iter_mut().zip(&plane(i)[start..end]) {
-                    let x = w ^ h;
-                    *d += ((((x & lo).wrapping_add(lo)) | x) & hi).count_ones();
-                }
-            }
-            for (off, &d) in dist.iter().enumerate() {
-                let u = start + off;
-                if d > best_d || !allow(u) {
-                    continue;
-                }
-                if d < best_d {
-                    best_d = d;
-                    best_u = usize::MAX;
-                    best_count = 0;
-                    total = 0;
-                    next_counts.iter_mut().for_each(|c| *c = 0);
-                }
-                let count = self.unique_count[u];
-                total += count as u64;
-                if has_next {
-                    next_counts[((plane(next_word)[u] >> next_shift) & field) as usize] += count as u64;
-                }
-                if count > best_count {
-                    best_count = count;
-                    best_u = u;
-                }
-            }
-        }
+        let scan = Scan { hist: &hist, low: &low, high: &high, dist_words, next: has_next.then_some((next_word, next_shift, field)) };
+        // large tables are scanned on every core, each a contiguous range of the distinct
+        // sequences, and the ranges merged in order: the same result as one scan
+        let threads =
+            if n >= PARALLEL_MIN_ROWS { std::thread::available_parallelism().map_or(1, |t| t.get()).min(MAX_SCAN_THREADS) } else { 1 };
+        let best = if threads > 1 {
+            let chunk = n.div_ceil(threads);
+            let allow = &allow;
+            std::thread::scope(|sc| {
+                let handles: Vec<_> = (0..threads)
+                    .map(|t| {
+                        let scan = &scan;
+                        sc.spawn(move || self.scan_range(scan, t * chunk..((t + 1) * chunk).min(n), allow))
+                    })
+                    .collect();
+                handles.into_iter().map(|h| h.join().expect("a scan thread does not panic")).reduce(Best::then).expect("at least one range")
+            })
+        } else {
+            self.scan_range(&scan, 0..n, &allow)
+        };
+        let Best { d: best_d, u: best_u, total, next_counts, .. } = best;
         if best_u == usize::MAX {
             return Prediction {
                 next: None,
@@ -459,6 +438,100 @@ impl LookupTable {
             reason,
             distribution: None,
         }
+    }
+}
+
+/// Tables with at least this many distinct sequences are scanned by several threads (below, a
+/// thread costs more than it saves).
+pub const PARALLEL_MIN_ROWS: usize = 100_000;
+
+/// At most this many threads scan one table.
+pub const MAX_SCAN_THREADS: usize = 8;
+
+/// What a scan compares: the packed history, the masks, how many words, and where the next
+/// label is read (word, shift, field mask) when the history is not complete.
+struct Scan<'a> {
+    hist: &'a [u64],
+    low: &'a [u64],
+    high: &'a [u64],
+    dist_words: usize,
+    next: Option<(usize, u32, u64)>,
+}
+
+/// The nearest distinct sequences of a range: their distance, the most frequent of them (the
+/// earliest on a tie), how many rows they hold, and those rows' next labels.
+struct Best {
+    d: u32,
+    u: usize,
+    count: u32,
+    total: u64,
+    next_counts: Vec<u64>,
+}
+
+impl Best {
+    /// This range's best followed by the next range's: the nearer wins; at the same distance
+    /// the counts add up and the most frequent sequence wins, this (earlier) range's on a tie.
+    fn then(self, later: Best) -> Best {
+        if later.u == usize::MAX || later.d > self.d {
+            return self;
+        }
+        if self.u == usize::MAX || later.d < self.d {
+            return later;
+        }
+        let next_counts = self.next_counts.iter().zip(&later.next_counts).map(|(a, b)| a + b).collect();
+        let (u, count) = if later.count > self.count { (later.u, later.count) } else { (self.u, self.count) };
+        Best { d: self.d, u, count, total: self.total + later.total, next_counts }
+    }
+}
+
+impl LookupTable {
+    /// Eq. (1) over the distinct sequences `range`.
+    fn scan_range(&self, scan: &Scan, range: std::ops::Range<usize>, allow: &impl Fn(usize) -> bool) -> Best {
+        let n = self.distinct();
+        let plane = |i: usize| &self.packed[i * n..(i + 1) * n];
+        let mut best = Best {
+            d: u32::MAX,
+            u: usize::MAX,
+            count: 0,
+            total: 0,
+            next_counts: vec![0; if scan.next.is_some() { self.alphabet.len() } else { 0 }],
+        };
+        let mut dist = vec![0u32; SCAN_BLOCK];
+        for start in range.clone().step_by(SCAN_BLOCK) {
+            let end = (start + SCAN_BLOCK).min(range.end);
+            let dist = &mut dist[..end - start];
+            dist.iter_mut().for_each(|d| *d = 0);
+            for i in 0..scan.dist_words {
+                let (lo, hi, h) = (scan.low[i], scan.high[i], scan.hist[i]);
+                for (d, &w) in dist.iter_mut().zip(&plane(i)[start..end]) {
+                    let x = w ^ h;
+                    *d += ((((x & lo).wrapping_add(lo)) | x) & hi).count_ones();
+                }
+            }
+            for (off, &d) in dist.iter().enumerate() {
+                let u = start + off;
+                if d > best.d || !allow(u) {
+                    continue;
+                }
+                if d < best.d {
+                    best.d = d;
+                    best.u = usize::MAX;
+                    best.count = 0;
+                    best.total = 0;
+                    best.next_counts.iter_mut().for_each(|c| *c = 0);
+                }
+                let count = self.unique_count[u];
+                best.total += count as u64;
+                if let Some((word, shift, field)) = scan.next {
+                    best.next_counts[((plane(word)[u] >> shift) & field) as usize] += count as u64;
+                }
+                if count > best.count {
+                    best.count = count;
+                    best.u = u;
+                }
+            }
+        }
+        best
     }
 }
 
@@ -638,6 +711,49 @@ FP SC SC SP SC SC FP BP MP SC SC BP SP  # user 3 asks for one plate, then its sc
             }
         }
         (best.unwrap().0, dmin)
+    }
+
+    #[test]
+    fn a_large_table_scanned_on_several_threads_gives_what_one_scan_gives() {
+        // more distinct sequences than PARALLEL_MIN_ROWS, and the most frequent sequence of the
+        // nearest ones only in the last range (it is repeated at the end of the table)
+        let (len, labels) = (17usize, 5u64);
+        let mut s = 7u64;
+        let mut next = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((s >> 33) % labels) as u16
+        };
+        let mut table: Vec<Vec<u16>> = (0..PARALLEL_MIN_ROWS + 20_000).map(|_| (0..len).map(|_| next()).collect()).collect();
+        let late = table[table.len() - 1].clone();
+        table.extend(std::iter::repeat_n(late.clone(), 3));
+        let names: Vec<String> = (0..labels).map(|i| format!("L{i}")).collect();
+        let text: String =
+            table.iter().map(|r| r.iter().map(|&c| names[c as usize].clone()).collect::<Vec<_>>().join(" ") + "\n").collect();
+        let t = LookupTable::parse(&text, "large", Some(&names)).unwrap();
+        assert!(t.distinct() >= PARALLEL_MIN_ROWS, "{} distinct", t.distinct());
+        for k in [0usize, 3, 9, 16, 17] {
+            let hist: Vec<u16> = late[..k].to_vec();
+            let hist_s: Vec<String> = hist.iter().map(|&c| names[c as usize].clone()).collect();
+            let p = t.predict(&hist_s, Init::MostFrequent).unwrap();
+            // eq. (1) by brute force (the property test's, with the counts hashed: 120k rows)
+            let dist = |r: &Vec<u16>| r.iter().zip(&hist).filter(|(a, b)| a != b).count();
+            let d = table.iter().map(dist).min().unwrap();
+            let mut counts: HashMap<&Vec<u16>, usize> = HashMap::new();
+            table.iter().for_each(|r| *counts.entry(r).or_default() += 1);
+            let mut row = None::<(usize, usize)>;
+            for (i, r) in table.iter().enumerate().filter(|(_, r)| dist(r) == d) {
+                if row.is_none_or(|(_, c)| counts[r] > c) {
+                    row = Some((i, counts[r]));
+                }
+            }
+            let row = row.unwrap().0;
+            assert_eq!((p.row, p.distance), (Some(row), Some(d)), "K = {k}");
+            if k < len {
+                let near: Vec<&Vec<u16>> = table.iter().filter(|r| dist(r) == d).collect();
+                let agree = near.iter().filter(|r| r[k] == table[row][k]).count();
+                assert_eq!(p.confidence, Some(agree as f64 / near.len() as f64), "K = {k}");
+            }
+        }
     }
 
     proptest::proptest! {
