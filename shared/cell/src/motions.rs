@@ -77,10 +77,11 @@ impl Timings {
     /// → pre-grasp move of `interaction` (its configured duration over its largest joint
     /// excursion): a minimum-jerk move's duration grows linearly with its largest excursion at
     /// a given peak speed. The rest → pre-grasp move itself takes exactly its configured time.
-    pub fn scaled(&self, layout: &CellLayout, interaction: &str, from: &[f64], to: &[f64]) -> Result<f64, String> {
-        let pg = layout.pregrasp(interaction)?;
-        let reference = excursion(layout.home(), &pg);
+    /// `pregrasp` is the type's pre-grasp posture ([`CellLayout::pregrasp`], an IK solve the
+    /// callers have already made).
+    pub fn scaled(&self, layout: &CellLayout, interaction: &str, pregrasp: &[f64], from: &[f64], to: &[f64]) -> Result<f64, String> {
         let d = self.pregrasp_of(interaction)?;
+        let reference = excursion(layout.home(), pregrasp);
         if reference <= 0.0 {
             return Ok(d);
         }
@@ -92,7 +93,7 @@ impl Timings {
     pub fn to_hedge(&self, layout: &CellLayout, hedge: &[f64]) -> Result<f64, String> {
         let mut d: f64 = 0.0;
         for ty in self.pregrasp.keys() {
-            d = d.max(self.scaled(layout, ty, layout.home(), hedge)?);
+            d = d.max(self.scaled(layout, ty, &layout.pregrasp(ty)?, layout.home(), hedge)?);
         }
         Ok(d)
     }
@@ -203,12 +204,12 @@ mod tests {
         for ty in ["plate", "screw"] {
             let pg = layout.pregrasp(ty).unwrap();
             // the configured move takes its configured time; half the excursion half of it
-            assert!((t.scaled(&layout, ty, layout.home(), &pg).unwrap() - t.pregrasp_of(ty).unwrap()).abs() < 1e-12);
+            assert!((t.scaled(&layout, ty, &pg, layout.home(), &pg).unwrap() - t.pregrasp_of(ty).unwrap()).abs() < 1e-12);
             let half: Vec<f64> = layout.home().iter().zip(&pg).map(|(a, b)| (a + b) / 2.0).collect();
-            assert!((t.scaled(&layout, ty, &half, &pg).unwrap() - t.pregrasp_of(ty).unwrap() / 2.0).abs() < 1e-9);
-            assert_eq!(t.scaled(&layout, ty, &pg, &pg).unwrap(), 0.0);
+            assert!((t.scaled(&layout, ty, &pg, &half, &pg).unwrap() - t.pregrasp_of(ty).unwrap() / 2.0).abs() < 1e-9);
+            assert_eq!(t.scaled(&layout, ty, &pg, &pg, &pg).unwrap(), 0.0);
         }
-        assert!(t.scaled(&layout, "bolt", layout.home(), layout.home()).is_err());
+        assert!(t.scaled(&layout, "bolt", layout.home(), layout.home(), layout.home()).is_err());
         let hedge = layout.hedge().unwrap();
         // fingers down above the middle of the two stations
         let st = &layout.toolbox.stations;
@@ -218,7 +219,7 @@ mod tests {
         // from the hedge both pre-grasps are shorter than from rest
         for ty in ["plate", "screw"] {
             let pg = layout.pregrasp(ty).unwrap();
-            let from_hedge = t.scaled(&layout, ty, &hedge, &pg).unwrap();
+            let from_hedge = t.scaled(&layout, ty, &pg, &hedge, &pg).unwrap();
             assert!(from_hedge < 0.8 * t.pregrasp_of(ty).unwrap(), "{ty}: {from_hedge} s from the hedge");
         }
         let g = t.to_hedge(&layout, &hedge).unwrap();

@@ -350,7 +350,7 @@ impl Executive {
         let hedge = layout.hedge().and_then(|q| {
             let to_pregrasp = types
                 .iter()
-                .map(|ty| layout.pregrasp(ty).and_then(|pg| timings.scaled(&layout, ty, &q, &pg)).map(|d| d.max(MIN_MOTION_S)))
+                .map(|ty| layout.pregrasp(ty).and_then(|pg| timings.scaled(&layout, ty, &pg, &q, &pg)).map(|d| d.max(MIN_MOTION_S)))
                 .collect::<Result<Vec<f64>, String>>()?;
             Ok(Hedge { reach: timings.to_hedge(&layout, &q)?.max(MIN_MOTION_S), q, to_pregrasp })
         });
@@ -674,7 +674,7 @@ impl Executive {
         let target = self.layout.pregrasp(&part.ty)?;
         let d = match self.phase {
             Phase::Hedge { .. } | Phase::AtHedge => {
-                self.timings.scaled(&self.layout, &part.ty, &self.position_at(now), &target)?.max(MIN_MOTION_S)
+                self.timings.scaled(&self.layout, &part.ty, &target, &self.position_at(now), &target)?.max(MIN_MOTION_S)
             }
             _ => self.timings.pregrasp_of(&part.ty)?,
         };
