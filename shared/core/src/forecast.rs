@@ -30,7 +30,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::lookup::{LookupTable, PredictError, Prediction, SCAN_BLOCK, field_masks, pack_into};
+use crate::lookup::{LookupTable, PredictError, Prediction, SCAN_BLOCK, add_field_distances, field_masks, pack_into};
 use crate::task::Toolbox;
 
 /// One outcome and its probability.
@@ -498,7 +498,6 @@ impl Forecaster {
                 }
             }
         }
-        let count = |x: u64, lo: u64, hi: u64| ((((x & lo).wrapping_add(lo)) | x) & hi).count_ones();
         // the recent type differences from the labels: for every combination of the `r` recent
         // 4-bit labels of a row, how many differ in type from the history's
         let (recent_word, recent_shift) = (recent_from / per_word, (recent_from % per_word) as u32 * bits);
@@ -538,18 +537,12 @@ impl Forecaster {
                 let (lo, hi, rlo, rhi, h, th) = (low[i], high[i], rlow[i], rhigh[i], hist[i], thist[i]);
                 let lab = &t.packed[i * n + start..i * n + end];
                 let typ: &[u64] = if self.type_packed.is_empty() { &[] } else { &self.type_packed[i * n + start..i * n + end] };
-                for (dl, &l) in dl.iter_mut().zip(lab) {
-                    *dl += count(l ^ h, lo, hi);
-                }
+                add_field_distances(dl, lab, h, lo, hi);
                 if kt > 0 {
-                    for (dt, &ty) in dt.iter_mut().zip(typ) {
-                        *dt += count(ty ^ th, lo, hi);
-                    }
+                    add_field_distances(dt, typ, th, lo, hi);
                 }
                 if r > 0 && recent_table.is_empty() {
-                    for (dr, &ty) in dr.iter_mut().zip(typ) {
-                        *dr += count(ty ^ th, rlo, rhi);
-                    }
+                    add_field_distances(dr, typ, th, rlo, rhi);
                 }
             }
             if !recent_table.is_empty() {

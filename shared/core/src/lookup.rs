@@ -502,11 +502,11 @@ impl LookupTable {
             let dist = &mut dist[..end - start];
             dist.iter_mut().for_each(|d| *d = 0);
             for i in 0..scan.dist_words {
-                let (lo, hi, h) = (scan.low[i], scan.high[i], scan.hist[i]);
-                for (d, &w) in dist.iter_mut().zip(&plane(i)[start..end]) {
-                    let x = w ^ h;
-                    *d += ((((x & lo).wrapping_add(lo)) | x) & hi).count_ones();
-                }
+                add_field_distances(dist, &plane(i)[start..end], scan.hist[i], scan.low[i], scan.high[i]);
+            }
+            // most blocks hold no sequence as near as the nearest so far: skip them whole
+            if dist.iter().copied().min().is_none_or(|m| m > best.d) {
+                continue;
             }
             for (off, &d) in dist.iter().enumerate() {
                 let u = start + off;
@@ -537,6 +537,59 @@ impl LookupTable {
 
 /// Distinct sequences scanned per block: their distances stay in L1 between the word planes.
 pub(crate) const SCAN_BLOCK: usize = 4096;
+
+/// `d[j] += ` the number of `bits`-wide fields among the masked ones in which `words[j]`
+/// differs from `h`: the Hamming distance of eq. (1) over packed labels. `low` holds the lower
+/// bits of each compared field and `high` its top bit ([`field_masks`]); a field that differs
+/// has a non-zero bit, which `(x & low) + low | x` carries into the top bit.
+///
+/// This is the inner loop of eq. (1) and of the forecast. It runs on the widest population
+/// count the CPU has, detected at run time (AVX-512 VPOPCNTDQ: eight words per instruction;
+/// else the scalar POPCNT instruction); the portable build's x86-64 baseline has neither and
+/// counts bits with shifts and masks. Every variant computes the same integers.
+#[inline]
+pub(crate) fn add_field_distances(d: &mut [u32], words: &[u64], h: u64, low: u64, high: u64) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if avx512_popcount() {
+            // SAFETY: the CPU has the features this variant is compiled for (checked above)
+            return unsafe { field_distances_avx512(d, words, h, low, high) };
+        }
+        if std::arch::is_x86_feature_detected!("popcnt") {
+            // SAFETY: as above
+            return unsafe { field_distances_popcnt(d, words, h, low, high) };
+        }
+    }
+    field_distances(d, words, h, low, high)
+}
+
+/// The CPU counts eight words' bits in one instruction (AVX-512 F, VL and VPOPCNTDQ).
+#[cfg(target_arch = "x86_64")]
+fn avx512_popcount() -> bool {
+    std::arch::is_x86_feature_detected!("avx512f")
+        && std::arch::is_x86_feature_detected!("avx512vl")
+        && std::arch::is_x86_feature_detected!("avx512vpopcntdq")
+}
+
+#[inline(always)]
+fn field_distances(d: &mut [u32], words: &[u64], h: u64, low: u64, high: u64) {
+    for (d, &w) in d.iter_mut().zip(words) {
+        let x = w ^ h;
+        *d += ((((x & low).wrapping_add(low)) | x) & high).count_ones();
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vl,avx512vpopcntdq")]
+fn field_distances_avx512(d: &mut [u32], words: &[u64], h: u64, low: u64, high: u64) {
+    field_distances(d, words, h, low, high)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "popcnt")]
+fn field_distances_popcnt(d: &mut [u32], words: &[u64], h: u64, low: u64, high: u64) {
+    field_distances(d, words, h, low, high)
+}
 
 /// Masks for counting non-zero `bits`-wide fields among the first `k` positions: `low` holds the
 /// lower `bits - 1` bits of each field, `high` the top bit.
@@ -711,6 +764,56 @@ FP SC SC SP SC SC FP BP MP SC SC BP SP  # user 3 asks for one plate, then its sc
             }
         }
         (best.unwrap().0, dmin)
+    }
+
+    #[test]
+    fn every_population_count_variant_counts_the_differing_fields() {
+        // the portable loop against every variant this CPU runs, on random words, for every
+        // field width and number of compared fields, at lengths that end mid-vector
+        let mut s = 11u64;
+        let mut next = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s ^ (s >> 29)
+        };
+        for bits in [1u32, 2, 3, 4, 5, 8, 16, 32] {
+            let per_word = (64 / bits) as usize;
+            for k in [1, per_word / 2 + 1, per_word] {
+                let (low, high) = field_masks(bits, k, 1);
+                for len in [1usize, 7, 8, 9, 33, 1000] {
+                    let words: Vec<u64> = (0..len).map(|_| next()).collect();
+                    let h = next();
+                    // the truth: fields compared one by one
+                    let field = if bits == 64 { u64::MAX } else { (1u64 << bits) - 1 };
+                    let truth: Vec<u32> = words
+                        .iter()
+                        .map(|&w| {
+                            (0..k).filter(|j| (w >> (*j as u32 * bits)) & field != (h >> (*j as u32 * bits)) & field).count() as u32 + 3
+                        })
+                        .collect();
+                    let mut portable = vec![3u32; len];
+                    field_distances(&mut portable, &words, h, low[0], high[0]);
+                    assert_eq!(portable, truth, "portable, bits {bits}, k {k}, len {len}");
+                    let mut dispatched = vec![3u32; len];
+                    add_field_distances(&mut dispatched, &words, h, low[0], high[0]);
+                    assert_eq!(dispatched, truth, "dispatched, bits {bits}, k {k}, len {len}");
+                    #[cfg(target_arch = "x86_64")]
+                    {
+                        if std::arch::is_x86_feature_detected!("popcnt") {
+                            let mut v = vec![3u32; len];
+                            // SAFETY: the CPU has POPCNT (checked)
+                            unsafe { field_distances_popcnt(&mut v, &words, h, low[0], high[0]) };
+                            assert_eq!(v, truth, "popcnt, bits {bits}, k {k}, len {len}");
+                        }
+                        if avx512_popcount() {
+                            let mut v = vec![3u32; len];
+                            // SAFETY: the CPU has the AVX-512 features (checked)
+                            unsafe { field_distances_avx512(&mut v, &words, h, low[0], high[0]) };
+                            assert_eq!(v, truth, "avx512, bits {bits}, k {k}, len {len}");
+                        }
+                    }
+                }
+            }
+        }
     }
 
     #[test]
