@@ -79,6 +79,8 @@ if busy; then
   echo "WARNING: measuring on a busy machine (load $start_load): the figures are flagged in the report" >&2
 fi
 
+# whether the tree differs from its commit, judged now (the report itself is written into it)
+dirty=$(git diff --quiet 2>/dev/null || echo ' (with uncommitted changes)')
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 declare -A loads
@@ -138,7 +140,7 @@ r_lat99=$(ratio "$lat_p99" "$ping_p99")
 {
   echo "# Performance"
   echo
-  echo "Written by \`scripts/bench.sh\` on $(date -u '+%Y-%m-%d %H:%M UTC'), commit $(git rev-parse --short HEAD 2>/dev/null || echo unknown)$(git diff --quiet 2>/dev/null || echo ' (with uncommitted changes)')."
+  echo "Written by \`scripts/bench.sh\` on $(date -u '+%Y-%m-%d %H:%M UTC'), commit $(git rev-parse --short HEAD 2>/dev/null || echo unknown)${dirty}."
   echo "Machine: $(nproc) cores, $(awk '/MemTotal/ {printf "%.0f GiB", $2 / 1048576}' /proc/meminfo), $(sed -n 's/^model name\s*: //p' /proc/cpuinfo | head -1)."
   echo "1-min load average: $start_load at the start, $end_load at the end$( [ -n "$forced" ] && echo "; **measured on a busy machine ($forced): these figures may be off by up to 2x**")."
   echo
