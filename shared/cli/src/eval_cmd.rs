@@ -87,6 +87,12 @@ pub struct EvalArgs {
     /// at a step (`ε`, in [0, 1]).
     #[arg(long, default_value_t = aip_core::forecast::WHIM)]
     pub whim: f64,
+    /// Run one experiment alone and print it: the table's own demonstrators as possible
+    /// returning users (every row of the table a learned row, sharing this prior), for a user
+    /// whose row is in the table and for one left out of it, pre-triggering always and with
+    /// the expected-wait rule. Writes nothing.
+    #[arg(long)]
+    pub table_users: Option<f64>,
 }
 
 /// The forecast over `rest` with `rows` learned, a returning user having the prior `prior` (as
@@ -305,6 +311,48 @@ fn speed(model: &Model, sets: &[aip_core::demos::InteractionDemos], human: &[Str
     })
 }
 
+/// `aip eval --table-users P`: waiting saved per toolbox with the forecast alone and with every
+/// row of the table as a possible returning user, for the user's row in the table (as `aip cell
+/// --user N`) and left out (a new user), pre-triggering always and with the expected-wait rule.
+fn table_users(a: &EvalArgs, table: &LookupTable, model: &Model, layout: &CellLayout, users: usize, prior: f64) -> Result<()> {
+    let rows = |t: &LookupTable| -> Vec<Vec<String>> { (0..t.rows()).filter_map(|i| t.row(i)).collect() };
+    let params = ForecastParams { learned_prior: prior, whim: a.whim, ..ForecastParams::default() };
+    let wait = aip_eval::results::total_wait;
+    // per case (in table / left out) and rule (always / expected): saved with the forecast
+    // alone, saved with the table's users, the oracle's saving
+    let mut sums = [[[0.0f64; 3]; 2]; 2];
+    for u in 0..users {
+        let truth = table.row(u).expect("in range");
+        let rest = table.without_row(u)?;
+        for (c, base) in [table.clone(), rest].into_iter().enumerate() {
+            let plain = Forecaster::new(base.clone(), &layout.toolbox, ForecastParams::default()).map_err(|e| anyhow!(e))?;
+            let learned = aip_sequencer::learn::rows_table(&base, &rows(&base), "the table's users").map_err(|e| anyhow!(e))?;
+            let users_f = Forecaster::with_learned(base.clone(), learned, &layout.toolbox, params).map_err(|e| anyhow!(e))?;
+            let always = Setup { exec_table: &base, model, a, layout, work_time: None, pretrigger: Pretrigger::Always };
+            let (r, _) = assemble(Mode::Reactive, &truth, &always, |_| None, None)?;
+            let (o, _) = assemble(Mode::Anticipative, &truth, &always, oracle(&truth), None)?;
+            for (k, rule) in [Pretrigger::Always, Pretrigger::Expected].into_iter().enumerate() {
+                let setup = Setup { pretrigger: rule, ..always };
+                let (f, _) = assemble(Mode::Anticipative, &truth, &setup, |h| plain.predict(h).ok(), None)?;
+                let (t, _) = assemble(Mode::Anticipative, &truth, &setup, |h| users_f.predict(h).ok(), None)?;
+                sums[c][k][0] += wait(&r) - wait(&f);
+                sums[c][k][1] += wait(&r) - wait(&t);
+                sums[c][k][2] += wait(&r) - wait(&o);
+            }
+        }
+        progress("table users", u + 1, users, &format!("user {u}"));
+    }
+    println!("the table's users as returning users (prior {prior}, whim {}), mean waiting saved per toolbox over {users} users:", a.whim);
+    println!("{:<28} {:<10} {:>14} {:>20} {:>10}", "user", "rule", "forecast (s)", "+ table users (s)", "oracle (s)");
+    for (c, case) in ["in the table", "left out (a new user)"].iter().enumerate() {
+        for (k, rule) in ["always", "expected"].iter().enumerate() {
+            let m = |i: usize| sums[c][k][i] / users.max(1) as f64;
+            println!("{case:<28} {rule:<10} {:>14.1} {:>20.1} {:>10.1}", m(0), m(1), m(2));
+        }
+    }
+    Ok(())
+}
+
 /// `aip eval`.
 pub fn run(a: EvalArgs) -> Result<()> {
     let wall = Instant::now();
@@ -316,6 +364,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
     }
     if !(0.0..=1.0).contains(&a.learned_prior) {
         bail!("--learned-prior {}: give a probability in [0, 1]", a.learned_prior);
+    }
+    if let Some(p) = a.table_users.filter(|p| !(0.0..=1.0).contains(p)) {
+        bail!("--table-users {p}: give a probability in [0, 1]");
     }
     if a.folds < 2 {
         bail!("--folds {}: need at least 2", a.folds);
@@ -333,6 +384,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
     };
     let model = Model::train(&sets, &human, &robot, &TrainOptions::default()).map_err(|e| anyhow!(e))?;
     let users = a.users.unwrap_or(table.rows()).min(table.rows());
+    if let Some(prior) = a.table_users {
+        return table_users(&a, &table, &model, &layout, users, prior);
+    }
 
     // -- sequence prediction (eq. 1), leave-one-user-out
     let t = Instant::now();

@@ -191,6 +191,7 @@ fn eval_names_bad_options() {
         (vec!["--folds", "1"], "--folds"),
         (vec!["--learned-priors", "0.2,1.5"], "--learned-priors: \"1.5\""),
         (vec!["--timeline-user", "99"], "--timeline-user 99"),
+        (vec!["--table-users", "1.5"], "--table-users 1.5"),
     ] {
         let o = aip().arg("eval").arg("--out").arg(dir.path().join("o")).args(&args).output().unwrap();
         assert!(!o.status.success(), "{args:?} should fail");
@@ -200,4 +201,31 @@ fn eval_names_bad_options() {
     let o = aip().args(["eval", "--demos"]).arg(dir.path().join("nope")).arg("--out").arg(dir.path().join("o")).output().unwrap();
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("nope"), "the missing demos folder is named");
+}
+
+/// `aip eval --table-users P` runs that experiment alone: one line per case and rule, with the
+/// forecast alone, with the table's users, and the oracle (which no predictor beats when the
+/// robot pre-grasps always).
+#[test]
+fn eval_table_users_prints_every_case_and_rule() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = aip().args(["eval", "--table-users", "0.5", "--users", "1", "--out"]).arg(dir.path().join("o")).output().unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&o.stderr));
+    let mut rows = 0;
+    for (case, rule) in [("in the table", "always"), ("in the table", "expected"), ("left out", "always"), ("left out", "expected")] {
+        let line = stdout
+            .lines()
+            .find(|l| l.starts_with(case) && l.contains(&format!(" {rule} ")))
+            .unwrap_or_else(|| panic!("no {case} {rule} in:\n{stdout}"));
+        let v: Vec<f64> = line.split_whitespace().rev().take(3).map(|x| x.parse().unwrap()).collect();
+        let (oracle, users, plain) = (v[0], v[1], v[2]);
+        assert!(oracle > 100.0, "{line}");
+        if rule == "always" {
+            assert!(oracle >= plain - 1e-6 && oracle >= users - 1e-6, "{line}");
+        }
+        rows += 1;
+    }
+    assert_eq!(rows, 4);
+    assert!(!dir.path().join("o").join("results.json").exists(), "the experiment writes nothing");
 }
