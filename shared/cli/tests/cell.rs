@@ -131,6 +131,11 @@ fn aip_cell_with_the_expected_wait_rule_hedges_when_unsure_and_records_its_decis
             assert_eq!(h["pretriggered"], false, "{h}");
         }
     }
+    // Table 1's pre-grasp time is the move from rest: the short moves from the hedge are not in it
+    for (ty, configured) in [("plate", 10.0), ("screw", 11.0)] {
+        let pg = &s["per_type"][ty]["pregrasp_s"];
+        assert!(pg.is_null() || (pg.as_f64().unwrap() - configured).abs() < 0.5, "{ty} pre-grasp {pg}");
+    }
     // the recording holds every decision, with its schema, and the hedge commands
     let bytes = std::fs::read(&record).unwrap();
     let mut decisions = vec![];

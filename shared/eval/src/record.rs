@@ -58,8 +58,11 @@ pub struct RunOut {
     pub mode: Option<Mode>,
     /// Per step.
     pub steps: BTreeMap<u32, StepRecord>,
-    /// Pre-grasp durations (type, s), start to done.
+    /// Pre-grasp durations (type, s), start to done, of the pre-grasps from rest (Table 1's).
     pub pregrasp: Vec<(String, f64)>,
+    /// Pre-grasps that started from the hedging posture (type, s): the short move the
+    /// expected-wait rule buys by hedging, kept out of Table 1's pre-grasp time.
+    pub pregrasp_from_hedge: Vec<(String, f64)>,
     /// Grasp + handover durations (type, s), grasp start to the part taken.
     pub handover: Vec<(String, f64)>,
     /// The human had every part.
@@ -87,11 +90,18 @@ pub struct MotionTimes {
     rejected: BTreeSet<(u64, u32)>,
     grasp_start: BTreeMap<u32, f64>,
     done: BTreeSet<u64>,
+    /// Per command id, the purpose of the command sent before it (where the arm came from).
+    after: BTreeMap<u64, Option<Purpose>>,
+    last: Option<Purpose>,
 }
 
 impl MotionTimes {
     /// A command (or a revision of one) sent.
     pub fn command(&mut self, c: &RobotCommand) {
+        if !self.starts.contains_key(&c.id) {
+            self.after.insert(c.id, self.last);
+            self.last = Some(c.purpose);
+        }
         self.starts.entry(c.id).or_default().insert(c.revision, c.start);
         let start = self.start_of(c.id).unwrap_or(c.start);
         self.cmds.insert(c.id, RobotCommand { start, ..c.clone() });
@@ -120,6 +130,9 @@ impl MotionTimes {
         }
         let Some(c) = self.cmds.get(&s.id) else { return };
         match (c.purpose, c.grasp) {
+            (Purpose::PreGrasp, _) if self.after.get(&s.id) == Some(&Some(Purpose::Hedge)) => {
+                out.pregrasp_from_hedge.push((ty(&c.part), s.stamp - c.start))
+            }
             (Purpose::PreGrasp, _) => out.pregrasp.push((ty(&c.part), s.stamp - c.start)),
             (Purpose::Handover, Some(true)) => {
                 self.grasp_start.insert(c.step, c.start);
@@ -398,5 +411,19 @@ mod tests {
         r.command(&RobotCommand { revision: 1, ..cmd(5, Purpose::Handover, Some(false), 61.0) });
         r.status(&RobotStatus { stamp: 61.0, id: 5, revision: 1, state: rejected }, ty);
         assert_eq!(r.commands()[&5].start, 60.0);
+        // a pre-grasp from the hedging posture is not Table 1's pre-grasp (from rest)
+        r.command(&cmd(6, Purpose::Hedge, None, 70.0));
+        r.status(&done(6, 81.9), ty);
+        r.command(&cmd(7, Purpose::PreGrasp, Some(false), 85.0));
+        r.command(&RobotCommand { revision: 1, ..cmd(7, Purpose::PreGrasp, Some(false), 85.0) }); // a revision
+        r.status(&done(7, 85.74), ty);
+        assert_eq!(r.out.pregrasp.len(), 2, "{:?}", r.out.pregrasp);
+        assert_eq!(r.out.pregrasp_from_hedge.len(), 1);
+        assert!((r.out.pregrasp_from_hedge[0].1 - 0.74).abs() < 1e-9);
+        // and one sent after anything else is
+        r.command(&cmd(8, Purpose::Home, None, 90.0));
+        r.command(&cmd(9, Purpose::PreGrasp, Some(false), 95.0));
+        r.status(&done(9, 105.0), ty);
+        assert_eq!(r.out.pregrasp.len(), 3);
     }
 }

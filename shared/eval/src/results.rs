@@ -413,6 +413,7 @@ pub fn pool(runs: &[RunOut]) -> RunOut {
             p.steps.insert(u as u32 * 1000 + k, s.clone());
         }
         p.pregrasp.extend(r.pregrasp.iter().cloned());
+        p.pregrasp_from_hedge.extend(r.pregrasp_from_hedge.iter().cloned());
         p.handover.extend(r.handover.iter().cloned());
         p.finished &= r.finished;
         p.cell_s += r.cell_s;

@@ -25,6 +25,7 @@ pub fn paper_reduction(ty: &str) -> Option<f64> {
 pub struct TypeSummary {
     pub count: usize,
     pub correct: usize,
+    /// Mean pre-grasp motion from rest (the hedge's short moves left out).
     pub pregrasp_s: Option<f64>,
     pub handover_s: Option<f64>,
     pub wait_s: Option<f64>,
