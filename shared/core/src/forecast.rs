@@ -328,8 +328,9 @@ impl Forecaster {
                 None => self.forecast_table(&h[..j])?.0,
             };
             log_t += dj.label(h[j]).max(1e-300).ln();
+            let next = self.next_parts(&h[..j]);
             for (lr, row) in log_r.iter_mut().zip(&self.learned) {
-                *lr += self.repeat(row, &h[..j]).get(h[j]).copied().unwrap_or(0.0).max(1e-300).ln();
+                *lr += self.repeat(&next, row, j).get(h[j]).copied().unwrap_or(0.0).max(1e-300).ln();
             }
         }
         *cache = Some(Prefix { history: h.iter().map(|x| x.to_string()).collect(), log_t, log_r: log_r.clone(), last: d.clone() });
@@ -339,8 +340,9 @@ impl Forecaster {
         let wr: Vec<f64> = log_r.iter().map(|l| (l - top).exp()).collect();
         let total = wt + wr.iter().sum::<f64>();
         let mut p: BTreeMap<&str, f64> = d.labels.iter().map(|x| (x.name.as_str(), x.p * wt / total)).collect();
+        let next = self.next_parts(&h);
         for (w, row) in wr.iter().zip(&self.learned) {
-            for (l, q) in self.repeat(row, &h) {
+            for (l, q) in self.repeat(&next, row, h.len()) {
                 if let Some(v) = p.get_mut(l.as_str()) {
                     *v += q * w / total;
                 }
@@ -358,18 +360,25 @@ impl Forecaster {
         Ok((Distribution { labels, types }, best))
     }
 
-    /// `q_r(· | history)`: a returning user who repeats `row`, departing from it with
-    /// probability `ε` to any label that can come next (by the parts left).
-    fn repeat(&self, row: &[String], history: &[&str]) -> BTreeMap<String, f64> {
+    /// The labels that can come next after `history` and their parts left (at least 1): what
+    /// every learned row's [`Forecaster::repeat`] departs to, computed once per history.
+    fn next_parts(&self, history: &[&str]) -> (Vec<String>, Vec<f64>) {
         let possible: Vec<String> = match self.toolbox.next_labels(history) {
             Ok(p) => p,
             Err(_) => self.toolbox.labels().into_iter().filter(|l| self.left(l, history) > 0).collect(),
         };
-        let left: Vec<f64> = possible.iter().map(|l| self.left(l, history).max(1) as f64).collect();
+        let left = possible.iter().map(|l| self.left(l, history).max(1) as f64).collect();
+        (possible, left)
+    }
+
+    /// `q_r(· | history)` for a history of `k` steps whose next parts are `next`
+    /// ([`Forecaster::next_parts`]): a returning user who repeats `row`, departing from it with
+    /// probability `ε` to any label that can come next (by the parts left).
+    fn repeat(&self, (possible, left): &(Vec<String>, Vec<f64>), row: &[String], k: usize) -> BTreeMap<String, f64> {
         let sum: f64 = left.iter().sum::<f64>().max(1.0);
-        let own = row.get(history.len()).filter(|l| possible.contains(l));
+        let own = row.get(k).filter(|l| possible.contains(l));
         let eps = if own.is_some() { self.params.whim } else { 1.0 };
-        let mut q: BTreeMap<String, f64> = possible.iter().zip(&left).map(|(l, n)| (l.clone(), eps * n / sum)).collect();
+        let mut q: BTreeMap<String, f64> = possible.iter().zip(left).map(|(l, n)| (l.clone(), eps * n / sum)).collect();
         if let Some(l) = own {
             *q.get_mut(l).expect("possible") += 1.0 - eps;
         }
@@ -1038,7 +1047,7 @@ mod tests {
             let (d, _) = f.forecast(&own[..k]).unwrap();
             let (t, _) = table.forecast(&own[..k]).unwrap();
             let hk: Vec<&str> = own[..k].iter().map(String::as_str).collect();
-            let q = f.repeat(&own, &hk)[&own[k]];
+            let q = f.repeat(&f.next_parts(&hk), &own, hk.len())[&own[k]];
             let (p, pt) = (d.label(&own[k]), t.label(&own[k]));
             assert!(q > 1.0 - WHIM, "K = {k}: {q}");
             assert!((p - q).abs() <= 0.1 * (pt - q).abs() + 1e-12, "K = {k}: {p}, the row's {q}, the table's {pt}");

@@ -90,8 +90,8 @@ pub struct MotionTimes {
     rejected: BTreeSet<(u64, u32)>,
     grasp_start: BTreeMap<u32, f64>,
     done: BTreeSet<u64>,
-    /// Per command id, the purpose of the command sent before it (where the arm came from).
-    after: BTreeMap<u64, Option<Purpose>>,
+    /// The pre-grasp commands sent right after a hedge (the arm came from the hedging posture).
+    from_hedge: BTreeSet<u64>,
     last: Option<Purpose>,
 }
 
@@ -99,7 +99,9 @@ impl MotionTimes {
     /// A command (or a revision of one) sent.
     pub fn command(&mut self, c: &RobotCommand) {
         if !self.starts.contains_key(&c.id) {
-            self.after.insert(c.id, self.last);
+            if c.purpose == Purpose::PreGrasp && self.last == Some(Purpose::Hedge) {
+                self.from_hedge.insert(c.id);
+            }
             self.last = Some(c.purpose);
         }
         self.starts.entry(c.id).or_default().insert(c.revision, c.start);
@@ -130,9 +132,7 @@ impl MotionTimes {
         }
         let Some(c) = self.cmds.get(&s.id) else { return };
         match (c.purpose, c.grasp) {
-            (Purpose::PreGrasp, _) if self.after.get(&s.id) == Some(&Some(Purpose::Hedge)) => {
-                out.pregrasp_from_hedge.push((ty(&c.part), s.stamp - c.start))
-            }
+            (Purpose::PreGrasp, _) if self.from_hedge.contains(&s.id) => out.pregrasp_from_hedge.push((ty(&c.part), s.stamp - c.start)),
             (Purpose::PreGrasp, _) => out.pregrasp.push((ty(&c.part), s.stamp - c.start)),
             (Purpose::Handover, Some(true)) => {
                 self.grasp_start.insert(c.step, c.start);
