@@ -543,8 +543,8 @@ pub fn calibrate(
         let prior = LowRankGaussian::from_covariance(mean, &cov, basis.len(), 1e-12).map_err(PrimitiveError::Numeric)?;
         let lambdas: Vec<f64> = (0..prior.rank()).map(|c| prior.factor.column(c).norm_squared()).collect();
         for &i in f {
-            let (g, res) = prior.project(basis, &observed[i]);
-            held.push(Held { gtg: g.tr_mul(&g), gtr: g.tr_mul(&res), rr: res.dot(&res), n: res.len(), lambdas: lambdas.clone() });
+            let promp::ObservedStatistics { gtg, gtr, rr, n } = prior.observed_statistics(basis, &observed[i]);
+            held.push(Held { gtg, gtr, rr, n, lambdas: lambdas.clone() });
         }
     }
     let total_n: usize = held.iter().map(|h| h.n).sum();
