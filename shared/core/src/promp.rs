@@ -376,9 +376,10 @@ impl LowRankGaussian {
     }
 
     /// Incremental eq. (7): fold one sample (values of `dofs` at phase `z`) into `post`, one
-    /// scalar Kalman update per value. Returns the log-likelihood of the new values given the
-    /// earlier ones, which `post.log_likelihood` accumulates (the prediction-error decomposition of
-    /// eq. 5). Equal to the batch result to rounding.
+    /// Kalman update with the sample's values together (see [`LowRankGaussian::update_with`]).
+    /// Returns the log-likelihood of the new values given the earlier ones, which
+    /// `post.log_likelihood` accumulates (the prediction-error decomposition of eq. 5). Equal to
+    /// the batch result to rounding.
     pub fn update(&self, basis: &GaussianBasis, post: &mut LatentPosterior, dofs: &[usize], z: f64, values: &[f64], noise_var: f64) -> f64 {
         let mut scratch = UpdateScratch::new(self);
         self.update_with(basis, post, dofs, z, values, noise_var, &mut scratch)
@@ -386,6 +387,13 @@ impl LowRankGaussian {
 
     /// [`LowRankGaussian::update`] without allocating: `scratch` holds the work buffers (made
     /// once per primitive by [`UpdateScratch::new`]). What an online recogniser calls per sample.
+    ///
+    /// One block update for the sample's `p` values (`G` the `p × r` rows of the sample, `P`
+    /// the latent covariance): `S = G P Gᵀ + σ² I = L Lᵀ`, `Q = P Gᵀ L⁻ᵀ`, `u = L⁻¹ e` with the
+    /// innovation `e = y - Hᵀ μ_w - G z̄`; then `z̄ += Q u`, `P -= Q Qᵀ` and the log-likelihood is
+    /// `-½ (p log 2π + log|S| + uᵀu)`. The same posterior as `p` scalar updates in a row, with
+    /// one pass over `P` for `P Gᵀ` and one for the update where the scalar updates take `p`
+    /// of each. Falls back to the scalar updates if `S` does not factor (non-finite input).
     #[allow(clippy::too_many_arguments)]
     pub fn update_with(
         &self,
@@ -399,8 +407,113 @@ impl LowRankGaussian {
     ) -> f64 {
         assert_eq!(dofs.len(), values.len());
         let r = self.rank();
+        let p = dofs.len();
         debug_assert_eq!(post.mean.len(), r);
-        let UpdateScratch { phi, g, pg } = scratch;
+        let UpdateScratch { phi, g, pg, e, l } = scratch;
+        g.resize(p * r, 0.0);
+        pg.resize(p * r, 0.0);
+        e.resize(p, 0.0);
+        l.resize(p * p, 0.0);
+        basis.eval_into(z, phi);
+        // G's rows and the innovations
+        for (j, (&d, &y)) in dofs.iter().zip(values).enumerate() {
+            let gj = &mut g[j * r..(j + 1) * r];
+            let m = self.projected_row(phi, d, gj);
+            e[j] = y - m - gj.iter().zip(post.mean.iter()).map(|(a, b)| a * b).sum::<f64>();
+        }
+        // P Gᵀ, by P's columns (P symmetric, column-major)
+        pg.iter_mut().for_each(|v| *v = 0.0);
+        if p == 3 {
+            block3(post.cov.as_slice(), r, g, pg);
+        } else {
+            for (c, col) in post.cov.as_slice().chunks_exact(r).enumerate() {
+                for j in 0..p {
+                    let gjc = g[j * r + c];
+                    for (o, &pc) in pg[j * r..(j + 1) * r].iter_mut().zip(col) {
+                        *o += gjc * pc;
+                    }
+                }
+            }
+        }
+        // S = G P Gᵀ + σ² I and its Cholesky factor L (lower, row-major p × p)
+        for j in 0..p {
+            for k in 0..=j {
+                let mut v = g[j * r..(j + 1) * r].iter().zip(&pg[k * r..(k + 1) * r]).map(|(a, b)| a * b).sum::<f64>();
+                if j == k {
+                    v += noise_var;
+                }
+                for m in 0..k {
+                    v -= l[j * p + m] * l[k * p + m];
+                }
+                if j == k {
+                    if !(v > 0.0 && v.is_finite()) {
+                        return self.update_sequential(basis, post, dofs, z, values, noise_var, scratch);
+                    }
+                    l[j * p + j] = v.sqrt();
+                } else {
+                    l[j * p + k] = v / l[k * p + k];
+                }
+            }
+        }
+        // Q = P Gᵀ L⁻ᵀ in place of P Gᵀ (row j of pg becomes column j of Q), u = L⁻¹ e in place
+        let mut ll = -0.5 * p as f64 * LN_2PI;
+        for j in 0..p {
+            let (done, rest) = pg.split_at_mut(j * r);
+            let qj = &mut rest[..r];
+            for m in 0..j {
+                let ljm = l[j * p + m];
+                for (o, &q) in qj.iter_mut().zip(&done[m * r..(m + 1) * r]) {
+                    *o -= ljm * q;
+                }
+                e[j] -= ljm * e[m];
+            }
+            let ljj = l[j * p + j];
+            qj.iter_mut().for_each(|v| *v /= ljj);
+            e[j] /= ljj;
+            ll -= ljj.ln() + 0.5 * e[j] * e[j];
+        }
+        // z̄ += Q u, P -= Q Qᵀ
+        for j in 0..p {
+            for (m, &q) in post.mean.iter_mut().zip(&pg[j * r..(j + 1) * r]) {
+                *m += q * e[j];
+            }
+        }
+        let cov = post.cov.as_mut_slice();
+        if p == 3 {
+            rank3_down(cov, r, pg);
+        } else {
+            for (c, col) in cov.chunks_exact_mut(r).enumerate() {
+                for j in 0..p {
+                    let qjc = pg[j * r + c];
+                    for (o, &q) in col.iter_mut().zip(&pg[j * r..(j + 1) * r]) {
+                        *o -= qjc * q;
+                    }
+                }
+            }
+        }
+        post.observed += p;
+        post.log_likelihood += ll;
+        ll
+    }
+
+    /// The same update as `p` scalar Kalman updates, one value after the other: the definition
+    /// the block update is tested against, and its fallback.
+    #[allow(clippy::too_many_arguments)]
+    fn update_sequential(
+        &self,
+        basis: &GaussianBasis,
+        post: &mut LatentPosterior,
+        dofs: &[usize],
+        z: f64,
+        values: &[f64],
+        noise_var: f64,
+        scratch: &mut UpdateScratch,
+    ) -> f64 {
+        let r = self.rank();
+        let UpdateScratch { phi, g, pg, .. } = scratch;
+        g.resize(r, 0.0);
+        pg.resize(r, 0.0);
+        let (g, pg) = (&mut g[..r], &mut pg[..r]);
         basis.eval_into(z, phi);
         let mut ll = 0.0;
         for (&d, &y) in dofs.iter().zip(values) {
@@ -588,18 +701,47 @@ fn row_major(f: &DMatrix<f64>) -> Vec<f64> {
     f.transpose().as_slice().to_vec()
 }
 
+/// `out_j += Σ_c g_j[c] P[:, c]` for the three rows `g_j` of `g` (`P` column-major `r × r`):
+/// each element of `P` loaded once for the three products.
+fn block3(cov: &[f64], r: usize, g: &[f64], out: &mut [f64]) {
+    let (o0, rest) = out.split_at_mut(r);
+    let (o1, o2) = rest.split_at_mut(r);
+    let (g0, g1, g2) = (&g[..r], &g[r..2 * r], &g[2 * r..3 * r]);
+    for (c, col) in cov.chunks_exact(r).enumerate() {
+        let (a, b, d) = (g0[c], g1[c], g2[c]);
+        for (((x, y), z), &pc) in o0.iter_mut().zip(o1.iter_mut()).zip(o2.iter_mut()).zip(col) {
+            *x += a * pc;
+            *y += b * pc;
+            *z += d * pc;
+        }
+    }
+}
+
+/// `P -= Σ_j q_j q_jᵀ` for the three rows `q_j` of `q` (`P` column-major `r × r`): one pass.
+fn rank3_down(cov: &mut [f64], r: usize, q: &[f64]) {
+    let (q0, q1, q2) = (&q[..r], &q[r..2 * r], &q[2 * r..3 * r]);
+    for (c, col) in cov.chunks_exact_mut(r).enumerate() {
+        let (a, b, d) = (q0[c], q1[c], q2[c]);
+        for (((o, &x), &y), &z) in col.iter_mut().zip(q0).zip(q1).zip(q2) {
+            *o -= a * x + b * y + d * z;
+        }
+    }
+}
+
 /// Work buffers of [`LowRankGaussian::update_with`], sized for one prior.
 #[derive(Debug, Clone, PartialEq)]
 pub struct UpdateScratch {
     phi: Vec<f64>,
     g: Vec<f64>,
     pg: Vec<f64>,
+    e: Vec<f64>,
+    l: Vec<f64>,
 }
 
 impl UpdateScratch {
     /// Buffers for updates under `prior`.
     pub fn new(prior: &LowRankGaussian) -> Self {
-        UpdateScratch { phi: vec![0.0; prior.k], g: vec![0.0; prior.rank()], pg: vec![0.0; prior.rank()] }
+        UpdateScratch { phi: vec![0.0; prior.k], g: vec![0.0; prior.rank()], pg: vec![0.0; prior.rank()], e: vec![], l: vec![] }
     }
 }
 
@@ -684,6 +826,48 @@ mod tests {
             assert!((&st.gtr - g.tr_mul(&res)).amax() < 1e-12 * scale, "seed {seed}: Gᵀr");
             assert!((st.rr - res.dot(&res)).abs() < 1e-12 * res.dot(&res).max(1.0), "seed {seed}: rᵀr");
             assert_eq!(st.n, res.len());
+        }
+    }
+
+    #[test]
+    fn the_block_update_equals_one_scalar_update_per_value() {
+        // 1 to 4 values per sample, a full-rank and a low-rank factor, a small noise (an
+        // ill-conditioned S) and a large one; ten samples folded in each way
+        for (seed, k, dofs, rank, obs_dofs, noise) in [
+            (7u64, 6usize, 4usize, 24usize, vec![1usize], 1e-2),
+            (8, 6, 4, 9, vec![3, 0], 1e-6),
+            (9, 10, 3, 12, vec![0, 1, 2], 1e-4),
+            (10, 5, 4, 20, vec![2, 0, 3, 1], 1.0),
+        ] {
+            let n = k * dofs;
+            let basis = GaussianBasis::linspace(k, GaussianBasis::default_width(k, true), true);
+            let cov = random_spd(n, rank, seed) + DMatrix::identity(n, n) * 1e-6;
+            let mean = DVector::from_fn(n, |i, _| (i as f64 * 0.29).sin());
+            let lr = LowRankGaussian::from_covariance(mean, &cov, k, 1e-12).unwrap();
+            let (mut block, mut seq) = (lr.prior_latent(), lr.prior_latent());
+            let mut scratch = UpdateScratch::new(&lr);
+            for i in 0..10 {
+                let z = i as f64 / 9.0;
+                let v: Vec<f64> = (0..obs_dofs.len()).map(|j| ((i * 3 + j) as f64 * 0.7).cos()).collect();
+                let lb = lr.update_with(&basis, &mut block, &obs_dofs, z, &v, noise, &mut scratch);
+                let ls = lr.update_sequential(&basis, &mut seq, &obs_dofs, z, &v, noise, &mut scratch);
+                assert!((lb - ls).abs() < 1e-9 * ls.abs().max(1.0), "seed {seed} sample {i}: {lb} vs {ls}");
+            }
+            assert!((&block.mean - &seq.mean).amax() < 1e-9 * seq.mean.amax().max(1.0), "seed {seed}: mean");
+            assert!((&block.cov - &seq.cov).amax() < 1e-9, "seed {seed}: cov");
+            assert_eq!(block.observed, seq.observed);
+            assert!((block.log_likelihood - seq.log_likelihood).abs() < 1e-9 * seq.log_likelihood.abs().max(1.0));
+        }
+        // non-finite input gives a NaN log-likelihood as the scalar updates do, never a panic: a
+        // NaN value (S factors, the innovation is NaN) and a NaN phase (S does not factor: the
+        // scalar updates run instead)
+        let basis = GaussianBasis::linspace(4, GaussianBasis::default_width(4, true), true);
+        let lr = LowRankGaussian::from_covariance(DVector::zeros(8), &(random_spd(8, 8, 3) + DMatrix::identity(8, 8)), 4, 1e-12).unwrap();
+        for (z, v) in [(0.5, [f64::NAN, 1.0]), (f64::NAN, [0.2, 1.0])] {
+            let mut post = lr.prior_latent();
+            let ll = lr.update(&basis, &mut post, &[0, 1], z, &v, 1e-3);
+            assert!(ll.is_nan() && post.log_likelihood.is_nan(), "z {z}, values {v:?}");
+            assert_eq!(post.observed, 2);
         }
     }
 
