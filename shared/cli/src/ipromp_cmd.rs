@@ -214,7 +214,7 @@ pub fn recognize(a: RecognizeArgs) -> Result<()> {
             let e = &ph.estimates[i];
             dur.insert(
                 r.names[i].clone(),
-                serde_json::json!({"mean_s": e.duration, "std_s": e.duration_std, "phase": e.phase, "estimated": a.duration.is_none()}),
+                serde_json::json!({"mean_s": e.duration, "std_s": e.duration_std, "peak_s": e.peak_duration, "phase": e.phase, "estimated": a.duration.is_none()}),
             );
         }
         let out = serde_json::json!({
@@ -285,9 +285,10 @@ pub fn condition(a: ConditionArgs) -> Result<()> {
         warn_clamped(&Model::new(vec![p.clone()]).map_err(anyhow::Error::msg)?, &obs, a.duration);
     }
     let tracker = PhaseTracker::batch(p, candidates(p, a.duration, a.candidates)?, &obs, p.obs_noise)?;
-    let post = tracker.mixture();
+    let post = tracker.posterior();
     let est = tracker.estimate();
-    let dur = a.duration.unwrap_or(est.duration);
+    // the posterior is conditioned at the most probable duration: the trajectory lasts that long
+    let dur = a.duration.unwrap_or(est.peak_duration);
     let traj = p.robot_trajectory(&post, dur, a.samples);
     if let Some((i, j)) = (0..traj.t.len()).flat_map(|i| (0..traj.dofs.len()).map(move |j| (i, j))).find(|&(i, j)| {
         let v = traj.mean[(i, j)];
@@ -302,7 +303,10 @@ pub fn condition(a: ConditionArgs) -> Result<()> {
         );
     }
     if a.duration.is_none() {
-        eprintln!("estimated duration {:.3} ± {:.3} s (latest sample at phase {:.3})", est.duration, est.duration_std, est.phase);
+        eprintln!(
+            "estimated duration {:.3} ± {:.3} s, most probable {:.3} s (latest sample at phase {:.3})",
+            est.duration, est.duration_std, est.peak_duration, est.phase
+        );
     }
     let mut out = String::from("t");
     for d in &traj.dofs {

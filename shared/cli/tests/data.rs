@@ -80,7 +80,7 @@ fn the_shipped_demonstrations_train_primitives_that_recognise_and_coordinate() {
             let obs60 = aip_core::ipromp::HumanObservation { t: full.t[..m60].to_vec(), values: full.values.rows(0, m60).into_owned() };
             let p = &model.interactions[k];
             let t60 = aip_core::phase::PhaseTracker::batch(p, cands(p).unwrap(), &obs60, p.obs_noise).unwrap();
-            let at60 = p.robot_trajectory(&t60.mixture(), tr.duration(), 2);
+            let at60 = p.robot_trajectory(&t60.posterior(), tr.duration(), 2);
             let (_, post) = p.condition(&obs, Some(tr.duration())).unwrap();
             let traj = p.robot_trajectory(&post, tr.duration(), 2);
             let prior = p.robot_trajectory(&p.prior.prior_latent(), tr.duration(), 2);

@@ -58,7 +58,7 @@ fn bench(c: &mut Criterion) {
     });
     // phase estimation (aip_core::phase), the default 15 candidates per interaction: one new
     // wrist sample folded into both interactions' trackers (every candidate), and the batch
-    // recognition + mixture conditioning over 30 samples
+    // recognition + conditioning (at the most probable duration) over 30 samples
     let cands = |p: &InteractionPrimitive| aip_core::phase::PhaseCandidates::covering(&p.duration, aip_core::phase::DEFAULT_CANDIDATES);
     let mut trackers: Vec<aip_core::phase::PhaseTracker> =
         prims.iter().map(|p| aip_core::phase::PhaseTracker::new(p, cands(p).unwrap())).collect();

@@ -107,15 +107,21 @@ pub struct HeldOut {
     pub recognised_phase: String,
     /// With phase estimation: the posterior of the true interaction.
     pub posterior_true_phase: f64,
-    /// With phase estimation: the robot's final posture under the true interaction's mixture
-    /// posterior (eq. 7 with the phase integrated out).
+    /// With phase estimation: the robot's final posture under the true interaction's posterior
+    /// at the most probable duration ([`crate::phase::PhaseTracker::posterior`], what the
+    /// executive conditions on).
     pub robot_final_phase: Vec<f64>,
+    /// The same under the mixture over the candidate durations
+    /// ([`crate::phase::PhaseTracker::mixture`], eq. 7 with the duration integrated out).
+    pub robot_final_mixture: Vec<f64>,
     /// The demonstration's real duration (s).
     pub duration_true: f64,
     /// The true interaction's estimated duration (posterior mean, s) and its spread.
     pub duration_estimated: f64,
     /// Its posterior standard deviation (s).
     pub duration_std: f64,
+    /// Its most probable value, between the candidates (s).
+    pub duration_peak: f64,
     /// The real phase of the latest observed sample.
     pub phase_true: f64,
     /// Its estimated phase.
@@ -173,6 +179,15 @@ pub fn cross_validate(
                     })
                     .map_err(|e| e.to_string())?;
                     let est = ph.estimates[true_idx];
+                    let mixture = crate::phase::PhaseTracker::batch(
+                        prim,
+                        crate::phase::PhaseCandidates::covering(&prim.duration, crate::phase::DEFAULT_CANDIDATES)
+                            .map_err(|e| e.to_string())?,
+                        &obs,
+                        prim.obs_noise,
+                    )
+                    .map_err(|e| e.to_string())?
+                    .mixture();
                     out.push(HeldOut {
                         interaction: s.name.clone(),
                         demo: i,
@@ -187,9 +202,11 @@ pub fn cross_validate(
                         recognised_phase: ph.recognition.names[ph.recognition.best].clone(),
                         posterior_true_phase: ph.recognition.posterior[true_idx],
                         robot_final_phase: final_row(&prim.robot_mean(&ph.recognition.conditioned[true_idx], 2)),
+                        robot_final_mixture: final_row(&prim.robot_mean(&mixture, 2)),
                         duration_true: demo.duration(),
                         duration_estimated: est.duration,
                         duration_std: est.duration_std,
+                        duration_peak: est.peak_duration,
                         phase_true: (obs.t.last().copied().unwrap_or(0.0) / demo.duration()).clamp(0.0, 1.0),
                         phase_estimated: est.phase,
                     });

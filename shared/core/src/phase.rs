@@ -11,13 +11,24 @@
 //! - recognition (eq. 4–6) marginalises the duration: `p(y | n) = Σ_k p(d_k) p(y | n, d_k)`;
 //! - the duration's posterior `p(d_k | y, n) ∝ p(d_k) p(y | n, d_k)` gives the estimated
 //!   duration, its spread, and the phase of the latest sample;
-//! - conditioning (eq. 7) uses the **mixture** over candidates, moment-matched to one Gaussian
-//!   ([`PhaseTracker::mixture`]): its mean is the posterior mean of the weights with the phase
-//!   integrated out (the least-squares estimate of where the robot should go), and its
-//!   covariance adds the spread between candidates, so the uncertainty of the phase shows in the
-//!   robot's trajectory. While the duration is uncertain the arg-max candidate can jump between
-//!   neighbours from one sample to the next; the mixture moves smoothly, and once the posterior
-//!   concentrates it equals the arg-max candidate's.
+//! - conditioning (eq. 7) uses the posterior at the **most probable duration**, found between
+//!   the candidates ([`PhaseTracker::posterior`], [`PhaseTracker::peak`]): the vertex of the
+//!   parabola through the log-posterior of the best candidate and its two neighbours (in `ln d`,
+//!   where the grid is even), and the weights' posterior interpolated between the two candidates
+//!   that bracket it. Its covariance is the candidates' mixture's spread about that mean, so the
+//!   uncertainty of the phase still shows in the robot's trajectory.
+//!
+//!   Why not the mixture ([`PhaseTracker::mixture`], the posterior mean with the duration
+//!   integrated out)? Once the movement is mostly seen the posterior over the duration is
+//!   narrower than the grid's 6 % spacing, and any estimate that only has the grid's points
+//!   (the mixture then equals the arg-max candidate) keeps up to 3 % of duration error. On a
+//!   calibrated model that error, not the data, sets the error of the conditioned end posture.
+//!   `aip eval` on the shipped demonstrations (5-fold; the grasp frame's distance from where it
+//!   should meet the hand, median ratio to the prior's): the mixture gives 0.26 / 0.19 / 0.24
+//!   at 60 / 80 / 100 % observed, *growing* as the movement ends, the peak 0.16 / 0.13 / 0.13,
+//!   with the duration's error 1.4 % against 0.3 %. Early on the two agree (0.89 against 0.86
+//!   at 30 %, 0.35 against 0.32 at 50 %). Both move smoothly from one sample to the next; the
+//!   arg-max candidate alone jumps between neighbours.
 //!
 //! A sample later than a candidate's duration is at that candidate's phase 1: the human holds
 //! the end of the movement. When the hand comes to rest, the candidates that end there explain
@@ -104,6 +115,22 @@ pub struct PhaseEstimate {
     pub phase: f64,
     /// The most probable candidate duration (s).
     pub map_duration: f64,
+    /// The most probable duration between the candidates (s): [`PhaseTracker::peak`], where
+    /// eq. (7) is conditioned ([`PhaseTracker::posterior`]).
+    pub peak_duration: f64,
+}
+
+/// Where `p(d | y)` peaks between the candidate durations ([`PhaseTracker::peak`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Peak {
+    /// The duration (s).
+    pub duration: f64,
+    /// The candidate at or below it.
+    pub lo: usize,
+    /// The candidate at or above it (`lo` itself at either end of the grid).
+    pub hi: usize,
+    /// How far from `lo` to `hi` it lies, in `ln d`, in `[0, 1]`.
+    pub frac: f64,
 }
 
 /// Eq. (5) and (7) for one primitive over every candidate duration, sample by sample.
@@ -219,7 +246,13 @@ impl PhaseTracker {
         let t = self.last_t.unwrap_or(0.0);
         let phase: f64 = w.iter().zip(d).map(|(w, d)| w * phase_of(t, *d)).sum();
         let best = (0..w.len()).fold(0, |b, i| if w[i] > w[b] { i } else { b });
-        PhaseEstimate { duration: mean, duration_std: var.max(0.0).sqrt(), phase: phase.clamp(0.0, 1.0), map_duration: d[best] }
+        PhaseEstimate {
+            duration: mean,
+            duration_std: var.max(0.0).sqrt(),
+            phase: phase.clamp(0.0, 1.0),
+            map_duration: d[best],
+            peak_duration: self.peak().duration,
+        }
     }
 
     /// The posterior of candidate `k` (eq. 7 at that duration).
@@ -238,6 +271,58 @@ impl PhaseTracker {
         for (wk, p) in w.iter().zip(&self.posts) {
             mean.axpy(*wk, &p.mean, 1.0);
         }
+        self.about(&w, mean)
+    }
+
+    /// The most probable duration, between the candidates: the vertex of the parabola through
+    /// `ln p(d_k | y)` at the best candidate and its two neighbours, as a function of `ln d`
+    /// (sub-grid peak interpolation; on the geometric grid of [`PhaseCandidates::geometric`]
+    /// the points are evenly spaced there). The best candidate itself at either end of the grid,
+    /// with fewer than 3 candidates, or where a neighbour's evidence is not finite.
+    pub fn peak(&self) -> Peak {
+        let d = &self.candidates.durations;
+        let lp: Vec<f64> = self.posts.iter().zip(&self.candidates.log_prior).map(|(p, l)| p.log_likelihood + l).collect();
+        let best = (0..lp.len()).fold(0, |b, i| if lp[i] > lp[b] || (lp[i].is_finite() && !lp[b].is_finite()) { i } else { b });
+        let at = Peak { duration: d[best], lo: best, hi: best, frac: 0.0 };
+        if best == 0 || best + 1 >= lp.len() {
+            return at;
+        }
+        let (x0, x1, x2) = (d[best - 1].ln(), d[best].ln(), d[best + 1].ln());
+        let (y0, y1, y2) = (lp[best - 1], lp[best], lp[best + 1]);
+        if !(y0.is_finite() && y1.is_finite() && y2.is_finite() && x0 < x1 && x1 < x2) {
+            return at;
+        }
+        // y1 is the largest of the three, so the parabola through them opens downwards (or is
+        // flat: no better point than the best candidate)
+        let (a, b) = (x1 - x0, x1 - x2);
+        let den = a * (y1 - y2) - b * (y1 - y0);
+        if den.is_nan() || den <= 0.0 {
+            return at;
+        }
+        let x = (x1 - 0.5 * (a * a * (y1 - y2) - b * b * (y1 - y0)) / den).clamp(x0, x2);
+        if x < x1 {
+            Peak { duration: x.exp(), lo: best - 1, hi: best, frac: (x - x0) / (x1 - x0) }
+        } else {
+            Peak { duration: x.exp(), lo: best, hi: best + 1, frac: (x - x1) / (x2 - x1) }
+        }
+    }
+
+    /// Eq. (7) at the most probable duration ([`PhaseTracker::peak`]): the weights' posterior
+    /// mean interpolated between the two candidates that bracket it (linearly in `ln d`), with
+    /// the candidates' mixture's spread about that mean as covariance,
+    /// `Σ w_k (P_k + (m_k - m)(m_k - m)ᵀ)` (at least the mixture's own). What the module's
+    /// documentation says, and why, is above. Its `log_likelihood` is the marginal one.
+    pub fn posterior(&self) -> LatentPosterior {
+        let pk = self.peak();
+        let mut mean = self.posts[pk.lo].mean.clone() * (1.0 - pk.frac);
+        mean.axpy(pk.frac, &self.posts[pk.hi].mean, 1.0);
+        self.about(&self.weights(), mean)
+    }
+
+    /// The candidates weighted by `w`, as one Gaussian with mean `mean`: covariance
+    /// `Σ w_k (P_k + (m_k - mean)(m_k - mean)ᵀ)`.
+    fn about(&self, w: &[f64], mean: DVector<f64>) -> LatentPosterior {
+        let r = mean.len();
         let mut cov = DMatrix::zeros(r, r);
         for (wk, p) in w.iter().zip(&self.posts) {
             if *wk < 1e-12 {
@@ -289,7 +374,7 @@ pub fn check_observation(p: &InteractionPrimitive, obs: &HumanObservation) -> Re
 #[derive(Debug, Clone, PartialEq)]
 pub struct PhaseRecognition {
     /// Eq. (4)–(6) with every primitive's duration marginalised; its `conditioned` posteriors
-    /// are the mixtures of [`PhaseTracker::mixture`].
+    /// are eq. (7) at the most probable duration ([`PhaseTracker::posterior`]).
     pub recognition: crate::ipromp::Recognition,
     /// Per primitive, the estimated duration and phase.
     pub estimates: Vec<PhaseEstimate>,
@@ -329,8 +414,86 @@ pub fn from_trackers(primitives: &[InteractionPrimitive], trackers: &[PhaseTrack
             log_likelihood: ll,
             posterior,
             best,
-            conditioned: trackers.iter().map(|t| t.mixture()).collect(),
+            conditioned: trackers.iter().map(|t| t.posterior()).collect(),
         },
         estimates: trackers.iter().map(|t| t.estimate()).collect(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::promp::LowRankGaussian;
+
+    /// A tracker whose candidates have the given log-evidences and the means `[k]` (candidate
+    /// `k`'s index), zero covariance.
+    fn tracker(durations: &[f64], ll: &[f64]) -> PhaseTracker {
+        let prior = LowRankGaussian::from_covariance(DVector::zeros(2), &DMatrix::identity(2, 2), 1, 1e-12).unwrap();
+        let posts = ll
+            .iter()
+            .enumerate()
+            .map(|(k, l)| LatentPosterior {
+                mean: DVector::from_element(1, k as f64),
+                cov: DMatrix::zeros(1, 1),
+                log_likelihood: *l,
+                observed: 3,
+            })
+            .collect();
+        let n = durations.len();
+        PhaseTracker {
+            candidates: PhaseCandidates { durations: durations.to_vec(), log_prior: vec![-(n as f64).ln(); n] },
+            posts,
+            scratch: UpdateScratch::new(&prior),
+            dofs: vec![0],
+            last_t: Some(1.0),
+        }
+    }
+
+    #[test]
+    fn the_peak_is_the_vertex_of_a_parabolic_log_evidence() {
+        // log p(y | d) = -(ln d - ln 1.3)^2 / 0.002 on a geometric grid: the peak is 1.3 exactly,
+        // between the candidates at 1.25 and 1.3225
+        let d = PhaseCandidates::geometric(1.0, 1.0 * 1.05f64.powi(8), 9).unwrap().durations;
+        let ll: Vec<f64> = d.iter().map(|d| -(d.ln() - 1.3f64.ln()).powi(2) / 0.002).collect();
+        let t = tracker(&d, &ll);
+        let pk = t.peak();
+        assert!((pk.duration - 1.3).abs() < 1e-12, "{pk:?}");
+        let (lo, hi) = (pk.lo, pk.hi);
+        assert_eq!(hi, lo + 1);
+        assert!(d[lo] <= 1.3 && 1.3 <= d[hi]);
+        let frac = (1.3f64.ln() - d[lo].ln()) / (d[hi].ln() - d[lo].ln());
+        assert!((pk.frac - frac).abs() < 1e-12);
+        // the posterior's mean is interpolated between the bracketing candidates
+        let post = t.posterior();
+        assert!((post.mean[0] - (lo as f64 + frac)).abs() < 1e-12, "{}", post.mean[0]);
+        // its covariance is the spread of the weighted candidates about that mean
+        let w = t.weights();
+        let spread: f64 = w.iter().enumerate().map(|(k, w)| w * (k as f64 - post.mean[0]).powi(2)).sum();
+        assert!((post.cov[(0, 0)] - spread).abs() < 1e-12);
+        assert!(post.cov[(0, 0)] >= t.mixture().cov[(0, 0)] - 1e-15, "at least the mixture's own spread");
+        assert_eq!(t.estimate().peak_duration, pk.duration);
+        // a non-uniform grid: the vertex of the parabola through unevenly spaced points
+        let d2 = [1.0, 1.1, 1.4, 1.5];
+        let ll2: Vec<f64> = d2.iter().map(|d: &f64| -(d.ln() - 1.2f64.ln()).powi(2)).collect();
+        assert!((tracker(&d2, &ll2).peak().duration - 1.2).abs() < 1e-12);
+    }
+
+    #[test]
+    fn at_the_grid_s_ends_or_without_finite_neighbours_the_peak_is_the_best_candidate() {
+        let d = [1.0, 1.1, 1.21, 1.331];
+        // best at either end
+        let t = tracker(&d, &[0.0, -1.0, -2.0, -3.0]);
+        assert_eq!(t.peak(), Peak { duration: 1.0, lo: 0, hi: 0, frac: 0.0 });
+        assert_eq!(t.posterior().mean, t.candidate(0).mean);
+        assert_eq!(tracker(&d, &[-3.0, -2.0, -1.0, 0.0]).peak().duration, 1.331);
+        // a flat evidence: nothing better than the first of the best
+        assert_eq!(tracker(&d, &[-1.0; 4]).peak(), Peak { duration: 1.0, lo: 0, hi: 0, frac: 0.0 });
+        // an impossible neighbour
+        assert_eq!(tracker(&d, &[f64::NEG_INFINITY, 0.0, -1.0, -2.0]).peak().duration, 1.1);
+        // a NaN evidence is never the best; symmetric neighbours leave the best where it is
+        assert!((tracker(&d, &[f64::NAN, -1.0, 0.0, -1.0]).peak().duration - 1.21).abs() < 1e-9);
+        // one or two candidates
+        assert_eq!(tracker(&[2.0], &[0.0]).peak().duration, 2.0);
+        assert_eq!(tracker(&[1.0, 2.0], &[-1.0, 0.0]).peak().duration, 2.0);
     }
 }

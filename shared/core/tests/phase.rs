@@ -134,6 +134,39 @@ fn the_duration_of_a_slow_or_fast_human_is_estimated_and_improves_eq7() {
 }
 
 #[test]
+fn the_most_probable_duration_between_the_candidates_sharpens_eq7_late_in_the_movement() {
+    // held-out movements whose durations fall midway between two candidates (in ln d): once
+    // most of the movement is seen, the peak of the evidence is closer to the true duration than
+    // the best candidate, and eq. (7) at it is closer to the robot's true end posture than the
+    // mixture over the candidates (which then equals the best candidate's posterior)
+    let p = train(0, 20);
+    let cands = PhaseCandidates::covering(&p.duration, phase::DEFAULT_CANDIDATES).unwrap();
+    let (mut closer, mut better, mut total) = (0, 0, 0);
+    let mut worst_peak: f64 = 0.0;
+    for seed in 700..710u64 {
+        for k in [4, 9] {
+            let target = (cands.durations[k] * cands.durations[k + 1]).sqrt();
+            let base = demo(0, seed, 100.0, 0.002);
+            let d = stretched(&base, target / base.duration());
+            let t = PhaseTracker::batch(&p, cands.clone(), &prefix(&d, 0.9), p.obs_noise).unwrap();
+            let (est, truth) = (t.estimate(), d.duration());
+            total += 1;
+            worst_peak = worst_peak.max((est.peak_duration / truth - 1.0).abs());
+            if (est.peak_duration - truth).abs() < (est.map_duration - truth).abs() {
+                closer += 1;
+            }
+            if end_error(&p, &t.posterior(), &d) < end_error(&p, &t.mixture(), &d) {
+                better += 1;
+            }
+        }
+    }
+    assert!(closer >= total * 9 / 10, "the peak is closer to the truth than the best candidate in {closer} of {total}");
+    assert!(better >= total * 8 / 10, "eq. (7) at the peak beats the mixture in {better} of {total}");
+    // the candidates are 6 % apart: the best of them is 3 % off the truth here
+    assert!(worst_peak < 0.01, "the peak is {:.1} % off the true duration at worst", worst_peak * 100.0);
+}
+
+#[test]
 fn a_hand_at_rest_after_the_movement_reaches_phase_one() {
     let p = train(1, 20);
     let d = demo(1, 600, 100.0, 0.002);

@@ -403,9 +403,12 @@ pub fn markdown(
         o,
         "\n### With phase estimation (the duration unknown)\n\n\
          The same held-out demonstrations, now with the movement's duration estimated (`aip_core::phase`, Maeda et al. 2017): {} candidate durations per interaction \
-         covering its demonstrated durations and a human 0.7-1.4x its mean speed, recognition marginalising them, eq. (7) on the mixture over them; \
+         covering its demonstrated durations and a human 0.7-1.4x its mean speed, recognition marginalising them, eq. (7) at the most probable duration \
+         (the log-evidence's peak between the candidates, `PhaseTracker::posterior`: what the executive conditions on); \
          the observation noise and the prior's shrinkage cross-validated by `aip train`. The demonstrations' speeds vary 0.65-1.35x the mean. \
-         Ratio: the median over cases of the conditioned end posture's error divided by the prior's (the issue's goal: at most 0.5 at 30 %, 0.3 at 50 %, 0.1 at 80 %).\n",
+         Ratio: the median over cases of the conditioned end posture's error divided by the prior's (the issue's goal: at most 0.5 at 30 %, 0.3 at 50 %, 0.1 at 80 %); \
+         beside it the same ratio for eq. (7) on the mixture over the candidates (the duration integrated out, what the cell used before). \
+         Duration error: of the posterior mean, and of the most probable duration.\n",
         aip_core::phase::DEFAULT_CANDIDATES
     );
     let mut head = String::from("| observed | accuracy |");
@@ -416,7 +419,7 @@ pub fn markdown(
     }
     let _ = writeln!(
         o,
-        "{head} error, posterior (cm) | ratio to the prior | phase error | duration error | cases |\n{sep}---|---|---|---|---|"
+        "{head} error, posterior (cm) | ratio to the prior | ratio, mixture | phase error | duration error | duration error, most probable | cases |\n{sep}---|---|---|---|---|---|---|"
     );
     for f in &r.recognition {
         let mut row = format!("| {:.0} % | {:.2} |", f.fraction * 100.0, f.accuracy_phase);
@@ -425,11 +428,13 @@ pub fn markdown(
         }
         let _ = writeln!(
             o,
-            "{row} {:.1} | {:.2} | {:.3} | {:.1} % | {} |",
+            "{row} {:.1} | {:.2} | {:.2} | {:.3} | {:.1} % | {:.1} % | {} |",
             f.phase_error_m * 100.0,
             f.phase_error_ratio,
+            f.mixture_error_ratio,
             f.phase_abs_error,
             f.duration_rel_error * 100.0,
+            f.peak_duration_rel_error * 100.0,
             f.n
         );
     }

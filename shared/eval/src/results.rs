@@ -99,14 +99,20 @@ pub struct FractionScore {
     pub accuracy_phase: f64,
     /// ... per interaction.
     pub accuracy_phase_by_interaction: BTreeMap<String, f64>,
-    /// With phase estimation: median handover error of eq. (7) with the phase integrated out.
+    /// With phase estimation: median handover error of eq. (7) at the most probable duration
+    /// (what the executive conditions on).
     pub phase_error_m: f64,
     /// Median ratio of that error to the prior's, per held-out case.
     pub phase_error_ratio: f64,
+    /// The same ratio for eq. (7) on the mixture over the candidate durations (the duration
+    /// integrated out).
+    pub mixture_error_ratio: f64,
     /// Median absolute error of the estimated phase of the latest sample.
     pub phase_abs_error: f64,
-    /// Median relative error of the estimated duration, `|d̂ - d| / d`.
+    /// Median relative error of the estimated duration (posterior mean), `|d̂ - d| / d`.
     pub duration_rel_error: f64,
+    /// The same for the most probable duration (between the candidates).
+    pub peak_duration_rel_error: f64,
     /// Held-out cases.
     pub n: usize,
 }
@@ -507,6 +513,13 @@ pub fn fraction_scores(held: &[HeldOut], fractions: &[f64], layout: &CellLayout)
             let with_phase: Vec<f64> =
                 at.iter().map(|h| handover_error(layout, &h.interaction, &h.robot_final_phase, &h.human_final)).collect();
             let ratio: Vec<f64> = with_phase.iter().zip(&prior).map(|(a, b)| a / b.max(1e-9)).collect();
+            let mixture_ratio: Vec<f64> = at
+                .iter()
+                .zip(&prior)
+                .map(|(h, b)| handover_error(layout, &h.interaction, &h.robot_final_mixture, &h.human_final) / b.max(1e-9))
+                .collect();
+            let rel =
+                |d: fn(&HeldOut) -> f64| median(&at.iter().map(|h| (d(h) - h.duration_true).abs() / h.duration_true).collect::<Vec<_>>());
             FractionScore {
                 fraction: f,
                 accuracy: accuracy(&at, |h| &h.recognised),
@@ -518,12 +531,11 @@ pub fn fraction_scores(held: &[HeldOut], fractions: &[f64], layout: &CellLayout)
                 accuracy_phase_by_interaction: accuracy_by_interaction(&at, |h| &h.recognised_phase),
                 phase_error_m: median(&with_phase).unwrap_or(f64::NAN),
                 phase_error_ratio: median(&ratio).unwrap_or(f64::NAN),
+                mixture_error_ratio: median(&mixture_ratio).unwrap_or(f64::NAN),
                 phase_abs_error: median(&at.iter().map(|h| (h.phase_estimated - h.phase_true).abs()).collect::<Vec<_>>())
                     .unwrap_or(f64::NAN),
-                duration_rel_error: median(
-                    &at.iter().map(|h| (h.duration_estimated - h.duration_true).abs() / h.duration_true).collect::<Vec<_>>(),
-                )
-                .unwrap_or(f64::NAN),
+                duration_rel_error: rel(|h| h.duration_estimated).unwrap_or(f64::NAN),
+                peak_duration_rel_error: rel(|h| h.duration_peak).unwrap_or(f64::NAN),
                 n: at.len(),
             }
         })

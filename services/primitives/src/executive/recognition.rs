@@ -105,11 +105,11 @@ impl Recognizer {
         Some(Update { posterior, log_likelihood, best, fraction: estimates[best].phase, estimates })
     }
 
-    /// Eq. (7) for interaction `i` on every sample so far at its estimated phase (the mixture
-    /// over candidate durations); `None` before any sample.
+    /// Eq. (7) for interaction `i` on every sample so far at its estimated phase (at the most
+    /// probable duration, [`aip_core::phase::PhaseTracker::posterior`]); `None` before any sample.
     pub fn conditioned(&self, i: usize) -> Option<LatentPosterior> {
         let t = self.trackers.get(i)?;
-        (t.samples() > 0).then(|| t.mixture())
+        (t.samples() > 0).then(|| t.posterior())
     }
 
     /// Wrist samples taken under interaction `i`.
@@ -154,7 +154,7 @@ mod tests {
     fn update(best: usize, p: f64, fraction: f64) -> Update {
         let mut posterior = vec![1.0 - p, 1.0 - p];
         posterior[best] = p;
-        let e = PhaseEstimate { duration: 1.0, duration_std: 0.1, phase: fraction, map_duration: 1.0 };
+        let e = PhaseEstimate { duration: 1.0, duration_std: 0.1, phase: fraction, map_duration: 1.0, peak_duration: 1.0 };
         Update { posterior, log_likelihood: vec![0.0, 0.0], best, fraction, estimates: vec![e, e] }
     }
 
