@@ -244,14 +244,14 @@ impl LowRankGaussian {
     }
 
     /// Row `φ(z)ᵀ F[block d]` of `G = Hᵀ F` into `out` (length `r`), and `φ(z)ᵀ μ[block d]`.
+    #[inline(always)]
     fn projected_row(&self, phi: &[f64], d: usize, out: &mut [f64]) -> f64 {
         let k = self.k;
         let r = self.rank();
         out.iter_mut().for_each(|v| *v = 0.0);
-        let mut m = 0.0;
+        let m = dot4(phi, &self.mean.as_slice()[d * k..(d + 1) * k]);
         for (kk, &p) in phi.iter().enumerate() {
             let row = d * k + kk;
-            m += p * self.mean[row];
             if p == 0.0 {
                 continue;
             }
@@ -394,8 +394,53 @@ impl LowRankGaussian {
     /// `-½ (p log 2π + log|S| + uᵀu)`. The same posterior as `p` scalar updates in a row, with
     /// one pass over `P` for `P Gᵀ` and one for the update where the scalar updates take `p`
     /// of each. Falls back to the scalar updates if `S` does not factor (non-finite input).
+    ///
+    /// On x86-64 CPUs with AVX2 the same code runs compiled for AVX2 (picked at run time, as
+    /// the lookup table's scan does): four values per instruction in the loops over `P` where
+    /// the portable build has two; the dot products keep four partial sums so the
+    /// additions do not wait on each other. No fused multiply-adds, and both variants add in
+    /// the same order: they give the same bits (tested).
     #[allow(clippy::too_many_arguments)]
     pub fn update_with(
+        &self,
+        basis: &GaussianBasis,
+        post: &mut LatentPosterior,
+        dofs: &[usize],
+        z: f64,
+        values: &[f64],
+        noise_var: f64,
+        scratch: &mut UpdateScratch,
+    ) -> f64 {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has the feature this variant is compiled for (checked above)
+            return unsafe { self.update_avx2(basis, post, dofs, z, values, noise_var, scratch) };
+        }
+        self.update_block(basis, post, dofs, z, values, noise_var, scratch)
+    }
+
+    /// [`LowRankGaussian::update_block`] compiled for AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    fn update_avx2(
+        &self,
+        basis: &GaussianBasis,
+        post: &mut LatentPosterior,
+        dofs: &[usize],
+        z: f64,
+        values: &[f64],
+        noise_var: f64,
+        scratch: &mut UpdateScratch,
+    ) -> f64 {
+        self.update_block(basis, post, dofs, z, values, noise_var, scratch)
+    }
+
+    /// The block update of [`LowRankGaussian::update_with`], portable; inlined into each
+    /// variant so it is compiled for that variant's instructions.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn update_block(
         &self,
         basis: &GaussianBasis,
         post: &mut LatentPosterior,
@@ -419,7 +464,7 @@ impl LowRankGaussian {
         for (j, (&d, &y)) in dofs.iter().zip(values).enumerate() {
             let gj = &mut g[j * r..(j + 1) * r];
             let m = self.projected_row(phi, d, gj);
-            e[j] = y - m - gj.iter().zip(post.mean.iter()).map(|(a, b)| a * b).sum::<f64>();
+            e[j] = y - m - dot4(gj, post.mean.as_slice());
         }
         // P Gᵀ, by P's columns (P symmetric, column-major)
         pg.iter_mut().for_each(|v| *v = 0.0);
@@ -438,7 +483,7 @@ impl LowRankGaussian {
         // S = G P Gᵀ + σ² I and its Cholesky factor L (lower, row-major p × p)
         for j in 0..p {
             for k in 0..=j {
-                let mut v = g[j * r..(j + 1) * r].iter().zip(&pg[k * r..(k + 1) * r]).map(|(a, b)| a * b).sum::<f64>();
+                let mut v = dot4(&g[j * r..(j + 1) * r], &pg[k * r..(k + 1) * r]);
                 if j == k {
                     v += noise_var;
                 }
@@ -701,8 +746,28 @@ fn row_major(f: &DMatrix<f64>) -> Vec<f64> {
     f.transpose().as_slice().to_vec()
 }
 
+/// `aᵀ b` summed in four interleaved partial sums (`i mod 4`), added at the end: a quarter of
+/// the dependent additions of a left-to-right sum, the same result on every CPU.
+#[inline(always)]
+fn dot4(a: &[f64], b: &[f64]) -> f64 {
+    debug_assert_eq!(a.len(), b.len());
+    let mut acc = [0.0f64; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for l in 0..4 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    for (l, (x, y)) in ra.iter().zip(rb).enumerate() {
+        acc[l] += x * y;
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3])
+}
+
 /// `out_j += Σ_c g_j[c] P[:, c]` for the three rows `g_j` of `g` (`P` column-major `r × r`):
 /// each element of `P` loaded once for the three products.
+#[inline(always)]
 fn block3(cov: &[f64], r: usize, g: &[f64], out: &mut [f64]) {
     let (o0, rest) = out.split_at_mut(r);
     let (o1, o2) = rest.split_at_mut(r);
@@ -718,6 +783,7 @@ fn block3(cov: &[f64], r: usize, g: &[f64], out: &mut [f64]) {
 }
 
 /// `P -= Σ_j q_j q_jᵀ` for the three rows `q_j` of `q` (`P` column-major `r × r`): one pass.
+#[inline(always)]
 fn rank3_down(cov: &mut [f64], r: usize, q: &[f64]) {
     let (q0, q1, q2) = (&q[..r], &q[r..2 * r], &q[2 * r..3 * r]);
     for (c, col) in cov.chunks_exact_mut(r).enumerate() {
@@ -868,6 +934,34 @@ mod tests {
             let ll = lr.update(&basis, &mut post, &[0, 1], z, &v, 1e-3);
             assert!(ll.is_nan() && post.log_likelihood.is_nan(), "z {z}, values {v:?}");
             assert_eq!(post.observed, 2);
+        }
+    }
+
+    #[test]
+    fn the_update_compiled_for_this_cpu_gives_the_portable_build_s_bits() {
+        // update_with picks the AVX2 variant where the CPU has it; the portable body is
+        // update_block. Same operations in the same order: the same bits, every sample (on a CPU
+        // without AVX2 both are the portable code and this holds trivially)
+        #[cfg(target_arch = "x86_64")]
+        eprintln!("AVX2 variant in use: {}", std::arch::is_x86_feature_detected!("avx2"));
+        for (seed, k, dofs, rank, obs_dofs) in
+            [(21u64, 20usize, 10usize, 19usize, vec![0usize, 1, 2]), (22, 7, 3, 5, vec![2]), (23, 8, 4, 31, vec![1, 3])]
+        {
+            let n = k * dofs;
+            let basis = GaussianBasis::linspace(k, GaussianBasis::default_width(k, true), true);
+            let cov = random_spd(n, rank, seed) + DMatrix::identity(n, n) * 1e-6;
+            let mean = DVector::from_fn(n, |i, _| (i as f64 * 0.37).cos());
+            let lr = LowRankGaussian::from_covariance(mean, &cov, k, 1e-12).unwrap();
+            let (mut fast, mut portable) = (lr.prior_latent(), lr.prior_latent());
+            let (mut s1, mut s2) = (UpdateScratch::new(&lr), UpdateScratch::new(&lr));
+            for i in 0..25 {
+                let z = i as f64 / 24.0;
+                let v: Vec<f64> = (0..obs_dofs.len()).map(|j| ((i * 5 + j) as f64 * 0.3).sin()).collect();
+                let a = lr.update_with(&basis, &mut fast, &obs_dofs, z, &v, 1e-4, &mut s1);
+                let b = lr.update_block(&basis, &mut portable, &obs_dofs, z, &v, 1e-4, &mut s2);
+                assert_eq!(a.to_bits(), b.to_bits(), "seed {seed} sample {i}: log-likelihood");
+            }
+            assert_eq!(fast, portable, "seed {seed}: the posteriors differ");
         }
     }
 
