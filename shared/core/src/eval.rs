@@ -174,20 +174,12 @@ pub fn cross_validate(
                     let end = HumanObservation { t: vec![prim.duration.mean], values: obs.values.rows(last, 1).into_owned() };
                     let (_, at_end) = prim.condition(&end, None).map_err(|e| e.to_string())?;
                     let true_idx = model.interactions.iter().position(|p| p.name == s.name).expect("trained");
-                    let ph = crate::phase::recognize(&model.interactions, &obs, None, |p| {
+                    let (ph, trackers) = crate::phase::recognize_with_trackers(&model.interactions, &obs, None, |p| {
                         crate::phase::PhaseCandidates::covering(&p.duration, crate::phase::DEFAULT_CANDIDATES)
                     })
                     .map_err(|e| e.to_string())?;
                     let est = ph.estimates[true_idx];
-                    let mixture = crate::phase::PhaseTracker::batch(
-                        prim,
-                        crate::phase::PhaseCandidates::covering(&prim.duration, crate::phase::DEFAULT_CANDIDATES)
-                            .map_err(|e| e.to_string())?,
-                        &obs,
-                        prim.obs_noise,
-                    )
-                    .map_err(|e| e.to_string())?
-                    .mixture();
+                    let mixture = trackers[true_idx].mixture();
                     out.push(HeldOut {
                         interaction: s.name.clone(),
                         demo: i,

@@ -388,6 +388,17 @@ pub fn recognize(
     prior: Option<&[f64]>,
     candidates: impl Fn(&InteractionPrimitive) -> Result<PhaseCandidates, PrimitiveError>,
 ) -> Result<PhaseRecognition, PrimitiveError> {
+    recognize_with_trackers(primitives, obs, prior, candidates).map(|(r, _)| r)
+}
+
+/// [`recognize`], and the trackers it was made from (one per primitive, in order): for what
+/// else the candidates give, such as [`PhaseTracker::mixture`], without conditioning again.
+pub fn recognize_with_trackers(
+    primitives: &[InteractionPrimitive],
+    obs: &HumanObservation,
+    prior: Option<&[f64]>,
+    candidates: impl Fn(&InteractionPrimitive) -> Result<PhaseCandidates, PrimitiveError>,
+) -> Result<(PhaseRecognition, Vec<PhaseTracker>), PrimitiveError> {
     let log_prior = crate::ipromp::log_prior(prior, primitives.len())?;
     let mut trackers = Vec::with_capacity(primitives.len());
     for p in primitives {
@@ -400,7 +411,7 @@ pub fn recognize(
             r.recognition.log_likelihood
         )));
     }
-    Ok(r)
+    Ok((r, trackers))
 }
 
 /// Eq. (4)–(6) from trackers that have seen the same samples.
