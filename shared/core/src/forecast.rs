@@ -1152,6 +1152,65 @@ mod tests {
         }
     }
 
+    /// The scan's weighted votes and heaviest row, by their definition: every distinct row's
+    /// distances and weight, one row at a time.
+    fn scan_by_definition(f: &Forecaster, history: &[String]) -> (Vec<f64>, Option<(usize, usize)>) {
+        let (t, p, k) = (&f.table, &f.params, history.len());
+        let type_of = |l: &str| f.toolbox.interaction_of(l).unwrap().to_string();
+        let mut votes = vec![0.0; t.alphabet().len()];
+        let mut best: Option<(usize, f64, usize)> = None;
+        for u in 0..t.distinct() {
+            let row = t.row(t.unique_first[u] as usize).unwrap();
+            let dl = (0..k).filter(|&i| row[i] != history[i]).count();
+            let dt = if p.type_weight > 0.0 { (0..k).filter(|&i| type_of(&row[i]) != type_of(&history[i])).count() } else { 0 };
+            let from = k.saturating_sub(p.recent_steps);
+            let dr = if p.recent_weight > 0.0 { (from..k).filter(|&i| type_of(&row[i]) != type_of(&history[i])).count() } else { 0 };
+            let w = (-(p.type_weight * dt as f64 + p.recent_weight * dr as f64 + p.label_weight * dl as f64)).exp();
+            let code = t.alphabet().iter().position(|a| *a == row[k]).unwrap();
+            votes[code] += w * t.unique_count[u] as f64;
+            if best.is_none_or(|(_, bw, _)| w > bw) {
+                best = Some((u, w, dl));
+            }
+        }
+        (votes, best.map(|(u, _, d)| (u, d)))
+    }
+
+    #[test]
+    fn the_scan_counts_what_weighting_every_row_gives() {
+        // more distinct rows than three scan blocks, with repeats, and histories whose nearest
+        // rows are first met in a late block
+        let tb = Toolbox::default_toolbox();
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let pool: Vec<Vec<String>> = (0..3 * SCAN_BLOCK + 500).map(|_| random_assembly(&tb, &mut rng)).collect();
+        let mut rows: Vec<&Vec<String>> = pool.iter().collect();
+        for _ in 0..2000 {
+            rows.push(&pool[rng.random_range(0..pool.len())]);
+        }
+        let text: String = rows.iter().map(|r| r.join(" ") + "\n").collect();
+        let table = LookupTable::parse(&text, "random", None).unwrap();
+        assert!(table.distinct() > 3 * SCAN_BLOCK && table.rows() > table.distinct());
+        let late = pool.last().unwrap().clone();
+        let params = [ForecastParams::default(), ForecastParams { type_weight: 0.3, recent_steps: 5, ..ForecastParams::default() }];
+        for p in params {
+            let f = Forecaster::new(table.clone(), &tb, p).unwrap();
+            for (i, history) in [late.clone(), pool[17].clone(), random_assembly(&tb, &mut rng)].iter().enumerate() {
+                for k in [0, 1, 2, 5, 9, 13, 16] {
+                    let h = &history[..k];
+                    let codes = table.encode_history(h).unwrap();
+                    let (votes, best) = f.scan(&codes);
+                    let (want, want_best) = scan_by_definition(&f, h);
+                    assert_eq!(best, want_best, "history {i}, K = {k}");
+                    for (c, (a, b)) in votes.iter().zip(&want).enumerate() {
+                        assert!((a - b).abs() <= 1e-12 * b.abs().max(1.0), "history {i}, K = {k}, label {c}: {a} vs {b}");
+                    }
+                }
+            }
+            // the late row's own prefix: its nearest row is itself, in the last block
+            let (_, best) = f.scan(&table.encode_history(&late[..16]).unwrap());
+            assert!(best.is_some_and(|(u, d)| d == 0 && u > 2 * SCAN_BLOCK), "{best:?}");
+        }
+    }
+
     #[test]
     fn brier_of_a_one_hot_forecast_is_0_or_2() {
         let tb = Toolbox::default_toolbox();
