@@ -9,9 +9,21 @@ use std::time::{Duration, Instant};
 
 use aip_msgs::{Codec, Message};
 
-/// A free TCP port on 127.0.0.1.
+/// A free TCP port on 127.0.0.1, and one this process has not handed out before.
+///
+/// Binding port 0 and closing the listener frees the port again, and Linux may give the same
+/// port to the next bind: two services of one cell were once both told to listen on it, and the
+/// second one exited ("Address already in use", CI of 2026-12-21). So the ports given out are
+/// remembered, and a port already given is drawn again. (Another process may still take a port
+/// between this call and the service's bind; the tests' services all come from here.)
 pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+    static GIVEN: std::sync::Mutex<std::collections::BTreeSet<u16>> = std::sync::Mutex::new(std::collections::BTreeSet::new());
+    loop {
+        let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        if GIVEN.lock().unwrap_or_else(|e| e.into_inner()).insert(port) {
+            return port;
+        }
+    }
 }
 
 /// A running service process; killed when dropped (if still running).
@@ -217,4 +229,19 @@ pub async fn wait_for(seen: &std::sync::Arc<std::sync::Mutex<Seen>>, timeout: Du
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
     false
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn free_port_never_hands_out_a_port_twice() {
+        // the kernel's own port-0 draws repeat within a few hundred (birthday odds over ~28k
+        // ephemeral ports): 2000 draws from 4 threads must still all differ
+        let draws: Vec<u16> = std::thread::scope(|s| {
+            let hs: Vec<_> = (0..4).map(|_| s.spawn(|| (0..500).map(|_| super::free_port()).collect::<Vec<_>>())).collect();
+            hs.into_iter().flat_map(|h| h.join().unwrap()).collect()
+        });
+        let distinct: std::collections::BTreeSet<u16> = draws.iter().copied().collect();
+        assert_eq!(distinct.len(), draws.len());
+    }
 }

@@ -52,7 +52,8 @@ impl TestCell {
         let primitives = start(PRIMITIVES, args(&[]));
         let c = TestCell { session, cell: cell.to_string(), hub: hub_ep, sequencer, primitives, recorder, arm: None };
         for s in ["sequencer", "primitives"].iter().chain(record.map(|_| &"recorder")) {
-            assert!(wait_alive(&c.session, &format!("aip/{cell}/alive/{s}"), Duration::from_secs(30)).await, "{s} did not come up");
+            let up = wait_alive(&c.session, &format!("aip/{cell}/alive/{s}"), Duration::from_secs(30)).await;
+            assert!(up, "{s} did not come up:\n{}", c.logs());
         }
         c
     }
