@@ -19,7 +19,13 @@ fn aip_cell_runs_a_short_assembly_reports_table_1_and_serves_outside_clients() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    std::thread::sleep(std::time::Duration::from_millis(1500));
+    // the outside clients connect once: wait until the cell listens (a fixed 1.5 s sleep was
+    // too short on a slow machine, and the Python client failed "Unable to connect")
+    let t0 = std::time::Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(t0.elapsed() < std::time::Duration::from_secs(60), "aip cell did not listen on {ep} within 60 s");
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/python/handover_listener.py");
     // both cells, the anticipative `clitest` and its baseline beside it, `clitest-baseline`
     let listener =
