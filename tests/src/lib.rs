@@ -126,10 +126,18 @@ pub async fn wait_gone(s: &zenoh::Session, key: &str, timeout: Duration) -> bool
     false
 }
 
-/// Publishes `msg` on `key` with its encoding.
+/// Publishes `msg` on `key` with its encoding, with blocking congestion control, as the
+/// services publish commands: zenoh's default for a put (`Drop`) discards a message whose
+/// fragments do not fit the transmit queue in time, and a multi-megabyte command (arm_sim.rs
+/// sends 6.5 MB) was lost that way in a CI run on a slow machine, the test then waiting in vain
+/// for its status.
 pub async fn put<M: Message>(s: &zenoh::Session, key: &str, msg: &M, codec: Codec) {
     let (bytes, enc) = aip_msgs::encode(msg, codec);
-    s.put(key, bytes).encoding(zenoh::bytes::Encoding::from(enc.as_str())).await.unwrap();
+    s.put(key, bytes)
+        .encoding(zenoh::bytes::Encoding::from(enc.as_str()))
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .await
+        .unwrap();
 }
 
 /// A session listening on `endpoint` (peer, no scouting): the one every service of a test cell
