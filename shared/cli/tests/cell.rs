@@ -12,6 +12,15 @@ fn aip_cell_runs_a_short_assembly_reports_table_1_and_serves_outside_clients() {
     let ep = format!("tcp/127.0.0.1:{port}");
     let summary = dir.path().join("summary.json");
     let record = dir.path().join("run.mcap");
+    // a plain zenoh CLI (zenoh-cli from PyPI), reading the JSON as text, started before the cell
+    // and retrying until the cell listens: started after it, the Python client was still
+    // starting when the first of the three handovers went by (it showed 2 in a test run here)
+    let cli = Command::new("zenoh")
+        .args(["--mode", "client", "--connect", &ep, "--cfg", "connect/timeout_ms:-1", "--cfg", "connect/exit_on_failure:false"])
+        .args(["subscribe", "-k", "aip/clitest/task/handover", "--decoder", "text"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn();
     let cell = Command::new(env!("CARGO_BIN_EXE_aip"))
         .args(["cell", "--sequence", "FP SP SC", "--fidelity", "kinematic", "--time-scale", "10", "--wire", "json", "-l", &ep])
         .args(["--cell", "clitest", "--summary", summary.to_str().unwrap(), "--record", record.to_str().unwrap()])
@@ -30,12 +39,6 @@ fn aip_cell_runs_a_short_assembly_reports_table_1_and_serves_outside_clients() {
     // both cells, the anticipative `clitest` and its baseline beside it, `clitest-baseline`
     let listener =
         Command::new("python3").args([script, &ep, "clitest$*", "6", "120"]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn();
-    // and a plain zenoh CLI (zenoh-cli from PyPI), reading the JSON as text
-    let cli = Command::new("zenoh")
-        .args(["--mode", "client", "--connect", &ep, "subscribe", "-k", "aip/clitest/task/handover", "--decoder", "text"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn();
     let out = cell.wait_with_output().unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout).to_string();
     let stderr = String::from_utf8_lossy(&out.stderr).to_string();
