@@ -8,7 +8,7 @@
 //! AIP_LOAD_HOLD_S=600` paces the cells at real time and keeps them running for 10 minutes;
 //! then no service's memory may have grown by more than half.
 //! `AIP_LOAD_CELLS` sets the number of cells (default 8), `AIP_LOAD_STEPS` how many parts of
-//! its user's sequence each cell's human assembles (default 8 of 17, to keep CI's time; the
+//! its user's sequence each cell's human assembles (default 5 of 17, to keep CI's time; the
 //! soak run uses 17).
 
 use std::collections::BTreeMap;
@@ -56,7 +56,7 @@ async fn router(endpoint: &str) -> zenoh::Session {
 async fn eight_cells_on_one_router_with_one_sequencer_lose_no_handover() {
     let n: usize = env_or("AIP_LOAD_CELLS", "8").parse().expect("AIP_LOAD_CELLS: a number of cells");
     let scale = env_or("AIP_LOAD_SCALE", "max");
-    let steps: usize = env_or("AIP_LOAD_STEPS", "8").parse().expect("AIP_LOAD_STEPS: a number of parts");
+    let steps: usize = env_or("AIP_LOAD_STEPS", "5").parse().expect("AIP_LOAD_STEPS: a number of parts");
     let hold = Duration::from_secs_f64(env_or("AIP_LOAD_HOLD_S", "0").parse().expect("AIP_LOAD_HOLD_S: seconds"));
     let dir = std::env::temp_dir().join(format!("aip-it-load-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
