@@ -14,7 +14,7 @@ fn aip_cell_runs_a_short_assembly_reports_table_1_and_serves_outside_clients() {
     let record = dir.path().join("run.mcap");
     // a plain zenoh CLI (zenoh-cli from PyPI), reading the JSON as text, started before the cell
     // and retrying until the cell listens: started after it, the Python client was still
-    // starting when the first of the three handovers went by (it showed 2 in a test run here)
+    // starting when the first of the three handovers went by (it showed fewer than 3 in a run here)
     let cli = Command::new("zenoh")
         .args(["--mode", "client", "--connect", &ep, "--cfg", "connect/timeout_ms:-1", "--cfg", "connect/exit_on_failure:false"])
         .args(["subscribe", "-k", "aip/clitest/task/handover", "--decoder", "text"])
