@@ -44,6 +44,7 @@ import threading
 import time
 
 import zenoh
+import zenoh.ext
 from mcap.reader import make_reader
 
 ROOT = os.path.normpath(os.path.join(os.path.dirname(__file__), "..", ".."))
@@ -152,7 +153,15 @@ class Watcher:
         self.alive = set()
         self.session = zenoh.open(conf)
         self.subs = [
-            self.session.declare_subscriber(f"aip/{cell}/task/handover", self._handover),
+            # with the executive's cache of past handovers (task/handover is durable): on a
+            # loaded machine the cell had handed over step 0 before the host could subscribe
+            # (KeyError: 0 at "step 0 is pre-triggered", with clippy running beside the test)
+            zenoh.ext.declare_advanced_subscriber(
+                self.session,
+                f"aip/{cell}/task/handover",
+                self._handover,
+                history=zenoh.ext.HistoryConfig(detect_late_publishers=True),
+            ),
             self.session.declare_subscriber(f"aip/{cell}/sim/event", self._event),
             self.session.liveliness().declare_subscriber(f"aip/{cell}/alive/**", self._token, history=True),
         ]
