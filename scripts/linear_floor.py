@@ -103,13 +103,10 @@ def predict(X, Q, held_out, m, quad):
     d = ((x - centres) ** 2).sum(1)
     r = np.exp(-(d - d.min()) / (2 * s2))
     r /= r.sum()
-    out = np.zeros(Q.shape[1])
-    for k in range(m):
-        sel = label == k
-        if sel.sum() < 4:  # too few to fit an affine map in 3-D: the cluster does not vote
-            continue
-        out += r[k] * (features(x, 0, False) @ fit(Xt[sel], Qt[sel], 0, False))
-    return out / max(r[[(label == k).sum() >= 4 for k in range(m)]].sum(), 1e-12)
+    # a cluster with too few end points to fit an affine map in 3-D does not vote
+    votes = [k for k in range(m) if (label == k).sum() >= 4]
+    out = sum((r[k] * (features(x, 0, False) @ fit(Xt[label == k], Qt[label == k], 0, False)) for k in votes), np.zeros(Q.shape[1]))
+    return out / max(r[votes].sum(), 1e-12)
 
 
 def kmeans(X, m, rng, iters=50):

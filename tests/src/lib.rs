@@ -37,10 +37,14 @@ pub struct Service {
 impl Service {
     /// Starts `bin` with `args`, logging to a file under the system temp folder.
     pub fn start(bin: &str, args: &[&str]) -> Service {
+        // a name of its own per service started by this process (it used to draw a port for
+        // that, one more bind and one port fewer for the services)
+        static STARTED: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
         let log = std::env::temp_dir().join(format!(
-            "aip-it-{}-{}.log",
+            "aip-it-{}-{}-{}.log",
             std::path::Path::new(bin).file_name().unwrap().to_string_lossy(),
-            std::process::id() as u64 * 1000 + free_port() as u64
+            std::process::id(),
+            STARTED.fetch_add(1, std::sync::atomic::Ordering::Relaxed)
         ));
         let f = std::fs::File::create(&log).unwrap();
         let child = Command::new(bin)
