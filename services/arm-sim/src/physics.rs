@@ -69,12 +69,22 @@ struct PartBody {
 }
 
 /// A rapier collider for a URDF primitive, with the rotation that aligns rapier's shape axis
-/// (cylinders along y) with URDF's (along z). Meshes have no collider (the link keeps its mass).
+/// (cylinders and capsules along y) with URDF's (along z). A cylinder at least as long as it is
+/// wide becomes its inscribed capsule (below). Meshes have no collider (the link keeps its mass).
 fn collider_of(g: &urdf_rs::Geometry) -> Option<(ColliderBuilder, Pose)> {
     let along_z = Pose::from_rotation(Rotation::from_rotation_x(std::f32::consts::FRAC_PI_2));
     match g {
         urdf_rs::Geometry::Box { size } => {
             Some((ColliderBuilder::cuboid(size.0[0] as f32 / 2.0, size.0[1] as f32 / 2.0, size.0[2] as f32 / 2.0), Pose::IDENTITY))
+        }
+        // an elongated cylinder (a link) becomes the capsule inscribed in it: same radius and
+        // length, the rim rounded off. parry computes a cylinder's bounding box from six support
+        // points and a capsule's in closed form; rapier updates the box of every moving collider
+        // at every step, and with the arm's cylinders that was 7 % of `aip cell`'s CPU (perf).
+        // A flat one (a flange, a disc) keeps its shape: its inscribed capsule would be a ball.
+        urdf_rs::Geometry::Cylinder { radius, length } if *length >= 2.0 * *radius => {
+            let (r, half) = (*radius as f32, *length as f32 / 2.0);
+            Some((ColliderBuilder::capsule_y(half - r, r), along_z))
         }
         urdf_rs::Geometry::Cylinder { radius, length } => Some((ColliderBuilder::cylinder(*length as f32 / 2.0, *radius as f32), along_z)),
         urdf_rs::Geometry::Capsule { radius, length } => Some((ColliderBuilder::capsule_y(*length as f32 / 2.0, *radius as f32), along_z)),
@@ -460,4 +470,28 @@ fn urdf_rs_inertials(urdf: &str) -> Result<HashMap<String, Inertial>, String> {
             )
         })
         .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cylinder(radius: f64, length: f64) -> urdf_rs::Geometry {
+        urdf_rs::Geometry::Cylinder { radius, length }
+    }
+
+    #[test]
+    fn an_elongated_cylinder_becomes_its_inscribed_capsule_and_a_flat_one_stays() {
+        let (link, pose) = collider_of(&cylinder(0.06, 0.2)).unwrap();
+        let link = link.build();
+        let capsule = link.shape().as_capsule().expect("a link's cylinder is a capsule");
+        assert!((capsule.radius - 0.06).abs() < 1e-6);
+        // end to end as long as the cylinder, along URDF's z
+        let bb = link.shape().compute_aabb(&pose);
+        assert!((bb.maxs.z - 0.1).abs() < 1e-6 && (bb.mins.z + 0.1).abs() < 1e-6, "{bb:?}");
+        assert!((bb.maxs.x - 0.06).abs() < 1e-6 && (bb.maxs.y - 0.06).abs() < 1e-6, "{bb:?}");
+        // a disc (a flange) keeps its shape: the capsule inscribed in it would be a ball
+        let (disc, _) = collider_of(&cylinder(0.045, 0.02)).unwrap();
+        assert!(disc.build().shape().as_cylinder().is_some());
+    }
 }
