@@ -259,63 +259,70 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
         } else {
             waiting_since = None;
         }
-        let round = Instant::now();
-        loop {
-            while let Ok(c) = rx.try_recv() {
-                let (id, purpose) = (c.id, c.purpose);
-                let st = world.command(c);
-                match &st.state {
-                    CommandState::Rejected { reason } => tracing::warn!(id, ?purpose, %reason, "command rejected"),
-                    _ => tracing::debug!(id, ?purpose, "command accepted"),
-                }
-                status.put(&st).await?;
-                latched.see(&st);
-            }
-            if world.now() + world.dt() > due || round.elapsed() > Duration::from_millis(20) {
-                break;
-            }
-            let out = world.step();
-            ticks += 1;
-            for s in &out.status {
-                status.put(s).await?;
-                latched.see(s);
-            }
-            if let Some(w) = &out.wrist {
-                wrist.put(w).await?;
-            }
-            for e in &out.events {
-                event_seq += 1;
-                events.put(&sim_event(e, event_seq)).await?;
-                match e {
-                    Event::ReachStarted { step, label, .. } => {
-                        tracing::info!(step, %label, t = world.now(), "the human reaches for the next part")
+        // the round races the shutdown: a publication that waits (a congested link, a
+        // router going away) must not keep SIGTERM from stopping the simulator
+        let round = async {
+            let round = Instant::now();
+            loop {
+                while let Ok(c) = rx.try_recv() {
+                    let (id, purpose) = (c.id, c.purpose);
+                    let st = world.command(c);
+                    match &st.state {
+                        CommandState::Rejected { reason } => tracing::warn!(id, ?purpose, %reason, "command rejected"),
+                        _ => tracing::debug!(id, ?purpose, "command accepted"),
                     }
-                    Event::Delivered { step, label, wanted, requested_at, at } => {
-                        tracing::info!(step, %label, %wanted, wait = at - requested_at, "part delivered")
+                    status.put(&st).await?;
+                    latched.see(&st);
+                }
+                if world.now() + world.dt() > due || round.elapsed() > Duration::from_millis(20) {
+                    break;
+                }
+                let out = world.step();
+                ticks += 1;
+                for s in &out.status {
+                    status.put(s).await?;
+                    latched.see(s);
+                }
+                if let Some(w) = &out.wrist {
+                    wrist.put(w).await?;
+                }
+                for e in &out.events {
+                    event_seq += 1;
+                    events.put(&sim_event(e, event_seq)).await?;
+                    match e {
+                        Event::ReachStarted { step, label, .. } => {
+                            tracing::info!(step, %label, t = world.now(), "the human reaches for the next part")
+                        }
+                        Event::Delivered { step, label, wanted, requested_at, at } => {
+                            tracing::info!(step, %label, %wanted, wait = at - requested_at, "part delivered")
+                        }
+                        Event::Finished { .. } => tracing::info!("the human has every part"),
+                        other => tracing::debug!(?other, "cell event"),
                     }
-                    Event::Finished { .. } => tracing::info!("the human has every part"),
-                    other => tracing::debug!(?other, "cell event"),
+                }
+                if ticks.is_multiple_of(state_every) {
+                    let js = world.joint_state();
+                    joints.put(&js).await?;
+                    clock_seq += 1;
+                    clock.put(&Clock { t: world.now(), time_scale: announced_scale, seq: clock_seq }).await?;
+                }
+                if scene_every.is_some_and(|n| ticks.is_multiple_of(n)) {
+                    scene_seq += 1;
+                    scene.put(&world.scene(scene_seq)).await?;
                 }
             }
-            if ticks.is_multiple_of(state_every) {
-                let js = world.joint_state();
-                joints.put(&js).await?;
-                clock_seq += 1;
-                clock.put(&Clock { t: world.now(), time_scale: announced_scale, seq: clock_seq }).await?;
+            if latched.due()
+                && let Some(l) = latched.again(world.now())
+            {
+                status.put(&l).await?;
             }
-            if scene_every.is_some_and(|n| ticks.is_multiple_of(n)) {
-                scene_seq += 1;
-                scene.put(&world.scene(scene_seq)).await?;
-            }
-        }
-        if latched.due()
-            && let Some(l) = latched.again(world.now())
-        {
-            status.put(&l).await?;
-        }
+            tokio::time::sleep(Duration::from_millis(1)).await;
+            anyhow::Ok(())
+        };
         tokio::select! {
+            biased;
             _ = &mut shutdown => break,
-            _ = tokio::time::sleep(Duration::from_millis(1)) => {}
+            r = round => r?,
         }
     }
     reader.abort();
