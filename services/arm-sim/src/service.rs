@@ -262,7 +262,7 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
         // the round races the shutdown: a publication that waits (a congested link, a
         // router going away) must not keep SIGTERM from stopping the simulator
         let round = async {
-            let round = Instant::now();
+            let started = Instant::now();
             loop {
                 while let Ok(c) = rx.try_recv() {
                     let (id, purpose) = (c.id, c.purpose);
@@ -274,7 +274,7 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
                     status.put(&st).await?;
                     latched.see(&st);
                 }
-                if world.now() + world.dt() > due || round.elapsed() > Duration::from_millis(20) {
+                if world.now() + world.dt() > due || started.elapsed() > Duration::from_millis(20) {
                     break;
                 }
                 let out = world.step();
