@@ -93,6 +93,11 @@ pub struct EvalArgs {
     /// the expected-wait rule. Writes nothing.
     #[arg(long)]
     pub table_users: Option<f64>,
+    /// Run only the cross-validated recognition and coordination (eq. 4-7) on the
+    /// demonstrations (`--demos`, `--folds`, `--fractions`) and print its section of the report
+    /// (Markdown): what to run on demonstrations of your own. Writes nothing.
+    #[arg(long)]
+    pub recognition_only: bool,
 }
 
 /// The forecast over `rest` with `rows` learned, a returning user having the prior `prior` (as
@@ -129,6 +134,22 @@ fn priors(text: &str) -> Result<Vec<f64>> {
                 .ok_or_else(|| anyhow!("--learned-priors: {w:?} is not a probability in [0, 1]"))
         })
         .collect()
+}
+
+/// `aip eval --recognition-only`: the recognition section alone, printed.
+fn recognition_only(a: &EvalArgs, fr: &[f64]) -> Result<()> {
+    let layout = CellLayout::default_cell();
+    let (human, robot) = aip_cell::shipped::dofs(&layout);
+    let sets = match &a.demos {
+        Some(d) => aip_core::demos::read_demo_dir(d)?,
+        None => aip_cell::shipped::default_demos()?,
+    };
+    let held = cross_validate(&sets, &human, &robot, &TrainOptions::default(), a.folds, fr, |d, n| progress("recognition", d, n, "folds"))
+        .map_err(|e| anyhow!(e))?;
+    let mut o = String::new();
+    aip_eval::report::recognition_md(&mut o, &fraction_scores(&held, fr, &layout), &decision(&held), CONFIDENT);
+    print!("{o}");
+    Ok(())
 }
 
 fn progress(section: &str, done: usize, total: usize, what: &str) {
@@ -701,6 +722,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
     }
     if a.folds < 2 {
         bail!("--folds {}: need at least 2", a.folds);
+    }
+    if a.recognition_only {
+        return recognition_only(&a, &fr);
     }
     std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create the output folder", a.out.display()))?;
     let table = LookupTable::from_path_or_shipped(a.table.as_deref())?;

@@ -229,3 +229,48 @@ fn eval_table_users_prints_every_case_and_rule() {
     assert_eq!(rows, 4);
     assert!(!dir.path().join("o").join("results.json").exists(), "the experiment writes nothing");
 }
+
+/// `aip eval --recognition-only` on demonstrations of one's own: the recognition section of the
+/// report alone, both tables with one row per fraction and every held-out case, the whole reach
+/// conditioning closer to the hand than the prior, nothing written; a missing folder named.
+#[test]
+fn eval_recognition_only_prints_the_recognition_section_for_given_demonstrations() {
+    let dir = tempfile::tempdir().unwrap();
+    let demos = dir.path().join("demos");
+    let o = aip().args(["data", "demos", "--per-interaction", "8", "--seed", "3", "--out"]).arg(&demos).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = dir.path().join("o");
+    let o = aip()
+        .args(["eval", "--recognition-only", "--folds", "2", "--fractions", "0.5,1.0", "--demos"])
+        .arg(&demos)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&o.stderr));
+    assert!(stdout.contains("## Recognition (eq. 4-6) and coordination (eq. 7)"), "{stdout}");
+    assert!(stdout.contains("### With phase estimation"), "{stdout}");
+    assert!(!stdout.contains("## Table 1"), "only the recognition section: {stdout}");
+    let rows = |pct: &str| -> Vec<Vec<String>> {
+        stdout
+            .lines()
+            .filter(|l| l.starts_with(&format!("| {pct} % |")))
+            .map(|l| l.trim_matches('|').split('|').map(|c| c.trim().to_string()).collect())
+            .collect()
+    };
+    let (half, whole) = (rows("50"), rows("100"));
+    assert_eq!((half.len(), whole.len()), (2, 2), "one row per fraction in each table:\n{stdout}");
+    for r in half.iter().chain(&whole) {
+        assert_eq!(r.last().map(String::as_str), Some("16"), "8 held-out demonstrations per interaction: {r:?}");
+        let acc: f64 = r[1].parse().unwrap();
+        assert!((0.0..=1.0).contains(&acc), "{r:?}");
+    }
+    // the phase table's "ratio to the prior" (column 6): the whole reach seen beats the prior
+    let ratio = |r: &Vec<String>| -> f64 { r[5].parse().unwrap() };
+    assert!(ratio(&whole[1]) < 1.0 && ratio(&whole[1]) < ratio(&half[1]), "{:?} / {:?}", half[1], whole[1]);
+    assert!(!out.exists(), "--recognition-only writes nothing");
+    let o = aip().args(["eval", "--recognition-only", "--demos"]).arg(dir.path().join("nope")).output().unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nope"), "the missing demos folder is named");
+}

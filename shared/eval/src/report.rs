@@ -7,7 +7,7 @@ use std::path::Path;
 use anyhow::Result;
 
 use crate::plots::Figure;
-use crate::results::{PAPER_SAVED_S, Results, Table1};
+use crate::results::{Decision, FractionScore, PAPER_SAVED_S, Results, Table1};
 use crate::table1::paper_reduction;
 
 fn pct(v: Option<f64>) -> String {
@@ -368,88 +368,7 @@ pub fn markdown(
     forecast_md(&mut o, r);
     sensitivity_md(&mut o, r);
 
-    let _ = writeln!(o, "## Recognition (eq. 4-6) and coordination (eq. 7)\n");
-    let _ = writeln!(
-        o,
-        "Held-out demonstrations observed up to a fraction of the movement (phase from the demonstrated mean duration, as the paper does). \
-         Handover error: distance of the robot's grasp frame at the end of the mean handover trajectory from where it should meet the human's real final wrist position \
-         (the wrist plus the cell's designed handover offset), median, for the posterior (eq. 7 on the observed part of the movement), the prior, \
-         and eq. 7 on the latest wrist sample taken as the end of the movement (the paper's rule for the handover; the executive now uses eq. 7 with phase estimation, below).\n"
-    );
-    let names: Vec<String> = r.recognition.first().map(|f| f.accuracy_by_interaction.keys().cloned().collect()).unwrap_or_default();
-    let mut head = String::from("| observed | accuracy |");
-    let mut sep = String::from("|---|---|");
-    for nme in &names {
-        let _ = write!(head, " {nme} |");
-        sep.push_str("---|");
-    }
-    let _ =
-        writeln!(o, "{head} error, posterior (cm) | error, prior (cm) | error, latest wrist as end (cm) | cases |\n{sep}---|---|---|---|");
-    for f in &r.recognition {
-        let mut row = format!("| {:.0} % | {:.2} |", f.fraction * 100.0, f.accuracy);
-        for nme in &names {
-            let _ = write!(row, " {:.2} |", f.accuracy_by_interaction.get(nme).copied().unwrap_or(f64::NAN));
-        }
-        let _ = writeln!(
-            o,
-            "{row} {:.1} | {:.1} | {:.1} | {} |",
-            f.posterior_error_m * 100.0,
-            f.prior_error_m * 100.0,
-            f.latest_error_m * 100.0,
-            f.n
-        );
-    }
-    let _ = writeln!(
-        o,
-        "\n### With phase estimation (the duration unknown)\n\n\
-         The same held-out demonstrations, now with the movement's duration estimated (`aip_core::phase`, Maeda et al. 2017): {} candidate durations per interaction \
-         covering its demonstrated durations and a human 0.7-1.4x its mean speed, recognition marginalising them, eq. (7) at the most probable duration \
-         (the log-evidence's peak between the candidates, `PhaseTracker::posterior`: what the executive conditions on); \
-         the observation noise and the prior's shrinkage cross-validated by `aip train`. The demonstrations' speeds vary 0.65-1.35x the mean. \
-         Ratio: the median over cases of the conditioned end posture's error divided by the prior's (the issue's goal: at most 0.5 at 30 %, 0.3 at 50 %, 0.1 at 80 %); \
-         beside it the same ratio for eq. (7) on the mixture over the candidates (the duration integrated out, what the cell used before). \
-         Duration error: of the posterior mean, and of the most probable duration.\n",
-        aip_core::phase::DEFAULT_CANDIDATES
-    );
-    let mut head = String::from("| observed | accuracy |");
-    let mut sep = String::from("|---|---|");
-    for nme in &names {
-        let _ = write!(head, " {nme} |");
-        sep.push_str("---|");
-    }
-    let _ = writeln!(
-        o,
-        "{head} error, posterior (cm) | ratio to the prior | ratio, mixture | phase error | duration error | duration error, most probable | cases |\n{sep}---|---|---|---|---|---|---|"
-    );
-    for f in &r.recognition {
-        let mut row = format!("| {:.0} % | {:.2} |", f.fraction * 100.0, f.accuracy_phase);
-        for nme in &names {
-            let _ = write!(row, " {:.2} |", f.accuracy_phase_by_interaction.get(nme).copied().unwrap_or(f64::NAN));
-        }
-        let _ = writeln!(
-            o,
-            "{row} {:.1} | {:.2} | {:.2} | {:.3} | {:.1} % | {:.1} % | {} |",
-            f.phase_error_m * 100.0,
-            f.phase_error_ratio,
-            f.mixture_error_ratio,
-            f.phase_abs_error,
-            f.duration_rel_error * 100.0,
-            f.peak_duration_rel_error * 100.0,
-            f.n
-        );
-    }
-    let d = &r.decision;
-    let _ = writeln!(
-        o,
-        "\nA confident decision (posterior of the true interaction > {}) comes after a median {} of the movement ({} s); {} of {} held-out demonstrations never got one, \
-         and in {} observations a wrong interaction had a posterior above it.\n",
-        r.setting["confident"],
-        d.median_fraction.map(|v| format!("{:.0} %", v * 100.0)).unwrap_or_else(|| "-".into()),
-        secs(d.median_s),
-        d.never,
-        d.n,
-        d.wrong_confident
-    );
+    recognition_md(&mut o, &r.recognition, &r.decision, r.setting["confident"].as_f64().unwrap_or(crate::results::CONFIDENT));
 
     let _ = writeln!(o, "## Speed\n");
     let s = &r.speed;
@@ -496,6 +415,102 @@ pub fn markdown(
         let _ = writeln!(o, "| {k} | {v:.1} |");
     }
     Ok(o)
+}
+
+/// The section "Recognition (eq. 4-6) and coordination (eq. 7)": cross-validated recognition
+/// and the handover error by observed fraction, with the phase from the mean duration (the
+/// paper) and estimated (`aip_core::phase`), and when a decision became confident
+/// (`aip eval --recognition-only` prints it alone).
+pub fn recognition_md(o: &mut String, recognition: &[FractionScore], decision: &Decision, confident: f64) {
+    let _ = writeln!(o, "## Recognition (eq. 4-6) and coordination (eq. 7)\n");
+    let _ = writeln!(
+        o,
+        "Held-out demonstrations observed up to a fraction of the movement (phase from the demonstrated mean duration, as the paper does). \
+         Handover error: distance of the robot's grasp frame at the end of the mean handover trajectory from where it should meet the human's real final wrist position \
+         (the wrist plus the cell's designed handover offset), median, for the posterior (eq. 7 on the observed part of the movement), the prior, \
+         and eq. 7 on the latest wrist sample taken as the end of the movement (the paper's rule for the handover; the executive now uses eq. 7 with phase estimation, below).\n"
+    );
+    let names: Vec<String> = recognition.first().map(|f| f.accuracy_by_interaction.keys().cloned().collect()).unwrap_or_default();
+    let mut head = String::from("| observed | accuracy |");
+    let mut sep = String::from("|---|---|");
+    for nme in &names {
+        let _ = write!(head, " {nme} |");
+        sep.push_str("---|");
+    }
+    let _ =
+        writeln!(o, "{head} error, posterior (cm) | error, prior (cm) | error, latest wrist as end (cm) | cases |\n{sep}---|---|---|---|");
+    for f in recognition {
+        let mut row = format!("| {:.0} % | {:.2} |", f.fraction * 100.0, f.accuracy);
+        for nme in &names {
+            let _ = write!(row, " {:.2} |", f.accuracy_by_interaction.get(nme).copied().unwrap_or(f64::NAN));
+        }
+        let _ = writeln!(
+            o,
+            "{row} {:.1} | {:.1} | {:.1} | {} |",
+            f.posterior_error_m * 100.0,
+            f.prior_error_m * 100.0,
+            f.latest_error_m * 100.0,
+            f.n
+        );
+    }
+    let _ = writeln!(
+        o,
+        "\n### With phase estimation (the duration unknown)\n\n\
+         The same held-out demonstrations, now with the movement's duration estimated (`aip_core::phase`, Maeda et al. 2017): {} candidate durations per interaction \
+         covering its demonstrated durations and a human 0.7-1.4x its mean speed, recognition marginalising them, eq. (7) at the most probable duration \
+         (the log-evidence's peak between the candidates, `PhaseTracker::posterior`: what the executive conditions on); \
+         the observation noise and the prior's shrinkage cross-validated by `aip train`. The demonstrations' speeds vary 0.65-1.35x the mean. \
+         Ratio: the median over cases of the conditioned end posture's error divided by the prior's (the issue's goal: at most 0.5 at 30 %, 0.3 at 50 %, 0.1 at 80 %); \
+         beside it the same ratio for eq. (7) on the mixture over the candidates (the duration integrated out, what the cell used before). \
+         Duration error: of the posterior mean, and of the most probable duration.\n",
+        aip_core::phase::DEFAULT_CANDIDATES
+    );
+    let mut head = String::from("| observed | accuracy |");
+    let mut sep = String::from("|---|---|");
+    for nme in &names {
+        let _ = write!(head, " {nme} |");
+        sep.push_str("---|");
+    }
+    let _ = writeln!(
+        o,
+        "{head} error, posterior (cm) | ratio to the prior | ratio, mixture | phase error | duration error | duration error, most probable | cases |\n{sep}---|---|---|---|---|---|---|"
+    );
+    for f in recognition {
+        let mut row = format!("| {:.0} % | {:.2} |", f.fraction * 100.0, f.accuracy_phase);
+        for nme in &names {
+            let _ = write!(row, " {:.2} |", f.accuracy_phase_by_interaction.get(nme).copied().unwrap_or(f64::NAN));
+        }
+        let _ = writeln!(
+            o,
+            "{row} {:.1} | {:.2} | {:.2} | {:.3} | {:.1} % | {:.1} % | {} |",
+            f.phase_error_m * 100.0,
+            f.phase_error_ratio,
+            f.mixture_error_ratio,
+            f.phase_abs_error,
+            f.duration_rel_error * 100.0,
+            f.peak_duration_rel_error * 100.0,
+            f.n
+        );
+    }
+    let d = decision;
+    let _ = writeln!(
+        o,
+        "\nA confident decision (posterior of the true interaction > {}) comes after a median {} of the movement ({} s); {} of {} held-out demonstrations never got one, \
+         and in {} observations a wrong interaction had a posterior above it.\n",
+        confident,
+        d.median_fraction.map(|v| format!("{:.0} %", v * 100.0)).unwrap_or_else(|| "-".into()),
+        secs(d.median_s),
+        d.never,
+        d.n,
+        d.wrong_confident
+    );
+    let _ = writeln!(
+        o,
+        "How far these ratios are from what the demonstrations allow: `python3 scripts/reach_floor.py DEMOS` predicts the hand's end point as well as anything can, \
+         knowing the generator's own reach model (the early floor), `python3 scripts/linear_floor.py DEMOS` maps the hand's end point to the robot's posture as well as \
+         any affine map can (the late floor); docs/executive.md quotes both and how the ratios fall with more demonstrations \
+         (`aip eval --recognition-only --demos DIR`).\n"
+    );
 }
 
 /// One line with the headline numbers.
