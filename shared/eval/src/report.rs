@@ -459,7 +459,7 @@ pub fn recognition_md(o: &mut String, recognition: &[FractionScore], decision: &
          The same held-out demonstrations, now with the movement's duration estimated (`aip_core::phase`, Maeda et al. 2017): {} candidate durations per interaction \
          covering its demonstrated durations and a human 0.7-1.4x its mean speed, recognition marginalising them, eq. (7) at the most probable duration \
          (the log-evidence's peak between the candidates, `PhaseTracker::posterior`: what the executive conditions on); \
-         the observation noise and the prior's shrinkage cross-validated by `aip train`. The demonstrations' speeds vary 0.65-1.35x the mean. \
+         the observation noise and the prior's shrinkage cross-validated by `aip train`. The shipped demonstrations' speeds vary 0.65-1.35x the mean. \
          Ratio: the median over cases of the conditioned end posture's error divided by the prior's (the issue's goal: at most 0.5 at 30 %, 0.3 at 50 %, 0.1 at 80 %); \
          beside it the same ratio for eq. (7) on the mixture over the candidates (the duration integrated out, what the cell used before). \
          Duration error: of the posterior mean, and of the most probable duration.\n",
