@@ -12,6 +12,7 @@ use std::time::Instant;
 
 use aip_arm_sim::world::{Event, Fidelity, World, WorldConfig};
 use aip_cell::CellLayout;
+use aip_core::demos::InteractionDemos;
 use aip_core::eval::{cross_validate, median};
 use aip_core::forecast::{ForecastParams, Forecaster};
 use aip_core::ipromp::{HumanObservation, TrainOptions, recognize};
@@ -25,8 +26,8 @@ use clap::Args;
 
 use aip_eval::plots;
 use aip_eval::results::{
-    CONFIDENT, PAPER_SAVED_S, PAPER_SPEED_S, Results, Segment, Speed, TimelineRun, decision, fraction_scores, predictor_scores,
-    sequence_scores, table1,
+    CONFIDENT, Decision, FractionScore, PAPER_SAVED_S, PAPER_SPEED_S, Results, Segment, Speed, TimelineRun, decision, fraction_scores,
+    predictor_scores, sequence_scores, table1,
 };
 use aip_eval::table1::PAPER_REDUCTION;
 
@@ -136,18 +137,29 @@ fn priors(text: &str) -> Result<Vec<f64>> {
         .collect()
 }
 
+/// The demonstrations of `--demos`, or the shipped ones.
+fn demo_sets(a: &EvalArgs) -> Result<Vec<InteractionDemos>> {
+    Ok(match &a.demos {
+        Some(d) => aip_core::demos::read_demo_dir(d)?,
+        None => aip_cell::shipped::default_demos()?,
+    })
+}
+
+/// Recognition and coordination (eq. 4-7), cross-validated over `sets` and scored per observed
+/// fraction: what the report's recognition section shows.
+fn recognition_stage(a: &EvalArgs, sets: &[InteractionDemos], layout: &CellLayout, fr: &[f64]) -> Result<(Vec<FractionScore>, Decision)> {
+    let (human, robot) = aip_cell::shipped::dofs(layout);
+    let held = cross_validate(sets, &human, &robot, &TrainOptions::default(), a.folds, fr, |d, n| progress("recognition", d, n, "folds"))
+        .map_err(|e| anyhow!(e))?;
+    Ok((fraction_scores(&held, fr, layout), decision(&held)))
+}
+
 /// `aip eval --recognition-only`: the recognition section alone, printed.
 fn recognition_only(a: &EvalArgs, fr: &[f64]) -> Result<()> {
     let layout = CellLayout::default_cell();
-    let (human, robot) = aip_cell::shipped::dofs(&layout);
-    let sets = match &a.demos {
-        Some(d) => aip_core::demos::read_demo_dir(d)?,
-        None => aip_cell::shipped::default_demos()?,
-    };
-    let held = cross_validate(&sets, &human, &robot, &TrainOptions::default(), a.folds, fr, |d, n| progress("recognition", d, n, "folds"))
-        .map_err(|e| anyhow!(e))?;
+    let (recognition, decision) = recognition_stage(a, &demo_sets(a)?, &layout, fr)?;
     let mut o = String::new();
-    aip_eval::report::recognition_md(&mut o, &fraction_scores(&held, fr, &layout), &decision(&held), CONFIDENT);
+    aip_eval::report::recognition_md(&mut o, &recognition, &decision, CONFIDENT);
     print!("{o}");
     Ok(())
 }
@@ -317,7 +329,7 @@ fn oracle(truth: &[String]) -> impl FnMut(&[String]) -> Option<aip_core::Predict
     }
 }
 
-fn speed(model: &Model, sets: &[aip_core::demos::InteractionDemos], human: &[String], reps: usize) -> Result<Speed> {
+fn speed(model: &Model, sets: &[InteractionDemos], human: &[String], reps: usize) -> Result<Speed> {
     let demo = &sets[0].demos[0];
     let obs: HumanObservation = aip_core::eval::observed_prefix(demo, human, 0.3).map_err(|e| anyhow!(e))?;
     let mut times = Vec::with_capacity(reps);
@@ -733,10 +745,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
     }
     let layout = CellLayout::default_cell();
     let (human, robot) = aip_cell::shipped::dofs(&layout);
-    let sets = match &a.demos {
-        Some(d) => aip_core::demos::read_demo_dir(d)?,
-        None => aip_cell::shipped::default_demos()?,
-    };
+    let sets = demo_sets(&a)?;
     let model = Model::train(&sets, &human, &robot, &TrainOptions::default()).map_err(|e| anyhow!(e))?;
     let users = a.users.unwrap_or(table.rows()).min(table.rows());
     if let Some(prior) = a.table_users {
@@ -763,14 +772,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
         let t1 = sc.spawn(|| timed(|| table1_stage(&ctx)));
         let sweep = sc.spawn(|| timed(|| learned_sweep_stage(&ctx, &sweep_priors)));
         let sens = sc.spawn(|| timed(|| sensitivity_stage(&ctx, &work_times)));
-        let recognized = timed(|| -> Result<_> {
-            let held = cross_validate(&sets, &human, &robot, &TrainOptions::default(), a.folds, &fr, |d, n| {
-                progress("recognition", d, n, "folds")
-            })
-            .map_err(|e| anyhow!(e))?;
-            let recognition = fraction_scores(&held, &fr, &layout);
-            Ok((recognition, decision(&held)))
-        });
+        let recognized = timed(|| recognition_stage(&a, &sets, &layout, &fr));
         (recognized, joined(t1), joined(sweep), joined(sens))
     });
     let ((recognition, decision), w) = (recognized.0?, recognized.1);
