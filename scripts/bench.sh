@@ -60,7 +60,7 @@ for m in numpy movement_primitives pybullet; do
 done
 if [ "$check" = 1 ]; then
   bash -n "$0"
-  python3 -m py_compile scripts/anchors/numpy_lookup.py scripts/anchors/mp_condition.py scripts/recording_sizes.py scripts/linear_floor.py
+  python3 -m py_compile scripts/anchors/numpy_lookup.py scripts/anchors/mp_condition.py scripts/recording_sizes.py scripts/linear_floor.py scripts/reach_floor.py
   echo "== check done: the benchmarks build and the scripts parse"
   exit 0
 fi

@@ -16,9 +16,13 @@ mixed over the durations by their evidence. Two priors:
              an Interaction Primitive is: what a linear-Gaussian model of this data can reach)
   uniform    the generator's exact box (importance weights on the Gaussian posterior's samples)
 
-Prints, per interaction and pooled, the median over demonstrations of the predicted end point's
-error divided by the prior mean's (the same ratio `aip eval` reports for eq. 7, which measures
-the robot's grasp frame after IK instead of the end point itself), per observed fraction.
+Prints, per interaction and pooled, per observed fraction:
+  - the median over demonstrations of the predicted end point's error divided by the prior
+    mean's (the same ratio `aip eval` reports for eq. 7, which measures the robot's grasp frame
+    after IK instead of the end point itself), the interaction known;
+  - the recognition floor: how often the demonstration's own interaction has the largest
+    evidence (durations marginalised, equal prior odds), the Bayes classifier of eq. (4)-(6)'s
+    task under the generator's own model (what `aip eval`'s recognition accuracy is bounded by).
 
 usage: scripts/reach_floor.py [DEMOS_DIR] [--toolbox robots/toolbox.toml] [--noise 0.001]
        [--fractions 0.1,0.2,0.3,0.5,0.8] [--samples 4000]
@@ -51,11 +55,17 @@ def design(t, d, arc_dir):
 
 
 def posterior_end(t, w, model, noise, durations, uniform, rng, samples):
-    """Posterior mean of the end point given wrist samples w (n x 3) at times t."""
+    """Log evidence of wrist samples w (n x 3) at times t under one interaction's generator
+    (durations uniform over the grid; terms equal for every interaction dropped), and the
+    posterior mean of the end point."""
     y = w.reshape(-1)
     mu, half, arc_dir = model
     var = half**2 / 3.0
     lo, hi = mu - half, mu + half
+    # the prior's own normalisation, which differs between interactions: log |V|^-1/2 for the
+    # Gaussian, log 1/volume for the box (whose importance weights below are relative to the
+    # Gaussian without its normaliser, so the Gaussian's |V| cancels)
+    log_norm = -np.log(2.0 * half).sum() if uniform else -0.5 * np.log(var).sum()
     log_z, means = [], []
     for d in durations:
         h = design(t, d, arc_dir)
@@ -64,7 +74,7 @@ def posterior_end(t, w, model, noise, durations, uniform, rng, samples):
         b = h.T @ r / noise**2
         chol = np.linalg.cholesky(lam)
         m = np.linalg.solve(lam, b)
-        # log N(r | 0, H V Hᵀ + σ² I) up to terms equal for every duration
+        # log N(r | 0, H V Hᵀ + σ² I) up to terms equal for every duration and interaction
         ll = -0.5 * (r @ r / noise**2 - b @ m) - np.log(np.diag(chol)).sum()
         if not uniform:
             log_z.append(ll)
@@ -81,10 +91,14 @@ def posterior_end(t, w, model, noise, durations, uniform, rng, samples):
             continue
         log_z.append(ll + np.log(wt.mean()))
         means.append((wt[:, None] * theta[:, 3:6]).sum(axis=0) / wt.sum())
+    if not log_z:
+        return -np.inf, mu[3:6]
     log_z = np.array(log_z)
-    p = np.exp(log_z - log_z.max())
+    top = log_z.max()
+    p = np.exp(log_z - top)
+    evidence = log_norm + top + np.log(p.sum() / len(durations))
     p /= p.sum()
-    return (p[:, None] * np.array(means)).sum(axis=0)
+    return evidence, (p[:, None] * np.array(means)).sum(axis=0)
 
 
 def main():
@@ -101,9 +115,8 @@ def main():
     with open(args.toolbox, "rb") as f:
         types = tomllib.load(f).get("types", {})
     rng = np.random.default_rng(0)
-    pooled = {k: {f: [] for f in fractions} for k in ("gaussian", "uniform")}
-    print("| interaction | prior | " + " | ".join(f"{int(round(f * 100))} %" for f in fractions) + " | demos |")
-    print("|---|---|" + "---|" * len(fractions) + "---|")
+    # every interaction's generator first: recognition weighs a demonstration under each
+    models, demos = {}, {}
     for d in sorted(glob.glob(os.path.join(args.demos, "*"))):
         name = os.path.basename(d)
         if not os.path.isdir(d):
@@ -117,28 +130,46 @@ def main():
         arc_dir = arc_dir / np.linalg.norm(arc_dir)
         spread = r["duration"] * r["duration_spread"]
         durations = np.linspace(r["duration"] - spread, r["duration"] + spread, args.durations)
-        files = sorted(glob.glob(os.path.join(d, "*.csv")))
-        for kind in ("gaussian", "uniform"):
-            ratios = {f: [] for f in fractions}
-            for path in files:
-                with open(path) as fh:
-                    header = fh.readline().strip().split(",")
-                data = np.loadtxt(path, delimiter=",", skiprows=1)
-                cols = [header.index(c) for c in ("wrist_x", "wrist_y", "wrist_z")]
-                t = data[:, 0] - data[0, 0]
-                w = data[:, cols]
-                end = w[-1]
-                prior_error = np.linalg.norm(end - mu[3:6])
+        models[name] = ((mu, half, arc_dir), durations)
+        demos[name] = sorted(glob.glob(os.path.join(d, "*.csv")))
+    kinds = ("gaussian", "uniform")
+    ratios = {(n, k): {f: [] for f in fractions} for n in models for k in kinds}
+    right = {(n, k): {f: [] for f in fractions} for n in models for k in kinds}
+    for name, files in demos.items():
+        mu = models[name][0][0]
+        for path in files:
+            with open(path) as fh:
+                header = fh.readline().strip().split(",")
+            data = np.loadtxt(path, delimiter=",", skiprows=1)
+            cols = [header.index(c) for c in ("wrist_x", "wrist_y", "wrist_z")]
+            t = data[:, 0] - data[0, 0]
+            w = data[:, cols]
+            end = w[-1]
+            prior_error = np.linalg.norm(end - mu[3:6])
+            for kind in kinds:
                 for f in fractions:
                     seen = t <= f * t[-1] + 1e-9
-                    e = posterior_end(t[seen], w[seen], (mu, half, arc_dir), args.noise, durations, kind == "uniform", rng, args.samples)
-                    ratios[f].append(np.linalg.norm(e - end) / prior_error)
-            for f in fractions:
-                pooled[kind][f] += ratios[f]
-            print(f"| {name} | {kind} | " + " | ".join(f"{np.median(ratios[f]):.2f}" for f in fractions) + f" | {len(files)} |")
-    for kind in ("gaussian", "uniform"):
-        n = len(pooled[kind][fractions[0]])
-        print(f"| all | {kind} | " + " | ".join(f"{np.median(pooled[kind][f]):.2f}" for f in fractions) + f" | {n} |")
+                    scored = {
+                        other: posterior_end(t[seen], w[seen], m, args.noise, durs, kind == "uniform", rng, args.samples)
+                        for other, (m, durs) in models.items()
+                    }
+                    ratios[name, kind][f].append(np.linalg.norm(scored[name][1] - end) / prior_error)
+                    # equal prior odds, as `aip eval`'s recognition
+                    right[name, kind][f].append(max(scored, key=lambda o: scored[o][0]) == name)
+    head = " | ".join(f"{int(round(f * 100))} %" for f in fractions)
+    for title, table, stat in (
+        ("end point: median error / the prior mean's", ratios, np.median),
+        ("recognition: fraction of demonstrations whose own interaction has the largest evidence", right, np.mean),
+    ):
+        print(f"\n{title}\n")
+        print(f"| interaction | prior | {head} | demos |")
+        print("|---|---|" + "---|" * len(fractions) + "---|")
+        for kind in kinds:
+            for name in models:
+                print(f"| {name} | {kind} | " + " | ".join(f"{stat(table[name, kind][f]):.2f}" for f in fractions) + f" | {len(demos[name])} |")
+        for kind in kinds:
+            pooled = {f: sum((table[n, kind][f] for n in models), []) for f in fractions}
+            print(f"| all | {kind} | " + " | ".join(f"{stat(pooled[f]):.2f}" for f in fractions) + f" | {len(pooled[fractions[0]])} |")
 
 
 if __name__ == "__main__":

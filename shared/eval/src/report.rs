@@ -506,8 +506,8 @@ pub fn recognition_md(o: &mut String, recognition: &[FractionScore], decision: &
     );
     let _ = writeln!(
         o,
-        "How far these ratios are from what the demonstrations allow: `python3 scripts/reach_floor.py DEMOS` predicts the hand's end point as well as anything can, \
-         knowing the generator's own reach model (the early floor), `python3 scripts/linear_floor.py DEMOS` maps the hand's end point to the robot's posture as well as \
+        "How far these ratios are from what the demonstrations allow: `python3 scripts/reach_floor.py DEMOS` predicts the hand's end point and recognises the \
+         interaction as well as anything can, knowing the generator's own reach model (the early floors), `python3 scripts/linear_floor.py DEMOS` maps the hand's end point to the robot's posture as well as \
          any affine map can (the late floor); docs/executive.md quotes both and how the ratios fall with more demonstrations \
          (`aip eval --recognition-only --demos DIR`).\n"
     );
