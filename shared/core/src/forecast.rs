@@ -526,14 +526,33 @@ impl Forecaster {
             vec![]
         };
         // The scan only counts: per bucket (d_type, d_recent, d_label) and next label, how many
-        // rows, and the first row of each bucket; the weights are applied to the buckets
-        // afterwards (the counts stay in L1: 4 bytes per bucket and label).
+        // rows; the weights are applied to the buckets afterwards (the counts stay in L1: 4
+        // bytes per bucket and label). Counter `((d_type (r + 1) + d_recent) (k + 1) + d_label)
+        // a + label`.
         let nb = weight.len();
         let a = t.alphabet().len();
         let mut counts = vec![0u32; nb * a];
-        let mut first = vec![u32::MAX; nb];
+        // The best row is the first of the heaviest non-empty bucket: with the buckets ranked by
+        // weight (0 the heaviest, equal weights one rank), the first row of least rank, a
+        // running minimum over the rows (rank per counter, so no division by `a` per row).
+        let rank: Vec<u32> = {
+            let mut order: Vec<usize> = (0..nb).collect();
+            order.sort_by(|&x, &y| weight[y].total_cmp(&weight[x]));
+            let mut by_bucket = vec![0u32; nb];
+            let mut rk = 0u32;
+            for (i, &b) in order.iter().enumerate() {
+                if i > 0 && weight[b] != weight[order[i - 1]] {
+                    rk += 1;
+                }
+                by_bucket[b] = rk;
+            }
+            by_bucket.iter().flat_map(|&rk| std::iter::repeat_n(rk, a)).collect()
+        };
+        let (mut best_rank, mut best_row, mut best_cell) = (u32::MAX, usize::MAX, 0usize);
         let next = &t.packed[next_word * n..(next_word + 1) * n];
-        let bucket = |dt: u32, dr: u32, dl: u32| (dt as usize * (r + 1) + dr as usize) * (k + 1) + dl as usize;
+        let (stride_l, stride_r) = (a as u32, ((k + 1) * a) as u32);
+        let stride_t = (r as u32 + 1) * stride_r;
+        let mut cell = vec![0u32; SCAN_BLOCK];
         // distances of a block of rows first (a loop the compiler vectorises), then the counts
         let mut dl = vec![0u32; SCAN_BLOCK];
         let mut dt = vec![0u32; SCAN_BLOCK];
@@ -566,30 +585,73 @@ impl Forecaster {
             let end = (start + SCAN_BLOCK).min(n);
             let m = end - start;
             distances(start, end, &mut dl[..m], &mut dt[..m], &mut dr[..m]);
-            let rows = dl[..m].iter().zip(&dt[..m]).zip(&dr[..m]).zip(&next[start..end]).zip(&t.unique_count[start..end]);
-            for (j, ((((&dl, &dt), &dr), &nx), &c)) in rows.enumerate() {
-                let code = ((nx >> next_shift) & field) as usize;
-                let b = bucket(dt, dr, dl);
-                counts[b * a + code] += c;
-                if first[b] == u32::MAX {
-                    first[b] = (start + j) as u32;
-                }
+            // every row's counter, in a loop the compiler vectorises; then the counting, whose
+            // read-modify-write of a counter is all that is left per row
+            let strides = (stride_t, stride_r, stride_l);
+            row_cells(&mut cell[..m], (&dl[..m], &dt[..m], &dr[..m]), &next[start..end], (next_shift, field), strides);
+            let block_rank = count_cells(&mut counts, &rank, &cell[..m], &t.unique_count[start..end]);
+            if block_rank < best_rank {
+                // a heavier bucket than any before: its first row in this block
+                let j = cell[..m].iter().position(|&c| rank[c as usize] == block_rank).expect("the block's least rank is a row's");
+                (best_rank, best_row, best_cell) = (block_rank, start + j, cell[j] as usize);
             }
         }
         let mut votes = vec![0.0; a];
-        // the heaviest bucket's first row (of buckets of equal weight, the earliest row)
-        let mut best: Option<(u32, f64, usize)> = None;
         for (b, w) in weight.iter().enumerate() {
             for c in 0..a {
                 votes[c] += w * counts[b * a + c] as f64;
             }
-            let u = first[b];
-            if u != u32::MAX && best.is_none_or(|(bu, bw, _)| *w > bw || (*w == bw && u < bu)) {
-                best = Some((u, *w, b % (k + 1)));
-            }
         }
-        (votes, best.map(|(u, _, d)| (u as usize, d)))
+        // the best row and its label distance
+        let best = (best_row != usize::MAX).then_some((best_row, (best_cell / a) % (k + 1)));
+        (votes, best)
     }
+}
+
+/// Every row's counter in [`Forecaster::scan`]: `d_type s_t + d_recent s_r + d_label s_l` plus
+/// the row's next label (`(next >> shift) & field`). Compiled for AVX2 where the CPU has it (8
+/// rows per instruction; the portable build has no 32-bit vector multiply).
+fn row_cells(out: &mut [u32], d: (&[u32], &[u32], &[u32]), next: &[u64], label: (u32, u64), strides: (u32, u32, u32)) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has the feature this variant is compiled for (checked above)
+        return unsafe { row_cells_avx2(out, d, next, label, strides) };
+    }
+    row_cells_portable(out, d, next, label, strides)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn row_cells_avx2(out: &mut [u32], d: (&[u32], &[u32], &[u32]), next: &[u64], label: (u32, u64), strides: (u32, u32, u32)) {
+    row_cells_portable(out, d, next, label, strides)
+}
+
+#[inline(always)]
+fn row_cells_portable(
+    out: &mut [u32],
+    (dl, dt, dr): (&[u32], &[u32], &[u32]),
+    next: &[u64],
+    (shift, field): (u32, u64),
+    (st, sr, sl): (u32, u32, u32),
+) {
+    let n = out.len();
+    let (dl, dt, dr, next) = (&dl[..n], &dt[..n], &dr[..n], &next[..n]);
+    for i in 0..n {
+        out[i] = dt[i] * st + dr[i] * sr + dl[i] * sl + ((next[i] >> shift) & field) as u32;
+    }
+}
+
+/// Adds every row's count to its counter, and returns the least rank among the rows' counters
+/// (`u32::MAX` for no rows): the counting of [`Forecaster::scan`], on its own so that its
+/// running minimum stays in a register.
+#[inline(never)]
+fn count_cells(counts: &mut [u32], rank: &[u32], cells: &[u32], row_counts: &[u32]) -> u32 {
+    let mut least = u32::MAX;
+    for (&c, &n) in cells.iter().zip(row_counts) {
+        counts[c as usize] += n;
+        least = least.min(rank[c as usize]);
+    }
+    least
 }
 
 /// Whether the scan can count the recent type differences from the packed labels alone (4-bit
