@@ -12,6 +12,7 @@
 //! | beyond the paper: pre-trigger only when it pays (expected waits) | [`pretrigger`] |
 //! | demonstrations, model files | [`demos`], [`model`] |
 
+pub mod bank;
 pub mod basis;
 pub mod demos;
 pub mod eval;

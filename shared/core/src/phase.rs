@@ -6,7 +6,8 @@
 //! slow human's samples with the wrong part of the primitive. Here `d` is a latent variable over
 //! a grid of candidates ([`PhaseCandidates`]): each candidate `k` keeps its own posterior over
 //! the weights (eq. 7) and its evidence `p(y | n, d_k)` (eq. 5), both updated in O(1) per new
-//! sample ([`PhaseTracker::update`]), so
+//! sample ([`PhaseTracker::update`]; the candidates are held in a [`LatentBank`] and updated
+//! together, four to a vector instruction), so
 //!
 //! - recognition (eq. 4–6) marginalises the duration: `p(y | n) = Σ_k p(d_k) p(y | n, d_k)`;
 //! - the duration's posterior `p(d_k | y, n) ∝ p(d_k) p(y | n, d_k)` gives the estimated
@@ -36,8 +37,9 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use crate::bank::{BankScratch, LatentBank};
 use crate::ipromp::{Duration, HumanObservation, InteractionPrimitive, PrimitiveError};
-use crate::promp::{LatentPosterior, Observation, UpdateScratch};
+use crate::promp::{LatentPosterior, Observation};
 use crate::stats::{log_sum_exp, posterior_from_log};
 
 /// Slowest and fastest human, relative to the demonstrated mean speed, that the default
@@ -137,8 +139,11 @@ pub struct Peak {
 #[derive(Debug, Clone, PartialEq)]
 pub struct PhaseTracker {
     candidates: PhaseCandidates,
-    posts: Vec<LatentPosterior>,
-    scratch: UpdateScratch,
+    /// Every candidate's posterior, updated together ([`LatentBank`]).
+    posts: LatentBank,
+    scratch: BankScratch,
+    /// Each candidate's phase of the latest sample (the bank's input; kept to reuse its buffer).
+    phases: Vec<f64>,
     dofs: Vec<usize>,
     /// Time of the latest sample (s from the movement's start).
     last_t: Option<f64>,
@@ -147,8 +152,8 @@ pub struct PhaseTracker {
 impl PhaseTracker {
     /// Nothing observed yet: every candidate at the prior.
     pub fn new(p: &InteractionPrimitive, candidates: PhaseCandidates) -> Self {
-        let posts = vec![p.prior.prior_latent(); candidates.len()];
-        PhaseTracker { posts, scratch: UpdateScratch::new(&p.prior), dofs: p.human_indices(), candidates, last_t: None }
+        let posts = LatentBank::prior(p.prior.rank(), candidates.len());
+        PhaseTracker { posts, scratch: BankScratch::default(), phases: vec![], dofs: p.human_indices(), candidates, last_t: None }
     }
 
     /// The candidates.
@@ -158,7 +163,7 @@ impl PhaseTracker {
 
     /// Number of samples folded in.
     pub fn samples(&self) -> usize {
-        self.posts.first().map_or(0, |p| p.observed / self.dofs.len().max(1))
+        self.posts.observed() / self.dofs.len().max(1)
     }
 
     /// Folds one sample of the human DoFs (`values`, in the primitive's order), `t` seconds
@@ -184,9 +189,9 @@ impl PhaseTracker {
         if !(noise_var > 0.0 && noise_var.is_finite()) {
             return Err(PrimitiveError::Numeric(format!("observation noise {noise_var} must be positive and finite")));
         }
-        for (d, post) in self.candidates.durations.iter().zip(self.posts.iter_mut()) {
-            p.prior.update_with(&p.basis, post, &self.dofs, phase_of(t, *d), values, noise_var, &mut self.scratch);
-        }
+        self.phases.clear();
+        self.phases.extend(self.candidates.durations.iter().map(|d| phase_of(t, *d)));
+        self.posts.update(&p.prior, &p.basis, &self.dofs, &self.phases, values, noise_var, &mut self.scratch);
         self.last_t = Some(t);
         Ok(())
     }
@@ -218,17 +223,18 @@ impl PhaseTracker {
                     .ok_or_else(|| PrimitiveError::Numeric(format!("{}: the innovation covariance is not positive definite", p.name)))
             })
             .collect::<Result<Vec<_>, _>>()?;
-        Ok(PhaseTracker { posts, scratch: UpdateScratch::new(&p.prior), dofs, candidates, last_t: obs.t.last().copied() })
+        let posts = LatentBank::from_posteriors(&posts);
+        Ok(PhaseTracker { posts, scratch: BankScratch::default(), phases: vec![], dofs, candidates, last_t: obs.t.last().copied() })
     }
 
     /// `log p(y | d_k)` of every candidate (eq. 5).
     pub fn log_likelihoods(&self) -> Vec<f64> {
-        self.posts.iter().map(|p| p.log_likelihood).collect()
+        self.posts.log_likelihoods().to_vec()
     }
 
     /// Eq. (5) with the duration marginalised: `log Σ_k p(d_k) p(y | d_k)`.
     pub fn log_likelihood(&self) -> f64 {
-        let joint: Vec<f64> = self.posts.iter().zip(&self.candidates.log_prior).map(|(p, l)| p.log_likelihood + l).collect();
+        let joint: Vec<f64> = self.posts.log_likelihoods().iter().zip(&self.candidates.log_prior).map(|(p, l)| p + l).collect();
         log_sum_exp(&joint)
     }
 
@@ -256,8 +262,8 @@ impl PhaseTracker {
     }
 
     /// The posterior of candidate `k` (eq. 7 at that duration).
-    pub fn candidate(&self, k: usize) -> &LatentPosterior {
-        &self.posts[k]
+    pub fn candidate(&self, k: usize) -> LatentPosterior {
+        self.posts.posterior(k)
     }
 
     /// Eq. (7) with the phase integrated out: the mixture `Σ_k p(d_k | y) N(m_k, P_k)` over the
@@ -266,10 +272,9 @@ impl PhaseTracker {
     /// also the moment match in weight space. Its `log_likelihood` is the marginal one.
     pub fn mixture(&self) -> LatentPosterior {
         let w = self.weights();
-        let r = self.posts[0].mean.len();
-        let mut mean = DVector::zeros(r);
-        for (wk, p) in w.iter().zip(&self.posts) {
-            mean.axpy(*wk, &p.mean, 1.0);
+        let mut mean = DVector::zeros(self.posts.rank());
+        for (k, wk) in w.iter().enumerate() {
+            mean.axpy(*wk, &self.posts.mean(k), 1.0);
         }
         self.about(&w, mean)
     }
@@ -281,7 +286,7 @@ impl PhaseTracker {
     /// with fewer than 3 candidates, or where a neighbour's evidence is not finite.
     pub fn peak(&self) -> Peak {
         let d = &self.candidates.durations;
-        let lp: Vec<f64> = self.posts.iter().zip(&self.candidates.log_prior).map(|(p, l)| p.log_likelihood + l).collect();
+        let lp: Vec<f64> = self.posts.log_likelihoods().iter().zip(&self.candidates.log_prior).map(|(p, l)| p + l).collect();
         let best = (0..lp.len()).fold(0, |b, i| if lp[i] > lp[b] || (lp[i].is_finite() && !lp[b].is_finite()) { i } else { b });
         let at = Peak { duration: d[best], lo: best, hi: best, frac: 0.0 };
         if best == 0 || best + 1 >= lp.len() {
@@ -314,8 +319,8 @@ impl PhaseTracker {
     /// documentation says, and why, is above. Its `log_likelihood` is the marginal one.
     pub fn posterior(&self) -> LatentPosterior {
         let pk = self.peak();
-        let mut mean = self.posts[pk.lo].mean.clone() * (1.0 - pk.frac);
-        mean.axpy(pk.frac, &self.posts[pk.hi].mean, 1.0);
+        let mut mean = self.posts.mean(pk.lo) * (1.0 - pk.frac);
+        mean.axpy(pk.frac, &self.posts.mean(pk.hi), 1.0);
         self.about(&self.weights(), mean)
     }
 
@@ -324,16 +329,16 @@ impl PhaseTracker {
     fn about(&self, w: &[f64], mean: DVector<f64>) -> LatentPosterior {
         let r = mean.len();
         let mut cov = DMatrix::zeros(r, r);
-        for (wk, p) in w.iter().zip(&self.posts) {
+        for (k, wk) in w.iter().enumerate() {
             if *wk < 1e-12 {
                 continue;
             }
-            cov += &p.cov * *wk;
-            let dm = &p.mean - &mean;
+            self.posts.add_cov_to(k, *wk, &mut cov);
+            let dm = self.posts.mean(k) - &mean;
             cov.ger(*wk, &dm, &dm, 1.0);
         }
         crate::promp::symmetrize(&mut cov);
-        LatentPosterior { mean, cov, log_likelihood: self.log_likelihood(), observed: self.posts[0].observed }
+        LatentPosterior { mean, cov, log_likelihood: self.log_likelihood(), observed: self.posts.observed() }
     }
 }
 
@@ -434,13 +439,11 @@ pub fn from_trackers(primitives: &[InteractionPrimitive], trackers: &[PhaseTrack
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::promp::LowRankGaussian;
 
     /// A tracker whose candidates have the given log-evidences and the means `[k]` (candidate
     /// `k`'s index), zero covariance.
     fn tracker(durations: &[f64], ll: &[f64]) -> PhaseTracker {
-        let prior = LowRankGaussian::from_covariance(DVector::zeros(2), &DMatrix::identity(2, 2), 1, 1e-12).unwrap();
-        let posts = ll
+        let posts: Vec<LatentPosterior> = ll
             .iter()
             .enumerate()
             .map(|(k, l)| LatentPosterior {
@@ -453,8 +456,9 @@ mod tests {
         let n = durations.len();
         PhaseTracker {
             candidates: PhaseCandidates { durations: durations.to_vec(), log_prior: vec![-(n as f64).ln(); n] },
-            posts,
-            scratch: UpdateScratch::new(&prior),
+            posts: LatentBank::from_posteriors(&posts),
+            scratch: BankScratch::default(),
+            phases: vec![],
             dofs: vec![0],
             last_t: Some(1.0),
         }

@@ -228,6 +228,11 @@ impl LowRankGaussian {
         Ok(LowRankGaussian { mean, factor: f, k, factor_rows })
     }
 
+    /// `F` row-major: row `i` (weight `i`) is `[i * r..(i + 1) * r]`.
+    pub(crate) fn factor_row_major(&self) -> &[f64] {
+        &self.factor_rows
+    }
+
     /// Rank `r` of the factor.
     pub fn rank(&self) -> usize {
         self.factor.ncols()
