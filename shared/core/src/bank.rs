@@ -455,6 +455,22 @@ mod tests {
     }
 
     #[test]
+    fn the_portable_and_the_avx2_builds_give_the_same_bits() {
+        let (g, basis) = prior(12, 9);
+        let (mut portable, mut dispatched) = (LatentBank::prior(g.rank(), 6), LatentBank::prior(g.rank(), 6));
+        let (mut a, mut b) = (BankScratch::default(), BankScratch::default());
+        for step in 0..20 {
+            let t = 0.06 * step as f64;
+            let y = [0.3 * t, -0.2 * t * t, 0.05 + 0.01 * step as f64];
+            let phases: Vec<f64> = (0..6).map(|k| (t / (0.8 + 0.1 * k as f64)).min(1.0)).collect();
+            portable.update_groups(&g, &basis, &[0, 1, 2], &phases, &y, 1e-3, &mut a);
+            portable.observed += 3;
+            dispatched.update(&g, &basis, &[0, 1, 2], &phases, &y, 1e-3, &mut b);
+        }
+        assert_eq!(portable, dispatched);
+    }
+
+    #[test]
     fn a_candidate_whose_innovation_covariance_does_not_factor_falls_back_to_the_one_by_one_update() {
         let (g, basis) = prior(10, 6);
         let r = g.rank();
