@@ -53,6 +53,10 @@ pub struct EvalArgs {
     /// Folds of the recognition and coordination cross-validation.
     #[arg(long, default_value_t = 5)]
     pub folds: usize,
+    /// Basis functions per DoF (`K`) of the primitives the evaluation trains, as `aip train
+    /// --basis` (the cell's shipped primitives use the default).
+    #[arg(long, default_value_t = TrainOptions::default().basis)]
+    pub basis: usize,
     /// Observed fractions of the human's movement (comma-separated).
     #[arg(long, default_value = "0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1.0")]
     pub fractions: String,
@@ -149,9 +153,14 @@ fn demo_sets(a: &EvalArgs) -> Result<Vec<InteractionDemos>> {
 /// fraction: what the report's recognition section shows.
 fn recognition_stage(a: &EvalArgs, sets: &[InteractionDemos], layout: &CellLayout, fr: &[f64]) -> Result<(Vec<FractionScore>, Decision)> {
     let (human, robot) = aip_cell::shipped::dofs(layout);
-    let held = cross_validate(sets, &human, &robot, &TrainOptions::default(), a.folds, fr, |d, n| progress("recognition", d, n, "folds"))
+    let held = cross_validate(sets, &human, &robot, &train_options(a), a.folds, fr, |d, n| progress("recognition", d, n, "folds"))
         .map_err(|e| anyhow!(e))?;
     Ok((fraction_scores(&held, fr, layout), decision(&held)))
+}
+
+/// The training options of `--basis`, the rest as `aip train`'s defaults.
+fn train_options(a: &EvalArgs) -> TrainOptions {
+    TrainOptions { basis: a.basis, ..TrainOptions::default() }
 }
 
 /// `aip eval --recognition-only`: the recognition section alone, printed.
@@ -735,6 +744,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
     if a.folds < 2 {
         bail!("--folds {}: need at least 2", a.folds);
     }
+    if a.basis == 0 || a.basis > aip_core::ipromp::MAX_BASIS {
+        bail!("--basis {}: give 1 to {} basis functions per DoF", a.basis, aip_core::ipromp::MAX_BASIS);
+    }
     if a.recognition_only {
         return recognition_only(&a, &fr);
     }
@@ -746,7 +758,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let layout = CellLayout::default_cell();
     let (human, robot) = aip_cell::shipped::dofs(&layout);
     let sets = demo_sets(&a)?;
-    let model = Model::train(&sets, &human, &robot, &TrainOptions::default()).map_err(|e| anyhow!(e))?;
+    let model = Model::train(&sets, &human, &robot, &train_options(&a)).map_err(|e| anyhow!(e))?;
     let users = a.users.unwrap_or(table.rows()).min(table.rows());
     if let Some(prior) = a.table_users {
         return table_users(&a, &table, &model, &layout, users, prior);

@@ -192,6 +192,7 @@ fn eval_names_bad_options() {
         (vec!["--learned-priors", "0.2,1.5"], "--learned-priors: \"1.5\""),
         (vec!["--timeline-user", "99"], "--timeline-user 99"),
         (vec!["--table-users", "1.5"], "--table-users 1.5"),
+        (vec!["--basis", "0"], "--basis 0"),
     ] {
         let o = aip().arg("eval").arg("--out").arg(dir.path().join("o")).args(&args).output().unwrap();
         assert!(!o.status.success(), "{args:?} should fail");
