@@ -17,13 +17,11 @@
 //! bits on every CPU (no fused multiply-adds; the AVX2 build only widens the vectors).
 
 use crate::basis::GaussianBasis;
-use crate::promp::{LatentPosterior, LowRankGaussian};
+use crate::promp::{LN_2PI, LatentPosterior, LowRankGaussian};
 use nalgebra::{DMatrix, DVector};
 
 /// Candidates per group: four doubles, one AVX2 register.
 pub const LANES: usize = 4;
-
-const LN_2PI: f64 = 1.837_877_066_409_345_5;
 
 type Lanes = [f64; LANES];
 

@@ -14,7 +14,7 @@
 use crate::basis::GaussianBasis;
 use nalgebra::{DMatrix, DVector};
 
-const LN_2PI: f64 = 1.837_877_066_409_345_5;
+pub(crate) const LN_2PI: f64 = 1.837_877_066_409_345_5;
 
 /// Observed values of some DoFs at some phases (not necessarily a prefix, not necessarily evenly
 /// spaced): `values[(i, j)]` is DoF `dofs[j]` at phase `phases[i]`.
