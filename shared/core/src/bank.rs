@@ -1,6 +1,7 @@
 //! The latent posteriors of many phase candidates of one primitive, updated together: the
 //! incremental eq. (7) of [`LowRankGaussian::update_with`] for every candidate of a
-//! [`crate::phase::PhaseTracker`] at once.
+//! [`crate::phase::PhaseTracker`] at once ([`LatentBank::update`]), and the batch eq. (5) and
+//! (7) of [`LowRankGaussian::condition_with_likelihood`] likewise ([`LatentBank::condition`]).
 //!
 //! Every candidate sees the same sample through the same prior; only its phase differs. So the
 //! candidates are stored interleaved, [`LANES`] to a group (`mean[group][i][lane]`,
@@ -17,7 +18,7 @@
 //! bits on every CPU (no fused multiply-adds; the AVX2 build only widens the vectors).
 
 use crate::basis::GaussianBasis;
-use crate::promp::{LN_2PI, LatentPosterior, LowRankGaussian};
+use crate::promp::{LN_2PI, LatentPosterior, LowRankGaussian, Observation};
 use nalgebra::{DMatrix, DVector};
 
 /// Candidates per group: four doubles, one AVX2 register.
@@ -368,6 +369,294 @@ impl LatentBank {
     }
 }
 
+/// Work buffers of [`LatentBank::condition`], for one group of candidates.
+struct BatchScratch {
+    /// `[sample][basis]`: the basis at each lane's phase of the sample.
+    phi: Vec<Lanes>,
+    /// `[sample][c]`, `c < r + 1`: DoF `d`'s rows of `[G | r]`.
+    g: Vec<Lanes>,
+    /// `[a][c]`, lower triangle of `[G | r]ᵀ [G | r]` summed over the DoFs: `GᵀG`, `Gᵀr` (row
+    /// `r`) and `rᵀr` (at `r, r`).
+    gram: Vec<Lanes>,
+    /// `[a][c]`, the lower Cholesky factor of `Λ`, then (in place) its inverse.
+    chol: Vec<Lanes>,
+}
+
+impl LatentBank {
+    /// Eq. (5) and (7) in closed form for every candidate at once: the prior conditioned on all
+    /// of `values` (one row per sample, one column per DoF of `dofs`), candidate `k` seeing
+    /// sample `i` at phase `phases[k * samples + i]`, with observation variance `noise_var`.
+    ///
+    /// Per lane the arithmetic of [`LowRankGaussian::condition_with_likelihood`]: with
+    /// `G = Hᵀ F` and `r = y - Hᵀ μ_w`, the Gram matrix of `[G | r]` over the DoFs (its blocks
+    /// are `GᵀG`, `Gᵀr` and `rᵀr`), `Λ = I + GᵀG / σ² = L Lᵀ`,
+    /// `log p(y) = -½ (n log 2π + n log σ² + log|Λ| + (rᵀr - bᵀ Λ⁻¹ b / σ²) / σ²)` with `b = Gᵀr`,
+    /// and `z ~ N(Λ⁻¹ b / σ², Λ⁻¹)`; `Λ⁻¹ b` by the triangular solves, `Λ⁻¹ = L⁻ᵀ L⁻¹`. The same
+    /// posterior to rounding (tested against it). The two products that take most of the time
+    /// (`Φ [F_d | μ_d]` and the Gram matrix) are fused multiply-adds, one instruction on CPUs
+    /// with AVX2 and FMA and `libm`'s correctly rounded `fma` elsewhere: the same bits on every
+    /// CPU. The caller checks the inputs (finite, one phase per candidate and sample,
+    /// `noise_var > 0`). A lane whose `Λ` does not factor is redone by
+    /// [`LowRankGaussian::condition_with_likelihood`]; `Err(k)` names the first candidate that
+    /// fails there too.
+    pub fn condition(
+        prior: &LowRankGaussian,
+        basis: &GaussianBasis,
+        dofs: &[usize],
+        phases: &[f64],
+        values: &DMatrix<f64>,
+        noise_var: f64,
+    ) -> Result<Self, usize> {
+        assert_eq!(values.ncols(), dofs.len(), "one column per DoF");
+        let s = values.nrows();
+        assert!(s == 0 || phases.len().is_multiple_of(s), "one phase per candidate and sample");
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU has the features this variant is compiled for (checked above)
+            return unsafe { Self::condition_avx2(prior, basis, dofs, phases, values, noise_var) };
+        }
+        Self::condition_groups(prior, basis, dofs, phases, values, noise_var)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn condition_avx2(
+        prior: &LowRankGaussian,
+        basis: &GaussianBasis,
+        dofs: &[usize],
+        phases: &[f64],
+        values: &DMatrix<f64>,
+        noise_var: f64,
+    ) -> Result<Self, usize> {
+        Self::condition_groups(prior, basis, dofs, phases, values, noise_var)
+    }
+
+    /// [`LatentBank::condition`], group by group; inlined into each variant.
+    #[inline(always)]
+    fn condition_groups(
+        prior: &LowRankGaussian,
+        basis: &GaussianBasis,
+        dofs: &[usize],
+        phases: &[f64],
+        values: &DMatrix<f64>,
+        noise_var: f64,
+    ) -> Result<Self, usize> {
+        let (r, kb, s) = (prior.rank(), prior.k, values.nrows());
+        let n = phases.len().checked_div(s).unwrap_or(0);
+        let r1 = r + 1;
+        // [F_d | μ_d], row-major, for every DoF: Φ times it gives G_d and Φ μ_d together
+        let rows = prior.factor_row_major();
+        let mu = prior.mean.as_slice();
+        // (each value repeated across the lanes: the kernels multiply by it without a broadcast)
+        let mut faug = vec![[0.0; LANES]; prior.mean.len() * r1];
+        for (w, out) in faug.chunks_exact_mut(r1).enumerate() {
+            for (o, &f) in out.iter_mut().zip(&rows[w * r..(w + 1) * r]) {
+                *o = splat(f);
+            }
+            out[r] = splat(mu[w]);
+        }
+        let mut bank = LatentBank::prior(r, n);
+        bank.observed = s * dofs.len();
+        let mut sc = BatchScratch {
+            phi: vec![[0.0; LANES]; s * kb],
+            g: vec![[0.0; LANES]; s * r1],
+            gram: vec![[0.0; LANES]; r1 * r1],
+            chol: vec![[0.0; LANES]; r * r],
+        };
+        let mut one = vec![0.0; kb];
+        let inv_noise = splat(1.0 / noise_var);
+        let nobs = (s * dofs.len()) as f64;
+        let ll0 = -0.5 * (nobs * LN_2PI + nobs * noise_var.ln());
+        for grp in 0..n.div_ceil(LANES) {
+            // the basis at each lane's phases (spare lanes repeat the group's first candidate)
+            for lane in 0..LANES {
+                let k = grp * LANES + lane;
+                let k = if k < n { k } else { grp * LANES };
+                for i in 0..s {
+                    basis.eval_into(phases[k * s + i], &mut one);
+                    for (ph, &v) in sc.phi[i * kb..(i + 1) * kb].iter_mut().zip(&one) {
+                        ph[lane] = v;
+                    }
+                }
+            }
+            // the Gram matrix of [G | r], DoF by DoF
+            sc.gram.iter_mut().for_each(|v| *v = [0.0; LANES]);
+            for (j, &d) in dofs.iter().enumerate() {
+                let fd = &faug[d * kb * r1..(d + 1) * kb * r1];
+                for i in 0..s {
+                    let (phi_i, gi) = (&sc.phi[i * kb..(i + 1) * kb], &mut sc.g[i * r1..(i + 1) * r1]);
+                    for c0 in (0..r1).step_by(BLOCK) {
+                        let w = BLOCK.min(r1 - c0);
+                        by_width!(w, basis_times_rows, phi_i, fd, r1, c0, &mut gi[c0..c0 + w]);
+                    }
+                    // the last column held Φ μ_d: r_d = y_d - Φ μ_d
+                    gi[r] = sub(splat(values[(i, j)]), gi[r]);
+                }
+                for a in 0..r1 {
+                    let (g, row) = (&sc.g, &mut sc.gram[a * r1..a * r1 + a + 1]);
+                    for c0 in (0..=a).step_by(BLOCK) {
+                        let w = BLOCK.min(a + 1 - c0);
+                        by_width!(w, column_dots, g, r1, a, c0, &mut row[c0..c0 + w]);
+                    }
+                }
+            }
+            // Λ = I + GᵀG / σ² and its Cholesky factor, lane-wise (lower, row-major r × r)
+            let (gram, l) = (&sc.gram, &mut sc.chol);
+            let mut bad = [false; LANES];
+            for a in 0..r {
+                for c in 0..=a {
+                    let mut v = mul(gram[a * r1 + c], inv_noise);
+                    if a == c {
+                        v = add(v, splat(1.0));
+                    }
+                    for m in 0..c {
+                        v = sub(v, mul(l[a * r + m], l[c * r + m]));
+                    }
+                    if a == c {
+                        for (b, x) in bad.iter_mut().zip(&v) {
+                            *b |= !(*x > 0.0 && x.is_finite());
+                        }
+                        l[a * r + a] = v.map(f64::sqrt);
+                    } else {
+                        l[a * r + c] = div(v, l[c * r + c]);
+                    }
+                }
+            }
+            // Λ⁻¹ b: L x = b, then Lᵀ x = x, in the group's mean
+            let zbar = &mut bank.mean[grp * r..(grp + 1) * r];
+            for a in 0..r {
+                let mut v = gram[r * r1 + a];
+                for m in 0..a {
+                    v = sub(v, mul(l[a * r + m], zbar[m]));
+                }
+                zbar[a] = div(v, l[a * r + a]);
+            }
+            for a in (0..r).rev() {
+                let mut v = zbar[a];
+                for m in a + 1..r {
+                    v = sub(v, mul(l[m * r + a], zbar[m]));
+                }
+                zbar[a] = div(v, l[a * r + a]);
+            }
+            // log p(y) with b·Λ⁻¹b, then the mean Λ⁻¹ b / σ²
+            let mut quad = [0.0; LANES];
+            for a in 0..r {
+                quad = add(quad, mul(gram[r * r1 + a], zbar[a]));
+            }
+            let quad = mul(sub(gram[r * r1 + r], mul(quad, inv_noise)), inv_noise);
+            for zc in zbar.iter_mut() {
+                *zc = mul(*zc, inv_noise);
+            }
+            for lane in 0..LANES {
+                let k = grp * LANES + lane;
+                if k < n {
+                    let logdet: f64 = (0..r).map(|a| 2.0 * l[a * r + a][lane].ln()).sum();
+                    bank.log_likelihood[k] = ll0 - 0.5 * (logdet + quad[lane]);
+                }
+            }
+            // L⁻¹ in place (lower), then Λ⁻¹ = L⁻ᵀ L⁻¹ into the group's covariance
+            for a in 0..r {
+                l[a * r + a] = div(splat(1.0), l[a * r + a]);
+                for c in 0..a {
+                    // (L⁻¹)[a][c] = -(Σ_{c<=m<a} L[a][m] (L⁻¹)[m][c]) / L[a][a]
+                    let mut v = [0.0; LANES];
+                    for m in c..a {
+                        v = add(v, mul(l[a * r + m], l[m * r + c]));
+                    }
+                    l[a * r + c] = sub([0.0; LANES], mul(v, l[a * r + a]));
+                }
+            }
+            let cov = &mut bank.cov[grp * r * r..(grp + 1) * r * r];
+            for a in 0..r {
+                for c in 0..=a {
+                    let mut v = [0.0; LANES];
+                    for m in a..r {
+                        v = add(v, mul(l[m * r + a], l[m * r + c]));
+                    }
+                    cov[a * r + c] = v;
+                    cov[c * r + a] = v;
+                }
+            }
+            // a lane whose Λ does not factor: that candidate by the one-by-one route
+            for (lane, _) in bad.iter().enumerate().filter(|(_, b)| **b) {
+                let k = grp * LANES + lane;
+                if k >= n {
+                    continue;
+                }
+                let obs = Observation { phases: phases[k * s..(k + 1) * s].to_vec(), dofs: dofs.to_vec(), values: values.clone() };
+                let (ll, post) = prior.condition_with_likelihood(basis, &obs, noise_var).ok_or(k)?;
+                bank.set(k, &post);
+                bank.log_likelihood[k] = ll;
+            }
+        }
+        Ok(bank)
+    }
+
+    /// Puts `post`'s mean and covariance in candidate `k`'s lane.
+    fn set(&mut self, k: usize, post: &LatentPosterior) {
+        let (g, lane, r) = (k / LANES, k % LANES, self.r);
+        for i in 0..r {
+            self.mean[g * r + i][lane] = post.mean[i];
+            for j in 0..r {
+                self.cov[(g * r + i) * r + j][lane] = post.cov[(i, j)];
+            }
+        }
+    }
+}
+
+/// Columns per block of the kernels below: eight accumulators, half the AVX2 registers (the
+/// blocks are plain loops, not closures: a closure would not be compiled for AVX2).
+const BLOCK: usize = 8;
+
+/// Calls `$f::<W>(args)` for the run-time width `$w` in `1..=BLOCK`, so that each width's
+/// accumulators are a fixed-size array the compiler keeps in registers.
+macro_rules! by_width {
+    ($w:expr, $f:ident, $($a:expr),*) => {
+        match $w {
+            1 => $f::<1>($($a),*),
+            2 => $f::<2>($($a),*),
+            3 => $f::<3>($($a),*),
+            4 => $f::<4>($($a),*),
+            5 => $f::<5>($($a),*),
+            6 => $f::<6>($($a),*),
+            7 => $f::<7>($($a),*),
+            _ => $f::<8>($($a),*),
+        }
+    };
+}
+use by_width;
+
+/// `out[t] = Σ_b φ_b rows[b][c0 + t]`: one row of `Φ M` for `W` columns of the row-major
+/// `M` (`stride` wide, its values splatted across the lanes), lane-wise.
+#[inline(always)]
+fn basis_times_rows<const W: usize>(phi: &[Lanes], rows: &[Lanes], stride: usize, c0: usize, out: &mut [Lanes]) {
+    let mut acc = [[0.0; LANES]; W];
+    for (&ph, row) in phi.iter().zip(rows.chunks_exact(stride)) {
+        let m: &[Lanes; W] = row[c0..c0 + W].try_into().expect("W columns");
+        for t in 0..W {
+            acc[t] = fused(ph, m[t], acc[t]);
+        }
+    }
+    out[..W].copy_from_slice(&acc);
+}
+
+/// `out[t] += Σ_i g[i][a] g[i][c0 + t]` over the rows of the row-major `g` (`stride` wide):
+/// `W` entries of row `a` of `gᵀ g`, lane-wise.
+#[inline(always)]
+fn column_dots<const W: usize>(g: &[Lanes], stride: usize, a: usize, c0: usize, out: &mut [Lanes]) {
+    let mut acc = [[0.0; LANES]; W];
+    for row in g.chunks_exact(stride) {
+        let x = row[a];
+        let m: &[Lanes; W] = row[c0..c0 + W].try_into().expect("W columns");
+        for t in 0..W {
+            acc[t] = fused(x, m[t], acc[t]);
+        }
+    }
+    for t in 0..W {
+        out[t] = add(out[t], acc[t]);
+    }
+}
+
 // Lane-wise arithmetic: one vector instruction each where the CPU has the width.
 #[inline(always)]
 fn splat(x: f64) -> Lanes {
@@ -384,6 +673,13 @@ fn sub(a: Lanes, b: Lanes) -> Lanes {
 #[inline(always)]
 fn mul(a: Lanes, b: Lanes) -> Lanes {
     [a[0] * b[0], a[1] * b[1], a[2] * b[2], a[3] * b[3]]
+}
+/// `a b + c` rounded once (IEEE 754's fused multiply-add): one instruction where the variant
+/// has FMA, the same bits by `libm`'s `fma` elsewhere (slowly: only CPUs without AVX2 take
+/// that route).
+#[inline(always)]
+fn fused(a: Lanes, b: Lanes, c: Lanes) -> Lanes {
+    [a[0].mul_add(b[0], c[0]), a[1].mul_add(b[1], c[1]), a[2].mul_add(b[2], c[2]), a[3].mul_add(b[3], c[3])]
 }
 #[inline(always)]
 fn div(a: Lanes, b: Lanes) -> Lanes {
@@ -484,5 +780,79 @@ mod tests {
         }
         assert!(posts[2].log_likelihood.is_nan(), "the definition gives no likelihood there");
         check_against_one_by_one(&bank, &posts);
+    }
+
+    /// A few samples of three DoFs, and every candidate's phases of them (candidate-major).
+    fn batch_input(durations: &[f64], s: usize) -> (DMatrix<f64>, Vec<f64>) {
+        let t: Vec<f64> = (0..s).map(|i| 0.04 * i as f64).collect();
+        let y = DMatrix::from_fn(s, 3, |i, j| [0.3 * t[i], -0.2 * t[i] * t[i], 0.05 + 0.01 * i as f64][j]);
+        let phases = durations.iter().flat_map(|d| t.iter().map(move |t| (t / d).clamp(0.0, 1.0))).collect();
+        (y, phases)
+    }
+
+    #[test]
+    fn the_batch_conditions_every_candidate_as_condition_with_likelihood_does() {
+        for (k, r, s) in [(12, 9, 30), (20, 19, 30), (10, 6, 1), (12, 9, 7)] {
+            let (g, basis) = prior(k, r);
+            // 7 candidates (a spare lane), the longer samples past some candidates' ends
+            let durations = [0.5, 0.7, 0.8, 0.9, 1.0, 1.15, 1.3];
+            let (y, phases) = batch_input(&durations, s);
+            for noise in [1e-3, 1e-6] {
+                let bank = LatentBank::condition(&g, &basis, &[0, 1, 2], &phases, &y, noise).unwrap();
+                let want: Vec<LatentPosterior> = (0..durations.len())
+                    .map(|c| {
+                        let o = Observation { phases: phases[c * s..(c + 1) * s].to_vec(), dofs: vec![0, 1, 2], values: y.clone() };
+                        g.condition(&basis, &o, noise).unwrap()
+                    })
+                    .collect();
+                check_against_one_by_one(&bank, &want);
+            }
+        }
+    }
+
+    #[test]
+    fn the_batch_equals_folding_the_samples_in_one_by_one() {
+        let (g, basis) = prior(12, 9);
+        let durations = [0.6, 0.9, 1.2, 1.5, 1.8];
+        let (y, phases) = batch_input(&durations, 20);
+        let batch = LatentBank::condition(&g, &basis, &[0, 1, 2], &phases, &y, 1e-3).unwrap();
+        let mut folded = LatentBank::prior(g.rank(), durations.len());
+        let mut scratch = BankScratch::default();
+        for i in 0..20 {
+            let z: Vec<f64> = (0..durations.len()).map(|c| phases[c * 20 + i]).collect();
+            let v: Vec<f64> = y.row(i).iter().copied().collect();
+            folded.update(&g, &basis, &[0, 1, 2], &z, &v, 1e-3, &mut scratch);
+        }
+        let want: Vec<LatentPosterior> = (0..durations.len()).map(|c| folded.posterior(c)).collect();
+        // the two routes round differently: equal to 1e-8 relative, not to the last bits
+        for (c, w) in want.iter().enumerate() {
+            let got = batch.posterior(c);
+            assert_eq!(got.observed, w.observed);
+            assert!((got.log_likelihood - w.log_likelihood).abs() < 1e-8 * w.log_likelihood.abs().max(1.0), "{c}");
+            for (a, b) in got.mean.iter().zip(w.mean.iter()).chain(got.cov.iter().zip(w.cov.iter())) {
+                assert!((a - b).abs() < 1e-8 * b.abs().max(1.0), "candidate {c}: {a} vs {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_portable_and_the_avx2_batch_give_the_same_bits() {
+        let (g, basis) = prior(20, 19);
+        let (y, phases) = batch_input(&[0.8, 0.9, 1.0, 1.1, 1.2, 1.3], 30);
+        let portable = LatentBank::condition_groups(&g, &basis, &[0, 1, 2], &phases, &y, 1e-4).unwrap();
+        let dispatched = LatentBank::condition(&g, &basis, &[0, 1, 2], &phases, &y, 1e-4).unwrap();
+        assert_eq!(portable, dispatched);
+    }
+
+    #[test]
+    fn a_batch_whose_precision_does_not_factor_names_the_candidate() {
+        let (g, basis) = prior(10, 6);
+        let (y, phases) = batch_input(&[0.8, 1.0, 1.2], 10);
+        // σ² so small that GᵀG / σ² overflows: Λ is not a finite positive definite matrix, for
+        // the lane-wise factor nor for condition_with_likelihood's
+        assert_eq!(LatentBank::condition(&g, &basis, &[0, 1, 2], &phases, &y, 1e-320), Err(0));
+        // no candidates: an empty bank
+        let empty = LatentBank::condition(&g, &basis, &[0, 1, 2], &[], &y, 1e-3).unwrap();
+        assert!(empty.is_empty());
     }
 }

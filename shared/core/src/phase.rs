@@ -39,7 +39,7 @@ use nalgebra::{DMatrix, DVector};
 
 use crate::bank::{BankScratch, LatentBank};
 use crate::ipromp::{Duration, HumanObservation, InteractionPrimitive, PrimitiveError};
-use crate::promp::{LatentPosterior, Observation};
+use crate::promp::LatentPosterior;
 use crate::stats::{log_sum_exp, posterior_from_log};
 
 /// Slowest and fastest human, relative to the demonstrated mean speed, that the default
@@ -197,7 +197,8 @@ impl PhaseTracker {
     }
 
     /// Batch form of the same: every candidate conditioned on the whole observation at once
-    /// (eq. 5 and 7 in closed form). Equal to folding the samples in one by one.
+    /// (eq. 5 and 7 in closed form, four candidates to a vector instruction:
+    /// [`LatentBank::condition`]). Equal to folding the samples in one by one.
     pub fn batch(
         p: &InteractionPrimitive,
         candidates: PhaseCandidates,
@@ -209,21 +210,13 @@ impl PhaseTracker {
             return Err(PrimitiveError::Numeric(format!("observation noise {noise_var} must be positive and finite")));
         }
         let dofs = p.human_indices();
-        let posts = candidates
-            .durations
-            .iter()
-            .map(|d| {
-                let o = Observation {
-                    phases: obs.t.iter().map(|t| phase_of(*t, *d)).collect(),
-                    dofs: dofs.clone(),
-                    values: obs.values.clone(),
-                };
-                p.prior
-                    .condition(&p.basis, &o, noise_var)
-                    .ok_or_else(|| PrimitiveError::Numeric(format!("{}: the innovation covariance is not positive definite", p.name)))
-            })
-            .collect::<Result<Vec<_>, _>>()?;
-        let posts = LatentBank::from_posteriors(&posts);
+        let phases: Vec<f64> = candidates.durations.iter().flat_map(|d| obs.t.iter().map(move |t| phase_of(*t, *d))).collect();
+        let posts = LatentBank::condition(&p.prior, &p.basis, &dofs, &phases, &obs.values, noise_var).map_err(|k| {
+            PrimitiveError::Numeric(format!(
+                "{}: the innovation covariance is not positive definite (candidate duration {} s)",
+                p.name, candidates.durations[k]
+            ))
+        })?;
         Ok(PhaseTracker { posts, scratch: BankScratch::default(), phases: vec![], dofs, candidates, last_t: obs.t.last().copied() })
     }
 

@@ -81,7 +81,8 @@ fn incremental_tracking_equals_the_batch_and_one_known_duration_equals_eq7() {
     let known = PhaseTracker::batch(&p, PhaseCandidates::known(2.0).unwrap(), &obs, p.obs_noise).unwrap();
     let (ll, post) = p.condition(&obs, Some(2.0)).unwrap();
     assert!((known.log_likelihood() - ll).abs() < 1e-9 * ll.abs());
-    assert!((&known.mixture().mean - &post.mean).amax() < 1e-12);
+    // (the batch's lane-wise sums round differently from eq. (7)'s gemm: 3e-12 on means of 2)
+    assert!((&known.mixture().mean - &post.mean).amax() < 1e-10 * post.mean.amax().max(1.0));
     assert_eq!(known.weights(), vec![1.0]);
 }
 
