@@ -57,6 +57,12 @@ pub struct EvalArgs {
     /// --basis` (the cell's shipped primitives use the default).
     #[arg(long, default_value_t = TrainOptions::default().basis)]
     pub basis: usize,
+    /// Floor of the observation noise variance (m²) of the recognition and coordination
+    /// cross-validation: each interaction uses the larger of this and its model's
+    /// cross-validated `σ²`, as the cell's executive does with its own floor (1e-4,
+    /// `observation_noise`). 0 = the model's alone.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub observation_noise: f64,
     /// Observed fractions of the human's movement (comma-separated).
     #[arg(long, default_value = "0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1.0")]
     pub fractions: String,
@@ -153,8 +159,10 @@ fn demo_sets(a: &EvalArgs) -> Result<Vec<InteractionDemos>> {
 /// fraction: what the report's recognition section shows.
 fn recognition_stage(a: &EvalArgs, sets: &[InteractionDemos], layout: &CellLayout, fr: &[f64]) -> Result<(Vec<FractionScore>, Decision)> {
     let (human, robot) = aip_cell::shipped::dofs(layout);
-    let held = cross_validate(sets, &human, &robot, &train_options(a), a.folds, fr, |d, n| progress("recognition", d, n, "folds"))
-        .map_err(|e| anyhow!(e))?;
+    let held = cross_validate(sets, &human, &robot, &train_options(a), a.observation_noise, a.folds, fr, |d, n| {
+        progress("recognition", d, n, "folds")
+    })
+    .map_err(|e| anyhow!(e))?;
     Ok((fraction_scores(&held, fr, layout), decision(&held)))
 }
 
@@ -169,6 +177,7 @@ fn recognition_only(a: &EvalArgs, fr: &[f64]) -> Result<()> {
     let (recognition, decision) = recognition_stage(a, &demo_sets(a)?, &layout, fr)?;
     let mut o = String::new();
     aip_eval::report::recognition_md(&mut o, &recognition, &decision, CONFIDENT);
+    aip_eval::report::noise_floor_md(&mut o, a.observation_noise);
     print!("{o}");
     Ok(())
 }
@@ -744,6 +753,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
     if a.folds < 2 {
         bail!("--folds {}: need at least 2", a.folds);
     }
+    if !(a.observation_noise.is_finite() && a.observation_noise >= 0.0) {
+        bail!("--observation-noise {}: give a variance in m², finite and >= 0 (0: the model's own)", a.observation_noise);
+    }
     if a.basis == 0 || a.basis > aip_core::ipromp::MAX_BASIS {
         bail!("--basis {}: give 1 to {} basis functions per DoF", a.basis, aip_core::ipromp::MAX_BASIS);
     }
@@ -836,6 +848,8 @@ pub fn run(a: EvalArgs) -> Result<()> {
             "learned_prior": a.learned_prior,
             "whim": a.whim,
             "folds": a.folds,
+            "basis": a.basis,
+            "observation_noise": a.observation_noise,
             "fractions": fr,
             "confident": CONFIDENT,
         }),

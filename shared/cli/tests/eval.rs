@@ -193,6 +193,8 @@ fn eval_names_bad_options() {
         (vec!["--timeline-user", "99"], "--timeline-user 99"),
         (vec!["--table-users", "1.5"], "--table-users 1.5"),
         (vec!["--basis", "0"], "--basis 0"),
+        (vec!["--observation-noise", "-1e-4"], "--observation-noise -0.0001"),
+        (vec!["--observation-noise", "inf"], "--observation-noise inf"),
     ] {
         let o = aip().arg("eval").arg("--out").arg(dir.path().join("o")).args(&args).output().unwrap();
         assert!(!o.status.success(), "{args:?} should fail");
@@ -274,4 +276,27 @@ fn eval_recognition_only_prints_the_recognition_section_for_given_demonstrations
     let o = aip().args(["eval", "--recognition-only", "--demos"]).arg(dir.path().join("nope")).output().unwrap();
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("nope"), "the missing demos folder is named");
+}
+
+/// `aip eval --recognition-only --observation-noise F` evaluates with the noise floor the cell's
+/// executive uses: the shipped demonstrations' early recognition is worse with the cell's 1e-4
+/// m² than with the models' own cross-validated `σ²`, and the report says which floor it used.
+#[test]
+fn eval_recognition_takes_the_cells_observation_noise_floor() {
+    let run = |extra: &[&str]| -> String {
+        let o = aip().args(["eval", "--recognition-only", "--fractions", "0.1"]).args(extra).output().unwrap();
+        let stdout = String::from_utf8_lossy(&o.stdout).to_string();
+        assert!(o.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&o.stderr));
+        stdout
+    };
+    // the phase table's 10 % row (the second table's), accuracy in column 2
+    let accuracy = |out: &str| -> f64 {
+        let rows: Vec<&str> = out.lines().filter(|l| l.starts_with("| 10 % |")).collect();
+        assert_eq!(rows.len(), 2, "{out}");
+        rows[1].trim_matches('|').split('|').nth(1).unwrap().trim().parse().unwrap()
+    };
+    let (own, floored) = (run(&[]), run(&["--observation-noise", "1e-4"]));
+    assert!(!own.contains("Observation noise of this section"), "{own}");
+    assert!(floored.contains("raised to at least 1e-4 m²"), "{floored}");
+    assert!(accuracy(&floored) < accuracy(&own), "{own}\n{floored}");
 }

@@ -132,13 +132,17 @@ pub struct HeldOut {
 /// trained on the other folds' demonstrations (eq. 2-3), then every held-out demonstration is
 /// observed up to each of `fractions` and recognised (eq. 4-6, uniform prior, the movement's
 /// duration taken as the demonstrated mean, as online) and the true interaction's primitive is
-/// conditioned on it (eq. 7). Demonstrations are folded per interaction. `progress(done,
-/// total)` after each fold.
+/// conditioned on it (eq. 7). Demonstrations are folded per interaction. Each primitive
+/// observes with the larger of its cross-validated `σ²` and `noise_floor` (m², 0 for the
+/// model's alone), as the cell's executive does with its floor. `progress(done, total)` after
+/// each fold.
+#[allow(clippy::too_many_arguments)]
 pub fn cross_validate(
     sets: &[InteractionDemos],
     human: &[String],
     robot: &[String],
     opts: &TrainOptions,
+    noise_floor: f64,
     k: usize,
     fractions: &[f64],
     mut progress: impl FnMut(usize, usize),
@@ -159,7 +163,10 @@ pub fn cross_validate(
                 demos: s.demos.iter().enumerate().filter(|(i, _)| !f[fold].contains(i)).map(|(_, d)| d.clone()).collect(),
             })
             .collect();
-        let model = Model::train(&train, human, robot, opts)?;
+        let mut model = Model::train(&train, human, robot, opts)?;
+        for p in &mut model.interactions {
+            p.obs_noise = p.obs_noise.max(noise_floor);
+        }
         for (s, f) in sets.iter().zip(&per_set) {
             let prim = model.get(&s.name).ok_or_else(|| format!("no primitive {}", s.name))?;
             let prior_final = final_row(&prim.robot_mean(&prim.prior.prior_latent(), 2));

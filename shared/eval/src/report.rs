@@ -369,6 +369,7 @@ pub fn markdown(
     sensitivity_md(&mut o, r);
 
     recognition_md(&mut o, &r.recognition, &r.decision, r.setting["confident"].as_f64().unwrap_or(crate::results::CONFIDENT));
+    noise_floor_md(&mut o, r.setting["observation_noise"].as_f64().unwrap_or(0.0));
 
     let _ = writeln!(o, "## Speed\n");
     let s = &r.speed;
@@ -421,6 +422,17 @@ pub fn markdown(
 /// and the handover error by observed fraction, with the phase from the mean duration (the
 /// paper) and estimated (`aip_core::phase`), and when a decision became confident
 /// (`aip eval --recognition-only` prints it alone).
+/// The recognition section's observation noise floor (`aip eval --observation-noise`), when
+/// one was set: nothing for the models' own `σ²`.
+pub fn noise_floor_md(o: &mut String, floor: f64) {
+    if floor > 0.0 {
+        let _ = writeln!(
+            o,
+            "Observation noise of this section: each interaction's cross-validated `σ²` raised to at least {floor:e} m² (`--observation-noise`), as the cell's executive does with its floor.\n"
+        );
+    }
+}
+
 pub fn recognition_md(o: &mut String, recognition: &[FractionScore], decision: &Decision, confident: f64) {
     let _ = writeln!(o, "## Recognition (eq. 4-6) and coordination (eq. 7)\n");
     let _ = writeln!(
