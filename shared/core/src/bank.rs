@@ -398,7 +398,7 @@ impl LatentBank {
     /// CPU. The caller checks the inputs (finite, one phase per candidate and sample,
     /// `noise_var > 0`). A lane whose `Λ` does not factor is redone by
     /// [`LowRankGaussian::condition_with_likelihood`]; `Err(k)` names the first candidate that
-    /// fails there too.
+    /// fails there too. With no samples the phases name no candidate: the bank is empty.
     pub fn condition(
         prior: &LowRankGaussian,
         basis: &GaussianBasis,
