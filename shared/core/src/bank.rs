@@ -13,9 +13,10 @@
 //!
 //! Per lane, the arithmetic is that of [`LowRankGaussian::update_with`] (one block Kalman
 //! update for the sample's `p` values: `S = G P Gᵀ + σ² I = L Lᵀ`, `Q = P Gᵀ L⁻ᵀ`,
-//! `u = L⁻¹ e`, `z̄ += Q u`, `P -= Q Qᵀ`, `log p = -½ (p log 2π + log|S| + uᵀu)`) with its sums
-//! taken in plain order: the same posterior to rounding (tested against it), and the same
-//! bits on every CPU (no fused multiply-adds; the AVX2 build only widens the vectors).
+//! `u = L⁻¹ e`, `z̄ += Q u`, `P -= Q Qᵀ`, `log p = -½ (p log 2π + log|S| + uᵀu)`): the same
+//! posterior to rounding (tested against it). Its products are blocks of accumulators kept in
+//! registers (`G`'s rows, `P Gᵀ`) and fused multiply-adds: one instruction on CPUs with AVX2
+//! and FMA, `libm`'s correctly rounded `fma` elsewhere, so that every CPU gives the same bits.
 
 use crate::basis::GaussianBasis;
 use crate::promp::{LN_2PI, LatentPosterior, LowRankGaussian, Observation};
@@ -43,7 +44,6 @@ pub struct LatentBank {
 /// Work buffers of [`LatentBank::update`] (one per bank; no allocation per sample once sized).
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct BankScratch {
-    one: Vec<f64>,
     phi: Vec<Lanes>,
     g: Vec<Lanes>,
     pg: Vec<Lanes>,
@@ -157,8 +157,8 @@ impl LatentBank {
         assert_eq!(dofs.len(), values.len());
         assert_eq!(prior.rank(), self.r);
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU has the feature this variant is compiled for (checked above)
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            // SAFETY: the CPU has the features this variant is compiled for (checked above)
             unsafe { self.update_avx2(prior, basis, dofs, phases, values, noise_var, scratch) };
             self.observed += dofs.len();
             return;
@@ -168,7 +168,7 @@ impl LatentBank {
     }
 
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
+    #[target_feature(enable = "avx2,fma")]
     #[allow(clippy::too_many_arguments)]
     fn update_avx2(
         &mut self,
@@ -198,8 +198,7 @@ impl LatentBank {
         scratch: &mut BankScratch,
     ) {
         let (r, p, kb) = (self.r, dofs.len(), prior.k);
-        let BankScratch { one, phi, g, pg, e, chol } = scratch;
-        one.resize(kb, 0.0);
+        let BankScratch { phi, g, pg, e, chol } = scratch;
         phi.resize(kb, [0.0; LANES]);
         g.resize(p * r, [0.0; LANES]);
         pg.resize(p * r, [0.0; LANES]);
@@ -209,57 +208,35 @@ impl LatentBank {
         let mu = prior.mean.as_slice();
         let noise: Lanes = [noise_var; LANES];
         for grp in 0..self.n.div_ceil(LANES) {
-            // the basis at each lane's phase
-            for lane in 0..LANES {
-                let k = grp * LANES + lane;
-                basis.eval_into(phases[if k < self.n { k } else { grp * LANES }], one);
-                for (ph, &v) in phi.iter_mut().zip(one.iter()) {
-                    ph[lane] = v;
-                }
-            }
+            // the basis at each lane's phase (spare lanes repeat the group's first)
+            let z: Lanes = std::array::from_fn(|lane| phases[if grp * LANES + lane < self.n { grp * LANES + lane } else { grp * LANES }]);
+            basis_lanes(basis, z, phi);
             let zbar = &mut self.mean[grp * r..(grp + 1) * r];
             let cov = &mut self.cov[grp * r * r..(grp + 1) * r * r];
             // G's rows (g_j[c] = Σ_kk φ_kk F[d_j k + kk][c]) and the innovations
             // e_j = y_j - φᵀ μ[d_j] - g_j · z̄
             for (j, (&d, &y)) in dofs.iter().zip(values).enumerate() {
                 let gj = &mut g[j * r..(j + 1) * r];
-                gj.iter_mut().for_each(|v| *v = [0.0; LANES]);
+                let fd = &rows[d * kb * r..(d + 1) * kb * r];
+                for (c0, w) in blocks(r) {
+                    by_width!(w, basis_times_scalar_rows, phi, fd, r, c0, &mut gj[c0..c0 + w]);
+                }
                 let mut m: Lanes = [0.0; LANES];
-                for (kk, &ph) in phi.iter().enumerate() {
-                    let row = d * kb + kk;
-                    m = add(m, mul(ph, splat(mu[row])));
-                    for (gc, &f) in gj.iter_mut().zip(&rows[row * r..(row + 1) * r]) {
-                        *gc = add(*gc, mul(ph, splat(f)));
-                    }
+                for (&ph, &mv) in phi.iter().zip(&mu[d * kb..(d + 1) * kb]) {
+                    m = fused(ph, splat(mv), m);
                 }
                 let mut dot: Lanes = [0.0; LANES];
                 for (gc, zc) in gj.iter().zip(zbar.iter()) {
-                    dot = add(dot, mul(*gc, *zc));
+                    dot = fused(*gc, *zc, dot);
                 }
                 e[j] = sub(sub(splat(y), m), dot);
             }
-            // P Gᵀ: pg_j += g_j[c] P[:, c], by P's rows (P symmetric: row c is column c), so
-            // that the sums are independent of each other, not one chain per element
-            pg.iter_mut().for_each(|v| *v = [0.0; LANES]);
-            for c in 0..r {
-                let prow = &cov[c * r..(c + 1) * r];
-                if p == 3 {
-                    // the three rows in one pass over P's row
-                    let (o0, rest) = pg.split_at_mut(r);
-                    let (o1, o2) = rest.split_at_mut(r);
-                    let (a, b, d) = (g[c], g[r + c], g[2 * r + c]);
-                    for (((x, y), z), pc) in o0.iter_mut().zip(o1.iter_mut()).zip(o2[..r].iter_mut()).zip(prow) {
-                        *x = add(*x, mul(*pc, a));
-                        *y = add(*y, mul(*pc, b));
-                        *z = add(*z, mul(*pc, d));
-                    }
-                    continue;
-                }
-                for j in 0..p {
-                    let gjc = g[j * r + c];
-                    for (o, pc) in pg[j * r..(j + 1) * r].iter_mut().zip(prow) {
-                        *o = add(*o, mul(*pc, gjc));
-                    }
+            // P Gᵀ: pg_j[i] = Σ_c g_j[c] P[c][i] (P symmetric: row c is column c), a block of
+            // P's columns at a time in registers
+            for j in 0..p {
+                let (gj, oj) = (&g[j * r..(j + 1) * r], &mut pg[j * r..(j + 1) * r]);
+                for (i0, w) in blocks(r) {
+                    by_width!(w, weighted_rows, gj, cov, r, i0, &mut oj[i0..i0 + w]);
                 }
             }
             // S = G P Gᵀ + σ² I and its Cholesky factor, lane-wise (lower, row-major p × p)
@@ -268,7 +245,7 @@ impl LatentBank {
                 for k in 0..=j {
                     let mut v: Lanes = [0.0; LANES];
                     for (gc, pc) in g[j * r..(j + 1) * r].iter().zip(&pg[k * r..(k + 1) * r]) {
-                        v = add(v, mul(*gc, *pc));
+                        v = fused(*gc, *pc, v);
                     }
                     if j == k {
                         v = add(v, noise);
@@ -338,7 +315,7 @@ impl LatentBank {
             for j in 0..p {
                 let u = e[j];
                 for (zc, q) in zbar.iter_mut().zip(&pg[j * r..(j + 1) * r]) {
-                    *zc = add(*zc, mul(*q, u));
+                    *zc = fused(*q, u, *zc);
                 }
             }
             for i in 0..r {
@@ -347,15 +324,16 @@ impl LatentBank {
                     // the three rows in one pass over P's row
                     let (q0, q1, q2) = (&pg[..r], &pg[r..2 * r], &pg[2 * r..3 * r]);
                     let (a, b, d) = (q0[i], q1[i], q2[i]);
+                    let (a, b, d) = (neg(a), neg(b), neg(d));
                     for (((o, x), y), z) in prow.iter_mut().zip(q0).zip(q1).zip(q2) {
-                        *o = sub(*o, add(add(mul(a, *x), mul(b, *y)), mul(d, *z)));
+                        *o = fused(d, *z, fused(b, *y, fused(a, *x, *o)));
                     }
                     continue;
                 }
                 for j in 0..p {
-                    let qi = pg[j * r + i];
+                    let qi = neg(pg[j * r + i]);
                     for (o, q) in prow.iter_mut().zip(&pg[j * r..(j + 1) * r]) {
-                        *o = sub(*o, mul(qi, *q));
+                        *o = fused(qi, *q, *o);
                     }
                 }
             }
@@ -444,16 +422,19 @@ impl LatentBank {
         let (r, kb, s) = (prior.rank(), prior.k, values.nrows());
         let n = phases.len().checked_div(s).unwrap_or(0);
         let r1 = r + 1;
-        // [F_d | μ_d], row-major, for every DoF: Φ times it gives G_d and Φ μ_d together
+        // [F_d | μ_d], row-major, for each observed DoF: Φ times it gives G_d and Φ μ_d together
+        // (plain values, broadcast across the lanes as the kernel loads them: a quarter of the
+        // bytes of splatted ones, so that it stays in the L1 cache)
         let rows = prior.factor_row_major();
         let mu = prior.mean.as_slice();
-        // (each value repeated across the lanes: the kernels multiply by it without a broadcast)
-        let mut faug = vec![[0.0; LANES]; prior.mean.len() * r1];
-        for (w, out) in faug.chunks_exact_mut(r1).enumerate() {
-            for (o, &f) in out.iter_mut().zip(&rows[w * r..(w + 1) * r]) {
-                *o = splat(f);
+        let mut faug = vec![0.0; dofs.len() * kb * r1];
+        for (j, &d) in dofs.iter().enumerate() {
+            for kk in 0..kb {
+                let w = d * kb + kk;
+                let out = &mut faug[(j * kb + kk) * r1..(j * kb + kk + 1) * r1];
+                out[..r].copy_from_slice(&rows[w * r..(w + 1) * r]);
+                out[r] = mu[w];
             }
-            out[r] = splat(mu[w]);
         }
         let mut bank = LatentBank::prior(r, n);
         bank.observed = s * dofs.len();
@@ -463,39 +444,30 @@ impl LatentBank {
             gram: vec![[0.0; LANES]; r1 * r1],
             chol: vec![[0.0; LANES]; r * r],
         };
-        let mut one = vec![0.0; kb];
         let inv_noise = splat(1.0 / noise_var);
         let nobs = (s * dofs.len()) as f64;
         let ll0 = -0.5 * (nobs * LN_2PI + nobs * noise_var.ln());
         for grp in 0..n.div_ceil(LANES) {
             // the basis at each lane's phases (spare lanes repeat the group's first candidate)
-            for lane in 0..LANES {
-                let k = grp * LANES + lane;
-                let k = if k < n { k } else { grp * LANES };
-                for i in 0..s {
-                    basis.eval_into(phases[k * s + i], &mut one);
-                    for (ph, &v) in sc.phi[i * kb..(i + 1) * kb].iter_mut().zip(&one) {
-                        ph[lane] = v;
-                    }
-                }
+            let lane_k: [usize; LANES] = std::array::from_fn(|lane| if grp * LANES + lane < n { grp * LANES + lane } else { grp * LANES });
+            for i in 0..s {
+                basis_lanes(basis, lane_k.map(|k| phases[k * s + i]), &mut sc.phi[i * kb..(i + 1) * kb]);
             }
             // the Gram matrix of [G | r], DoF by DoF
             sc.gram.iter_mut().for_each(|v| *v = [0.0; LANES]);
-            for (j, &d) in dofs.iter().enumerate() {
-                let fd = &faug[d * kb * r1..(d + 1) * kb * r1];
+            for j in 0..dofs.len() {
+                let fd = &faug[j * kb * r1..(j + 1) * kb * r1];
                 for i in 0..s {
                     let (phi_i, gi) = (&sc.phi[i * kb..(i + 1) * kb], &mut sc.g[i * r1..(i + 1) * r1]);
-                    for c0 in (0..r1).step_by(BLOCK) {
-                        let w = BLOCK.min(r1 - c0);
-                        by_width!(w, basis_times_rows, phi_i, fd, r1, c0, &mut gi[c0..c0 + w]);
+                    for (c0, w) in blocks(r1) {
+                        by_width!(w, basis_times_scalar_rows, phi_i, fd, r1, c0, &mut gi[c0..c0 + w]);
                     }
                     // the last column held Φ μ_d: r_d = y_d - Φ μ_d
                     gi[r] = sub(splat(values[(i, j)]), gi[r]);
                 }
                 for a in 0..r1 {
                     let (g, row) = (&sc.g, &mut sc.gram[a * r1..a * r1 + a + 1]);
-                    for c0 in (0..=a).step_by(BLOCK) {
-                        let w = BLOCK.min(a + 1 - c0);
+                    for (c0, w) in blocks(a + 1) {
                         by_width!(w, column_dots, g, r1, a, c0, &mut row[c0..c0 + w]);
                     }
                 }
@@ -604,9 +576,18 @@ impl LatentBank {
     }
 }
 
-/// Columns per block of the kernels below: eight accumulators, half the AVX2 registers (the
-/// blocks are plain loops, not closures: a closure would not be compiled for AVX2).
-const BLOCK: usize = 8;
+/// Most columns per block of the kernels below: twelve accumulators and their operands in the
+/// 16 AVX2 registers (the blocks are plain loops, not closures: a closure would not be compiled
+/// for AVX2).
+const BLOCK: usize = 12;
+
+/// `0..n` in the fewest blocks of at most [`BLOCK`] columns, of balanced widths (20 columns are
+/// two blocks of 10, not 12 and 8): `(start, width)`. A block of few columns has too few
+/// independent sums to keep the multiply-add units busy.
+fn blocks(n: usize) -> impl Iterator<Item = (usize, usize)> {
+    let nb = n.div_ceil(BLOCK);
+    (0..nb).map(move |b| (b * n / nb, (b + 1) * n / nb - b * n / nb))
+}
 
 /// Calls `$f::<W>(args)` for the run-time width `$w` in `1..=BLOCK`, so that each width's
 /// accumulators are a fixed-size array the compiler keeps in registers.
@@ -620,21 +601,39 @@ macro_rules! by_width {
             5 => $f::<5>($($a),*),
             6 => $f::<6>($($a),*),
             7 => $f::<7>($($a),*),
-            _ => $f::<8>($($a),*),
+            8 => $f::<8>($($a),*),
+            9 => $f::<9>($($a),*),
+            10 => $f::<10>($($a),*),
+            11 => $f::<11>($($a),*),
+            _ => $f::<12>($($a),*),
         }
     };
 }
 use by_width;
 
-/// `out[t] = Σ_b φ_b rows[b][c0 + t]`: one row of `Φ M` for `W` columns of the row-major
-/// `M` (`stride` wide, its values splatted across the lanes), lane-wise.
+/// `out[t] = Σ_b φ_b rows[b][c0 + t]`: one row of `Φ M` for `W` columns of the row-major `M`
+/// (`stride` wide, plain values, each broadcast across the lanes as it is loaded), lane-wise.
 #[inline(always)]
-fn basis_times_rows<const W: usize>(phi: &[Lanes], rows: &[Lanes], stride: usize, c0: usize, out: &mut [Lanes]) {
+fn basis_times_scalar_rows<const W: usize>(phi: &[Lanes], rows: &[f64], stride: usize, c0: usize, out: &mut [Lanes]) {
     let mut acc = [[0.0; LANES]; W];
     for (&ph, row) in phi.iter().zip(rows.chunks_exact(stride)) {
-        let m: &[Lanes; W] = row[c0..c0 + W].try_into().expect("W columns");
+        let m: &[f64; W] = row[c0..c0 + W].try_into().expect("W columns");
         for t in 0..W {
-            acc[t] = fused(ph, m[t], acc[t]);
+            acc[t] = fused(ph, splat(m[t]), acc[t]);
+        }
+    }
+    out[..W].copy_from_slice(&acc);
+}
+
+/// `out[t] = Σ_c x[c] m[c][c0 + t]` over the rows of the row-major `m` (`stride` wide, as many
+/// rows as `x` has entries): `W` entries of `xᵀ M`, lane-wise.
+#[inline(always)]
+fn weighted_rows<const W: usize>(x: &[Lanes], m: &[Lanes], stride: usize, c0: usize, out: &mut [Lanes]) {
+    let mut acc = [[0.0; LANES]; W];
+    for (&xc, row) in x.iter().zip(m.chunks_exact(stride)) {
+        let mr: &[Lanes; W] = row[c0..c0 + W].try_into().expect("W columns");
+        for t in 0..W {
+            acc[t] = fused(xc, mr[t], acc[t]);
         }
     }
     out[..W].copy_from_slice(&acc);
@@ -655,6 +654,79 @@ fn column_dots<const W: usize>(g: &[Lanes], stride: usize, a: usize, c0: usize, 
     for t in 0..W {
         out[t] = add(out[t], acc[t]);
     }
+}
+
+/// `φ(z)` of every basis function at each lane's phase `z[lane]` ([`GaussianBasis::eval_into`]
+/// lane-wise): `out[b][lane] = exp(-(z - c_b)² / 2h)`, divided by the lane's sum when the
+/// basis is normalised. Each exponential is [`exp_nonpositive`] over the lanes, so a group's
+/// basis costs one vector exponential per function where the scalar route took a call per
+/// lane; the values agree with `eval_into` to a few units in the last place.
+#[inline(always)]
+fn basis_lanes(basis: &GaussianBasis, z: Lanes, out: &mut [Lanes]) {
+    let inv = splat(-0.5 / basis.width);
+    for (o, &c) in out.iter_mut().zip(&basis.centers) {
+        let d = sub(z, splat(c));
+        *o = exp_nonpositive(mul(mul(d, d), inv));
+    }
+    if basis.normalized {
+        let mut sum = [0.0; LANES];
+        for o in out.iter() {
+            sum = add(sum, *o);
+        }
+        // a lane whose activations all underflow stays 0, as in `eval_into`
+        let scale = sum.map(|s| if s > 0.0 { 1.0 / s } else { 1.0 });
+        for o in out.iter_mut() {
+            *o = mul(*o, scale);
+        }
+    }
+}
+
+/// `e^x` lane-wise for `x <= 0` (and `-∞`): `2^k e^f` with `k` the integer nearest `x / ln 2`
+/// and `f = x - k ln 2` (`|f| <= ln 2 / 2`, `ln 2` in two parts so that `f` is exact to
+/// rounding), `e^f` by its Taylor polynomial to degree 13 (remainder below 1e-17), and `2^k`
+/// built from its exponent bits in two halves so that results below `f64::MIN_POSITIVE` come
+/// out subnormal as `f64::exp`'s do. Within 2 ulp of `f64::exp` (tested); plain arithmetic and
+/// fused multiply-adds only, so the same bits on every CPU. Below -745.2 the result is 0.
+#[inline(always)]
+fn exp_nonpositive(x: Lanes) -> Lanes {
+    // ln 2's leading 32 bits (so that k ln2_hi is exact for |k| < 2^11) and the rest, fdlibm's
+    const LN2_HI: f64 = f64::from_bits(0x3fe6_2e42_fee0_0000);
+    const LN2_LO: f64 = f64::from_bits(0x3dea_39ef_3579_3c76);
+    // round to nearest by adding and subtracting 1.5 · 2^52 (exact for |x / ln 2| < 2^51)
+    const ROUND: f64 = 6_755_399_441_055_744.0;
+    // below this e^x is under half the least subnormal: 0 (and -∞ stays out of the integer
+    // conversion)
+    let x = x.map(|v| v.max(-746.0));
+    let k = sub(fused(x, splat(std::f64::consts::LOG2_E), splat(ROUND)), splat(ROUND));
+    let f = fused(k, splat(-LN2_LO), fused(k, splat(-LN2_HI), x));
+    // Horner from 1/13! down to 1
+    let mut p = splat(1.0 / 6_227_020_800.0);
+    for c in [
+        1.0 / 479_001_600.0,
+        1.0 / 39_916_800.0,
+        1.0 / 3_628_800.0,
+        1.0 / 362_880.0,
+        1.0 / 40_320.0,
+        1.0 / 5_040.0,
+        1.0 / 720.0,
+        1.0 / 120.0,
+        1.0 / 24.0,
+        1.0 / 6.0,
+        0.5,
+        1.0,
+        1.0,
+    ] {
+        p = fused(p, f, splat(c));
+    }
+    // 2^k = 2^(k/2) 2^(k - k/2), each half a normal number for k >= -1077
+    let mut out = [0.0; LANES];
+    for lane in 0..LANES {
+        let k = k[lane] as i64;
+        let (k1, k2) = (k / 2, k - k / 2);
+        let two = |e: i64| f64::from_bits(((e + 1023) as u64) << 52);
+        out[lane] = p[lane] * two(k1) * two(k2);
+    }
+    out
 }
 
 // Lane-wise arithmetic: one vector instruction each where the CPU has the width.
@@ -680,6 +752,10 @@ fn mul(a: Lanes, b: Lanes) -> Lanes {
 #[inline(always)]
 fn fused(a: Lanes, b: Lanes, c: Lanes) -> Lanes {
     [a[0].mul_add(b[0], c[0]), a[1].mul_add(b[1], c[1]), a[2].mul_add(b[2], c[2]), a[3].mul_add(b[3], c[3])]
+}
+#[inline(always)]
+fn neg(a: Lanes) -> Lanes {
+    [-a[0], -a[1], -a[2], -a[3]]
 }
 #[inline(always)]
 fn div(a: Lanes, b: Lanes) -> Lanes {
@@ -721,26 +797,124 @@ mod tests {
         }
     }
 
+    /// Distance in units in the last place between two non-negative doubles.
+    fn ulps(a: f64, b: f64) -> u64 {
+        a.to_bits().abs_diff(b.to_bits())
+    }
+
+    #[test]
+    fn the_lane_wise_exponential_is_within_2_ulp_of_f64_exp_down_to_the_subnormals() {
+        let mut worst = 0;
+        // every 1e-3 from 0 to -746, and points around the edges
+        let mut xs: Vec<f64> = (0..=746_000).map(|i| -(i as f64) * 1e-3).collect();
+        xs.extend([
+            -0.0,
+            -1e-300,
+            -5e-324,
+            -0.346_573_590_279_972_6,
+            -708.396_418_532_264,
+            -709.1,
+            -744.4,
+            -745.133_219_101_941_1,
+            -745.2,
+            -1e6,
+            f64::NEG_INFINITY,
+        ]);
+        for chunk in xs.chunks(LANES) {
+            let mut x = [chunk[0]; LANES];
+            x[..chunk.len()].copy_from_slice(chunk);
+            let got = exp_nonpositive(x);
+            for (g, v) in got.iter().zip(&x) {
+                let want = v.exp();
+                let u = ulps(*g, want);
+                assert!(u <= 2, "exp({v:e}): {g:e} vs {want:e}, {u} ulp");
+                worst = worst.max(u);
+            }
+        }
+        assert_eq!(exp_nonpositive([0.0; LANES]), [1.0; LANES]);
+        assert_eq!(exp_nonpositive([f64::NEG_INFINITY; LANES]), [0.0; LANES]);
+        eprintln!("worst {worst} ulp");
+    }
+
+    #[test]
+    fn the_lane_wise_basis_is_eval_into_to_rounding() {
+        let uneven = GaussianBasis { centers: vec![-0.1, 0.2, 0.25, 0.7, 1.3], width: 0.02, normalized: true };
+        for basis in [
+            GaussianBasis::linspace(20, GaussianBasis::default_width(20, false), false),
+            GaussianBasis::linspace(20, GaussianBasis::default_width(20, true), true),
+            GaussianBasis::linspace(60, 1e-4, false),
+            uneven,
+        ] {
+            let mut out = vec![[0.0; LANES]; basis.len()];
+            let mut one = vec![0.0; basis.len()];
+            for i in 0..100 {
+                let z: Lanes = std::array::from_fn(|lane| -0.2 + 1.4 * (4 * i + lane) as f64 / 400.0);
+                basis_lanes(&basis, z, &mut out);
+                for (lane, &zl) in z.iter().enumerate() {
+                    // the definition with f64::exp (the same argument, so that only the
+                    // exponentials differ): to a few ulp
+                    let direct: Vec<f64> = basis.centers.iter().map(|c| ((zl - c) * (zl - c) * (-0.5 / basis.width)).exp()).collect();
+                    let sum: f64 = if basis.normalized { direct.iter().sum() } else { 1.0 };
+                    // eval_into's recurrence (evenly spaced centres) drifts further in the far
+                    // tails, about 1e-14 relative 13 centres away
+                    basis.eval_into(zl, &mut one);
+                    for (b, (o, w)) in out.iter().zip(&one).enumerate() {
+                        let d = direct[b] / sum;
+                        assert!((o[lane] - d).abs() <= 1e-15 * d + 1e-310, "φ_{b}({zl}) of {basis:?}: {} vs {d} by definition", o[lane]);
+                        assert!((o[lane] - w).abs() <= 1e-12 * w.abs() + 1e-300, "φ_{b}({zl}) of {basis:?}: {} vs {w}", o[lane]);
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_kernels_blocks_cover_the_columns_in_balanced_widths() {
+        for n in 0..40 {
+            let b: Vec<(usize, usize)> = blocks(n).collect();
+            assert_eq!(b.len(), n.div_ceil(BLOCK), "{n} columns: {b:?}");
+            assert_eq!(b.iter().map(|x| x.1).sum::<usize>(), n);
+            for (i, &(start, w)) in b.iter().enumerate() {
+                assert_eq!(start, b[..i].iter().map(|x| x.1).sum::<usize>(), "{n} columns: {b:?}");
+                assert!((1..=BLOCK).contains(&w) && w + 1 >= n.div_ceil(b.len()), "{n} columns: {b:?}");
+            }
+        }
+        assert_eq!(blocks(20).collect::<Vec<_>>(), [(0, 10), (10, 10)]);
+    }
+
     #[test]
     fn the_bank_updates_every_candidate_as_the_one_by_one_update_does() {
+        // ranks within one of the kernels' column blocks, filling it and across two; samples of
+        // 3 DoFs, 2 and 1
+        for (r, dofs) in [(9, &[0, 1, 2][..]), (3, &[0, 1, 2]), (12, &[2, 0]), (19, &[0, 1, 2]), (9, &[1])] {
+            let (g, basis) = prior(12, r);
+            // 7 candidates: a spare lane in the second group
+            let durations = [0.7, 0.8, 0.9, 1.0, 1.15, 1.3, 1.45];
+            let mut bank = LatentBank::prior(g.rank(), durations.len());
+            let mut posts = vec![g.prior_latent(); durations.len()];
+            let mut scratch = BankScratch::default();
+            let mut one = crate::promp::UpdateScratch::new(&g);
+            for step in 0..25 {
+                let t = 0.05 * step as f64;
+                let y = [0.3 * t, -0.2 * t * t, 0.05 + 0.01 * step as f64];
+                let y = &y[..dofs.len()];
+                let phases: Vec<f64> = durations.iter().map(|d| (t / d).clamp(0.0, 1.0)).collect();
+                bank.update(&g, &basis, dofs, &phases, y, 1e-3, &mut scratch);
+                for (post, z) in posts.iter_mut().zip(&phases) {
+                    g.update_with(&basis, post, dofs, *z, y, 1e-3, &mut one);
+                }
+                check_against_one_by_one(&bank, &posts);
+            }
+        }
         let (g, basis) = prior(12, 9);
-        let r = g.rank();
-        let dofs = [0, 1, 2];
-        // 7 candidates: a spare lane in the second group
         let durations = [0.7, 0.8, 0.9, 1.0, 1.15, 1.3, 1.45];
-        let mut bank = LatentBank::prior(r, durations.len());
         let mut posts = vec![g.prior_latent(); durations.len()];
-        let mut scratch = BankScratch::default();
         let mut one = crate::promp::UpdateScratch::new(&g);
         for step in 0..25 {
             let t = 0.05 * step as f64;
-            let y = [0.3 * t, -0.2 * t * t, 0.05 + 0.01 * step as f64];
-            let phases: Vec<f64> = durations.iter().map(|d| (t / d).clamp(0.0, 1.0)).collect();
-            bank.update(&g, &basis, &dofs, &phases, &y, 1e-3, &mut scratch);
-            for (post, z) in posts.iter_mut().zip(&phases) {
-                g.update_with(&basis, post, &dofs, *z, &y, 1e-3, &mut one);
+            for (post, d) in posts.iter_mut().zip(&durations) {
+                g.update_with(&basis, post, &[0, 1, 2], (t / d).clamp(0.0, 1.0), &[0.3 * t, -0.2 * t * t, 0.05], 1e-3, &mut one);
             }
-            check_against_one_by_one(&bank, &posts);
         }
         // and a bank made from posteriors holds them
         let again = LatentBank::from_posteriors(&posts);
@@ -750,18 +924,21 @@ mod tests {
 
     #[test]
     fn the_portable_and_the_avx2_builds_give_the_same_bits() {
-        let (g, basis) = prior(12, 9);
-        let (mut portable, mut dispatched) = (LatentBank::prior(g.rank(), 6), LatentBank::prior(g.rank(), 6));
-        let (mut a, mut b) = (BankScratch::default(), BankScratch::default());
-        for step in 0..20 {
-            let t = 0.06 * step as f64;
-            let y = [0.3 * t, -0.2 * t * t, 0.05 + 0.01 * step as f64];
-            let phases: Vec<f64> = (0..6).map(|k| (t / (0.8 + 0.1 * k as f64)).min(1.0)).collect();
-            portable.update_groups(&g, &basis, &[0, 1, 2], &phases, &y, 1e-3, &mut a);
-            portable.observed += 3;
-            dispatched.update(&g, &basis, &[0, 1, 2], &phases, &y, 1e-3, &mut b);
+        for dofs in [&[0, 1, 2][..], &[1, 2]] {
+            let (g, basis) = prior(12, 9);
+            let (mut portable, mut dispatched) = (LatentBank::prior(g.rank(), 6), LatentBank::prior(g.rank(), 6));
+            let (mut a, mut b) = (BankScratch::default(), BankScratch::default());
+            for step in 0..20 {
+                let t = 0.06 * step as f64;
+                let y = [0.3 * t, -0.2 * t * t, 0.05 + 0.01 * step as f64];
+                let y = &y[..dofs.len()];
+                let phases: Vec<f64> = (0..6).map(|k| (t / (0.8 + 0.1 * k as f64)).min(1.0)).collect();
+                portable.update_groups(&g, &basis, dofs, &phases, y, 1e-3, &mut a);
+                portable.observed += dofs.len();
+                dispatched.update(&g, &basis, dofs, &phases, y, 1e-3, &mut b);
+            }
+            assert_eq!(portable, dispatched);
         }
-        assert_eq!(portable, dispatched);
     }
 
     #[test]
@@ -792,12 +969,17 @@ mod tests {
 
     #[test]
     fn the_batch_conditions_every_candidate_as_condition_with_likelihood_does() {
-        for (k, r, s) in [(12, 9, 30), (20, 19, 30), (10, 6, 1), (12, 9, 7)] {
+        for (k, r, s) in [(12, 9, 30), (20, 19, 30), (10, 6, 1), (12, 9, 7), (14, 25, 30)] {
+            // at rank 25 (three column blocks) with σ² = 1e-6, Λ's condition amplifies the
+            // rounding of the sums' order alone past 1e-10 (2e-10, the same basis values in
+            // both routes); the other sizes agree within 2e-11 at both noises, so that rank is
+            // checked at 1e-3 only
+            let noises: &[f64] = if r > 20 { &[1e-3] } else { &[1e-3, 1e-6] };
             let (g, basis) = prior(k, r);
             // 7 candidates (a spare lane), the longer samples past some candidates' ends
             let durations = [0.5, 0.7, 0.8, 0.9, 1.0, 1.15, 1.3];
             let (y, phases) = batch_input(&durations, s);
-            for noise in [1e-3, 1e-6] {
+            for &noise in noises {
                 let bank = LatentBank::condition(&g, &basis, &[0, 1, 2], &phases, &y, noise).unwrap();
                 let want: Vec<LatentPosterior> = (0..durations.len())
                     .map(|c| {
