@@ -457,13 +457,32 @@ impl LatentBank {
             sc.gram.iter_mut().for_each(|v| *v = [0.0; LANES]);
             for j in 0..dofs.len() {
                 let fd = &faug[j * kb * r1..(j + 1) * kb * r1];
-                for i in 0..s {
-                    let (phi_i, gi) = (&sc.phi[i * kb..(i + 1) * kb], &mut sc.g[i * r1..(i + 1) * r1]);
-                    for (c0, w) in blocks(r1) {
-                        by_width!(w, basis_times_scalar_rows, phi_i, fd, r1, c0, &mut gi[c0..c0 + w]);
+                // two samples at a time, so that each value of [F_d | μ_d] loaded serves both
+                for i in (0..s).step_by(2) {
+                    let phi = &sc.phi[i * kb..];
+                    if i + 1 < s {
+                        let (ga, gb) = sc.g[i * r1..(i + 2) * r1].split_at_mut(r1);
+                        for (c0, w) in blocks_of(r1, PAIR_BLOCK) {
+                            by_width!(
+                                w,
+                                basis_times_scalar_rows_2,
+                                (&phi[..kb], &phi[kb..2 * kb]),
+                                fd,
+                                r1,
+                                c0,
+                                (&mut ga[c0..c0 + w], &mut gb[c0..c0 + w])
+                            );
+                        }
+                    } else {
+                        let gi = &mut sc.g[i * r1..(i + 1) * r1];
+                        for (c0, w) in blocks(r1) {
+                            by_width!(w, basis_times_scalar_rows, &phi[..kb], fd, r1, c0, &mut gi[c0..c0 + w]);
+                        }
                     }
-                    // the last column held Φ μ_d: r_d = y_d - Φ μ_d
-                    gi[r] = sub(splat(values[(i, j)]), gi[r]);
+                }
+                // the last column held Φ μ_d: r_d = y_d - Φ μ_d
+                for i in 0..s {
+                    sc.g[i * r1 + r] = sub(splat(values[(i, j)]), sc.g[i * r1 + r]);
                 }
                 for a in 0..r1 {
                     let (g, row) = (&sc.g, &mut sc.gram[a * r1..a * r1 + a + 1]);
@@ -585,7 +604,12 @@ const BLOCK: usize = 12;
 /// two blocks of 10, not 12 and 8): `(start, width)`. A block of few columns has too few
 /// independent sums to keep the multiply-add units busy.
 fn blocks(n: usize) -> impl Iterator<Item = (usize, usize)> {
-    let nb = n.div_ceil(BLOCK);
+    blocks_of(n, BLOCK)
+}
+
+/// [`blocks`] of at most `most` columns.
+fn blocks_of(n: usize, most: usize) -> impl Iterator<Item = (usize, usize)> {
+    let nb = n.div_ceil(most);
     (0..nb).map(move |b| (b * n / nb, (b + 1) * n / nb - b * n / nb))
 }
 
@@ -623,6 +647,32 @@ fn basis_times_scalar_rows<const W: usize>(phi: &[Lanes], rows: &[f64], stride: 
         }
     }
     out[..W].copy_from_slice(&acc);
+}
+
+/// Most columns per block of [`basis_times_scalar_rows_2`]: two accumulators a column.
+const PAIR_BLOCK: usize = 6;
+
+/// [`basis_times_scalar_rows`] for two rows of `Φ` at once (`phi.0`, `phi.1`): each value of
+/// `M` loaded and broadcast once for both.
+#[inline(always)]
+fn basis_times_scalar_rows_2<const W: usize>(
+    phi: (&[Lanes], &[Lanes]),
+    rows: &[f64],
+    stride: usize,
+    c0: usize,
+    out: (&mut [Lanes], &mut [Lanes]),
+) {
+    let (mut acc_a, mut acc_b) = ([[0.0; LANES]; W], [[0.0; LANES]; W]);
+    for ((&pa, &pb), row) in phi.0.iter().zip(phi.1).zip(rows.chunks_exact(stride)) {
+        let m: &[f64; W] = row[c0..c0 + W].try_into().expect("W columns");
+        for t in 0..W {
+            let v = splat(m[t]);
+            acc_a[t] = fused(pa, v, acc_a[t]);
+            acc_b[t] = fused(pb, v, acc_b[t]);
+        }
+    }
+    out.0[..W].copy_from_slice(&acc_a);
+    out.1[..W].copy_from_slice(&acc_b);
 }
 
 /// `out[t] = Σ_c x[c] m[c][c0 + t]` over the rows of the row-major `m` (`stride` wide, as many
