@@ -373,8 +373,10 @@ impl LatentBank {
     /// posterior to rounding (tested against it). The two products that take most of the time
     /// (`Φ [F_d | μ_d]` and the Gram matrix) are fused multiply-adds, one instruction on CPUs
     /// with AVX2 and FMA and `libm`'s correctly rounded `fma` elsewhere: the same bits on every
-    /// CPU. The caller checks the inputs (finite, one phase per candidate and sample,
-    /// `noise_var > 0`). A lane whose `Λ` does not factor is redone by
+    /// CPU. The basis at each lane's phase is a vector exponential per basis function
+    /// (`basis_lanes`): a few ulp from the definition, 1e-12 relative from
+    /// [`GaussianBasis::eval_into`], whose recurrence drifts in the far tails (tested). The
+    /// caller checks the inputs (finite, one phase per candidate and sample, `noise_var > 0`). A lane whose `Λ` does not factor is redone by
     /// [`LowRankGaussian::condition_with_likelihood`]; `Err(k)` names the first candidate that
     /// fails there too. With no samples the phases name no candidate: the bank is empty.
     pub fn condition(
@@ -710,7 +712,8 @@ fn column_dots<const W: usize>(g: &[Lanes], stride: usize, a: usize, c0: usize, 
 /// lane-wise): `out[b][lane] = exp(-(z - c_b)² / 2h)`, divided by the lane's sum when the
 /// basis is normalised. Each exponential is [`exp_nonpositive`] over the lanes, so a group's
 /// basis costs one vector exponential per function where the scalar route took a call per
-/// lane; the values agree with `eval_into` to a few units in the last place.
+/// lane. The values are a few units in the last place from the definition and within 1e-12
+/// relative of `eval_into`'s recurrence, which drifts further in the far tails (tested).
 #[inline(always)]
 fn basis_lanes(basis: &GaussianBasis, z: Lanes, out: &mut [Lanes]) {
     let inv = splat(-0.5 / basis.width);
@@ -887,7 +890,7 @@ mod tests {
     }
 
     #[test]
-    fn the_lane_wise_basis_is_eval_into_to_rounding() {
+    fn the_lane_wise_basis_is_the_definition_to_a_few_ulp_and_eval_into_to_1e_12() {
         let uneven = GaussianBasis { centers: vec![-0.1, 0.2, 0.25, 0.7, 1.3], width: 0.02, normalized: true };
         for basis in [
             GaussianBasis::linspace(20, GaussianBasis::default_width(20, false), false),
