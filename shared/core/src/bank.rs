@@ -376,7 +376,8 @@ impl LatentBank {
     /// CPU. The basis at each lane's phase is a vector exponential per basis function
     /// (`basis_lanes`): a few ulp from the definition, 1e-12 relative from
     /// [`GaussianBasis::eval_into`], whose recurrence drifts in the far tails (tested). The
-    /// caller checks the inputs (finite, one phase per candidate and sample, `noise_var > 0`). A lane whose `Λ` does not factor is redone by
+    /// caller checks the inputs (finite, one phase per candidate and sample, `noise_var > 0`).
+    /// A lane whose `Λ` does not factor is redone by
     /// [`LowRankGaussian::condition_with_likelihood`]; `Err(k)` names the first candidate that
     /// fails there too. With no samples the phases name no candidate: the bank is empty.
     pub fn condition(
