@@ -72,8 +72,7 @@ impl LatentBank {
         for g in 0..posts.len().div_ceil(LANES) {
             for lane in 0..LANES {
                 // spare lanes repeat the group's first
-                let k = g * LANES + lane;
-                let p = &posts[if k < posts.len() { k } else { g * LANES }];
+                let p = &posts[lane_candidate(g, lane, posts.len())];
                 for i in 0..r {
                     b.mean[g * r + i][lane] = p.mean[i];
                     for j in 0..r {
@@ -209,7 +208,7 @@ impl LatentBank {
         let noise: Lanes = [noise_var; LANES];
         for grp in 0..self.n.div_ceil(LANES) {
             // the basis at each lane's phase (spare lanes repeat the group's first)
-            let z: Lanes = std::array::from_fn(|lane| phases[if grp * LANES + lane < self.n { grp * LANES + lane } else { grp * LANES }]);
+            let z: Lanes = std::array::from_fn(|lane| phases[lane_candidate(grp, lane, self.n)]);
             basis_lanes(basis, z, phi);
             let zbar = &mut self.mean[grp * r..(grp + 1) * r];
             let cov = &mut self.cov[grp * r * r..(grp + 1) * r * r];
@@ -452,7 +451,7 @@ impl LatentBank {
         let ll0 = -0.5 * (nobs * LN_2PI + nobs * noise_var.ln());
         for grp in 0..n.div_ceil(LANES) {
             // the basis at each lane's phases (spare lanes repeat the group's first candidate)
-            let lane_k: [usize; LANES] = std::array::from_fn(|lane| if grp * LANES + lane < n { grp * LANES + lane } else { grp * LANES });
+            let lane_k: [usize; LANES] = std::array::from_fn(|lane| lane_candidate(grp, lane, n));
             for i in 0..s {
                 basis_lanes(basis, lane_k.map(|k| phases[k * s + i]), &mut sc.phi[i * kb..(i + 1) * kb]);
             }
@@ -596,6 +595,14 @@ impl LatentBank {
             }
         }
     }
+}
+
+/// The candidate whose phase lane `lane` of group `grp` computes among `n`: its own, or for a
+/// spare lane (past the last candidate) the group's first, whose results are never read.
+#[inline(always)]
+fn lane_candidate(grp: usize, lane: usize, n: usize) -> usize {
+    let k = grp * LANES + lane;
+    if k < n { k } else { grp * LANES }
 }
 
 /// Most columns per block of the kernels below: twelve accumulators and their operands in the
