@@ -40,6 +40,10 @@ fn bench(c: &mut Criterion) {
             black_box(p.robot_trajectory(&r.conditioned[r.best], p.duration.mean, 100))
         })
     });
+    // what the executive computes on every revision of a handover (`robot_mean`): the robot's
+    // posterior-mean trajectory, 161 steps (an 8 s offer at its 20 Hz trajectory rate)
+    let post = ipromp::recognize(&prims, &obs, None, None).unwrap().conditioned.swap_remove(0);
+    c.bench_function("robot_mean_161_steps", |b| b.iter(|| black_box(prims[0].robot_mean(black_box(&post), 161))));
     // one incremental update: a new wrist sample folded into a posterior that has 29 already
     let p = &prims[0];
     let (o, _) = p.observation(&obs, None);

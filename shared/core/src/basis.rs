@@ -72,33 +72,61 @@ impl GaussianBasis {
     /// `K` separate `exp` to 1e-12 relative (tested; closer for wide bases such as the default).
     pub fn eval_into(&self, z: f64, out: &mut [f64]) {
         debug_assert_eq!(out.len(), self.centers.len());
+        self.eval_spaced(z, self.spacing(), out);
+    }
+
+    /// [`GaussianBasis::eval_into`] at each of `phases` in turn: `out` (length
+    /// `phases.len() × K`) holds `φ(phases[0])`, then `φ(phases[1])`, and so on (column-major
+    /// `K × T`). The same values as `eval_into` phase by phase; the centres' spacing is looked
+    /// at once, not once per phase.
+    pub fn eval_many(&self, phases: &[f64], out: &mut [f64]) {
         let k = self.centers.len();
-        if k >= 3 && self.evenly_spaced() && z.is_finite() {
-            let c0 = self.centers[0];
-            let delta = (self.centers[k - 1] - c0) / (k - 1) as f64;
-            let k0 = (((z - c0) / delta).round().max(0.0) as usize).min(k - 1);
-            let a = delta / self.width;
-            let half = 0.5 * delta * a;
-            let q = (-delta * a).exp();
-            let d0 = z - self.centers[k0];
-            out[k0] = (-0.5 * d0 * d0 / self.width).exp();
-            // upwards: φ_{j+1} = φ_j exp(-a (c_j - z) - Δ²/2h)
-            let mut r = (a * d0 - half).exp();
-            for j in k0..k - 1 {
-                out[j + 1] = out[j] * r;
-                r *= q;
+        debug_assert_eq!(out.len(), phases.len() * k);
+        let spacing = self.spacing();
+        for (col, &z) in out.chunks_exact_mut(k).zip(phases) {
+            self.eval_spaced(z, spacing, col);
+        }
+    }
+
+    /// For evenly spaced centres (at least 3), what the recurrence of `eval_into` needs: the
+    /// spacing `Δ`, `a = Δ / h`, `Δ a / 2` and `q = exp(-Δ a)`.
+    fn spacing(&self) -> Option<Spacing> {
+        let k = self.centers.len();
+        if k < 3 || !self.evenly_spaced() {
+            return None;
+        }
+        let delta = (self.centers[k - 1] - self.centers[0]) / (k - 1) as f64;
+        let a = delta / self.width;
+        Some(Spacing { delta, a, half: 0.5 * delta * a, q: (-delta * a).exp() })
+    }
+
+    fn eval_spaced(&self, z: f64, spacing: Option<Spacing>, out: &mut [f64]) {
+        let k = self.centers.len();
+        match spacing {
+            Some(Spacing { delta, a, half, q }) if z.is_finite() => {
+                let c0 = self.centers[0];
+                let k0 = (((z - c0) / delta).round().max(0.0) as usize).min(k - 1);
+                let d0 = z - self.centers[k0];
+                out[k0] = (-0.5 * d0 * d0 / self.width).exp();
+                // upwards: φ_{j+1} = φ_j exp(-a (c_j - z) - Δ²/2h)
+                let mut r = (a * d0 - half).exp();
+                for j in k0..k - 1 {
+                    out[j + 1] = out[j] * r;
+                    r *= q;
+                }
+                // downwards: φ_{j-1} = φ_j exp(-a (z - c_j) - Δ²/2h)
+                let mut r = (-a * d0 - half).exp();
+                for j in (1..=k0).rev() {
+                    out[j - 1] = out[j] * r;
+                    r *= q;
+                }
             }
-            // downwards: φ_{j-1} = φ_j exp(-a (z - c_j) - Δ²/2h)
-            let mut r = (-a * d0 - half).exp();
-            for j in (1..=k0).rev() {
-                out[j - 1] = out[j] * r;
-                r *= q;
-            }
-        } else {
-            let inv = -0.5 / self.width;
-            for (o, c) in out.iter_mut().zip(&self.centers) {
-                let d = z - c;
-                *o = (d * d * inv).exp();
+            _ => {
+                let inv = -0.5 / self.width;
+                for (o, c) in out.iter_mut().zip(&self.centers) {
+                    let d = z - c;
+                    *o = (d * d * inv).exp();
+                }
             }
         }
         if self.normalized {
@@ -111,7 +139,6 @@ impl GaussianBasis {
         }
     }
 
-    /// Are the centres evenly spaced and increasing (to `1e-12`)?
     fn evenly_spaced(&self) -> bool {
         let k = self.centers.len();
         let c0 = self.centers[0];
@@ -161,6 +188,15 @@ pub fn ridge_fit(basis: &GaussianBasis, phases: &[f64], values: &[f64], lambda: 
     }
 }
 
+/// The evenly spaced centres' constants of `eval_into`'s recurrence.
+#[derive(Clone, Copy)]
+struct Spacing {
+    delta: f64,
+    a: f64,
+    half: f64,
+    q: f64,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -196,6 +232,26 @@ mod tests {
         let b = GaussianBasis { centers: vec![0.0, 0.1, 0.5, 1.0], width: 0.05, normalized: false };
         let v = b.eval(0.3);
         assert!((v[2] - (-(0.2f64).powi(2) / 0.1).exp()).abs() < 1e-15);
+    }
+
+    #[test]
+    fn eval_many_gives_eval_into_s_values_phase_by_phase() {
+        let uneven = GaussianBasis { centers: vec![0.0, 0.1, 0.5, 1.0], width: 0.05, normalized: false };
+        for b in
+            [GaussianBasis::linspace(20, GaussianBasis::default_width(20, false), false), GaussianBasis::linspace(7, 0.02, true), uneven]
+        {
+            let k = b.len();
+            let phases: Vec<f64> = (-10..=110).map(|i| i as f64 / 100.0).chain([f64::NAN, f64::INFINITY]).collect();
+            let mut many = vec![0.0; phases.len() * k];
+            b.eval_many(&phases, &mut many);
+            let mut one = vec![0.0; k];
+            for (i, &z) in phases.iter().enumerate() {
+                b.eval_into(z, &mut one);
+                for j in 0..k {
+                    assert_eq!(many[i * k + j].to_bits(), one[j].to_bits(), "K {k} z {z} k {j}");
+                }
+            }
+        }
     }
 
     #[test]

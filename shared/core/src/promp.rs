@@ -635,19 +635,18 @@ impl LowRankGaussian {
         c
     }
 
-    /// Eq. (3) under the posterior: the mean of `dofs` at each phase (`T × dofs` matrix).
+    /// Eq. (3) under the posterior: the mean of `dofs` at each phase (`T × dofs` matrix),
+    /// `Φ(z_t)ᵀ w_d` for the weight mean `w = μ_w + F z̄`. As one product `Φᵀ W` (`Φ` the basis at
+    /// every phase, `K × T`; `W` the chosen DoFs' weights side by side, `K × dofs`): an online
+    /// executive computes this on every revision of a handover.
     pub fn mean_trajectory(&self, basis: &GaussianBasis, post: &LatentPosterior, dofs: &[usize], phases: &[f64]) -> DMatrix<f64> {
         let w = self.weight_mean(post);
         let k = self.k;
-        let mut out = DMatrix::zeros(phases.len(), dofs.len());
-        let mut phi = vec![0.0; k];
-        for (i, &z) in phases.iter().enumerate() {
-            basis.eval_into(z, &mut phi);
-            for (j, &d) in dofs.iter().enumerate() {
-                out[(i, j)] = phi.iter().zip(w.rows(d * k, k).iter()).map(|(a, b)| a * b).sum();
-            }
-        }
-        out
+        let mut phis = vec![0.0; phases.len() * k];
+        basis.eval_many(phases, &mut phis);
+        let phit = DMatrix::from_vec(k, phases.len(), phis);
+        let wd = DMatrix::from_fn(k, dofs.len(), |i, j| w[dofs[j] * k + i]);
+        phit.transpose() * wd
     }
 
     /// Eq. (3) under the posterior: the covariance (`dofs × dofs`) of the given DoFs at each phase.
@@ -983,6 +982,35 @@ mod tests {
         }
         let one = DMatrix::from_vec(1, 1, vec![2.0]);
         assert!((inverse_from_cholesky(&one)[(0, 0)] - 0.25).abs() < 1e-15);
+    }
+
+    #[test]
+    fn the_mean_trajectory_is_eq_3_at_every_phase() {
+        let (k, dofs) = (20, 5);
+        let n = k * dofs;
+        let basis = GaussianBasis::linspace(k, GaussianBasis::default_width(k, false), false);
+        let mean = DVector::from_fn(n, |i, _| (i as f64 * 0.37).sin());
+        let lr = LowRankGaussian::from_covariance(mean, &random_spd(n, 9, 4), k, 1e-12).unwrap();
+        let r = lr.rank();
+        let post = LatentPosterior {
+            mean: DVector::from_fn(r, |i, _| 0.3 - 0.1 * i as f64),
+            cov: DMatrix::identity(r, r),
+            log_likelihood: 0.0,
+            observed: 0,
+        };
+        let w = lr.weight_mean(&post);
+        let phases: Vec<f64> = (0..161).map(|i| i as f64 / 160.0).chain([1.2, -0.1]).collect();
+        let chosen = [4, 0, 2];
+        let m = lr.mean_trajectory(&basis, &post, &chosen, &phases);
+        assert_eq!(m.shape(), (phases.len(), chosen.len()));
+        for (i, &z) in phases.iter().enumerate() {
+            let phi = basis.eval(z);
+            for (j, &d) in chosen.iter().enumerate() {
+                let direct = phi.dot(&w.rows(d * k, k));
+                assert!((m[(i, j)] - direct).abs() < 1e-13 * direct.abs().max(1.0), "z {z} dof {d}: {} vs {direct}", m[(i, j)]);
+            }
+        }
+        assert_eq!(lr.mean_trajectory(&basis, &post, &chosen, &[]).shape(), (0, 3));
     }
 
     #[test]

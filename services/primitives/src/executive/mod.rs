@@ -22,6 +22,8 @@ pub mod offer;
 pub mod recognition;
 pub mod step;
 
+use std::sync::Arc;
+
 use aip_cell::CellLayout;
 use aip_cell::motions::{HANDOVER_SPLIT, MOTION_RATE, Move, Timings, back_off, grasp_posture, motion};
 use aip_core::LookupTable;
@@ -278,7 +280,7 @@ pub struct Executive {
     q: Vec<f64>,
     /// The motion the arm follows (the newest version it accepted; it holds at its end when
     /// done): where the arm will be, even before the joint states of the last moments come.
-    following: Option<RobotCommand>,
+    following: Option<Arc<RobotCommand>>,
     /// The newest motion commanded.
     active: Option<Sent>,
     /// How late the arm's verdicts come.
@@ -508,7 +510,7 @@ impl Executive {
         // a motion sent and not judged yet: the arm will most likely follow it
         let on = match &self.active {
             Some(a) if !a.judged => Some(&a.cmd),
-            _ => self.following.as_ref(),
+            _ => self.following.as_deref(),
         };
         match on {
             Some(f) if f.trajectory.joints.len() == self.q.len() => {
@@ -956,7 +958,7 @@ impl Executive {
         let Phase::Offer(o) = &self.phase else { return None };
         let c = self.offer_command(o.id, o.cmd.revision + 1, &o.part.label, now, ts, qs);
         if let Phase::Offer(o) = &mut self.phase {
-            o.cmd = c.clone();
+            o.cmd = Arc::new(c.clone());
             o.revised_at = now;
         }
         Some(c)
@@ -974,7 +976,7 @@ impl Executive {
             a.judged = true;
             self.lateness.observe(now - a.planned_at);
             if s.state == CommandState::Accepted {
-                self.following = Some(a.cmd.clone());
+                self.following = Some(Arc::new(a.cmd.clone()));
             }
         }
         // stopped short: it holds where it is, which only the joint states know
@@ -1015,7 +1017,8 @@ impl Executive {
                     && o.id == c.id
                 {
                     o.until += c.start - o.cmd.start;
-                    (o.cmd, o.base, o.revised_at) = (c.clone(), c.clone(), now);
+                    let sent = Arc::new(c.clone());
+                    (o.cmd, o.base, o.revised_at) = (sent.clone(), sent, now);
                     if let Some(step) = self.current.as_mut() {
                         step.offer_start = Some(c.start);
                     }
@@ -1078,7 +1081,8 @@ impl Executive {
                     c.offer_start = Some(start);
                 }
                 let until = start + d + self.cfg.offer_timeout;
-                self.phase = Phase::Offer(Box::new(Offer { id, part, until, cmd: cmd.clone(), revised_at: now, base: cmd.clone() }));
+                let sent = Arc::new(cmd.clone());
+                self.phase = Phase::Offer(Box::new(Offer { id, part, until, cmd: sent.clone(), revised_at: now, base: sent }));
                 vec![Output::Command(cmd)]
             }
             Phase::Offer(o) => {

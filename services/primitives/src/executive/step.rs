@@ -1,6 +1,8 @@
 //! The state of one handover step: which part, where the robot is in its motions (the phase,
 //! carrying the part it is about), and what the step has seen so far.
 
+use std::sync::Arc;
+
 use aip_msgs::RobotCommand;
 
 /// A part to hand over: its label and its interaction type.
@@ -50,11 +52,11 @@ pub struct Offer {
     /// Refused if not taken by then (cell s).
     pub until: f64,
     /// The latest revision sent (re-conditioned as the wrist moves).
-    pub cmd: RobotCommand,
+    pub cmd: Arc<RobotCommand>,
     /// When it was sent.
     pub revised_at: f64,
     /// The latest revision the arm accepted: what it follows if a newer one is rejected.
-    pub base: RobotCommand,
+    pub base: Arc<RobotCommand>,
 }
 
 impl Phase {
