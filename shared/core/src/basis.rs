@@ -100,6 +100,8 @@ impl GaussianBasis {
         Some(Spacing { delta, a, half: 0.5 * delta * a, q: (-delta * a).exp() })
     }
 
+    /// `φ(z)` into `out`: by the recurrence when `spacing` is given (this basis's own) and `z`
+    /// is finite, else one `exp` per centre; normalised if the basis is.
     fn eval_spaced(&self, z: f64, spacing: Option<Spacing>, out: &mut [f64]) {
         let k = self.centers.len();
         match spacing {
@@ -139,6 +141,7 @@ impl GaussianBasis {
         }
     }
 
+    /// Are the centres evenly spaced and increasing (to `1e-12`)?
     fn evenly_spaced(&self) -> bool {
         let k = self.centers.len();
         let c0 = self.centers[0];
