@@ -319,9 +319,7 @@ impl LowRankGaussian {
         let r = self.rank();
         let s = obs.len();
         let mut phis = vec![0.0; s * k];
-        for (i, &z) in obs.phases.iter().enumerate() {
-            basis.eval_into(z, &mut phis[i * k..(i + 1) * k]);
-        }
+        basis.eval_many(&obs.phases, &mut phis);
         // Φᵀ (K × samples, column i the basis at sample i) and Φ; the products below go to
         // nalgebra's gemm (matrixmultiply, which picks AVX2 / FMA kernels at run time)
         let phit = DMatrix::from_vec(k, s, phis);
