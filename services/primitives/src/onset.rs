@@ -53,6 +53,15 @@ impl Default for ReachDetector {
 /// Samples kept while the hand leaves rest (at 100 Hz, two seconds).
 const MAX_LEAVING: usize = 200;
 
+/// While armed, the rest position follows the hand as long as it stays within `start_radius`:
+/// each sample's window average moves it this fraction of the way (a running mean over about
+/// 50 samples, half a second at 100 Hz). The place where the detector armed is the average of
+/// its first `still_time` of stillness, which may still hold the end of the movement that
+/// brought the hand there or a shift of the hand within `still_radius` (the simulated human
+/// starts each work period where its next reach starts); a rest off by a few millimetres dates
+/// the next reach's start tens of milliseconds off in either direction.
+const REST_TRACKING: f64 = 0.02;
+
 /// The zero `t0` of `d(t) ≈ c (t - t0)³`: a least-squares line through `(t, d^⅓)`. `None` with
 /// fewer than two samples or no rise.
 pub fn cubic_start(samples: &[(f64, f64)]) -> Option<f64> {
@@ -101,6 +110,7 @@ impl ReachDetector {
                 if d <= self.start_radius {
                     self.last_at_rest = Some(t);
                     self.leaving.clear();
+                    self.rest = Some(rest + (avg - rest) * REST_TRACKING);
                 } else if self.leaving.len() < MAX_LEAVING {
                     self.leaving.push((t, (p - rest).norm()));
                 }

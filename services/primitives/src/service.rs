@@ -50,6 +50,21 @@ pub struct Config {
     /// from the one the arm follows; 0 = every revision.
     #[arg(long, default_value_t = 1e-3)]
     pub revision_tolerance: f64,
+    /// Floor of the observation noise variance of recognition and coordination (m²): each
+    /// interaction uses the larger of this and its model's cross-validated `σ²`.
+    #[arg(long, default_value_t = ExecConfig::default().observation_noise, allow_hyphen_values = true)]
+    pub observation_noise: f64,
+    /// Candidate onsets of the reach (1: the detector's dated start alone), spread evenly over
+    /// `--onset-centre ± --onset-window` seconds after the dated start, by the candidate
+    /// durations (docs/executive.md).
+    #[arg(long, default_value_t = ExecConfig::default().onset_candidates)]
+    pub onset_candidates: usize,
+    /// See `--onset-candidates` (s).
+    #[arg(long, default_value_t = ExecConfig::default().onset_window, allow_hyphen_values = true)]
+    pub onset_window: f64,
+    /// See `--onset-candidates` (s).
+    #[arg(long, default_value_t = ExecConfig::default().onset_centre, allow_hyphen_values = true)]
+    pub onset_centre: f64,
     /// The robot and the task.
     #[command(flatten)]
     pub cell: CellFiles,
@@ -84,8 +99,25 @@ pub fn executive(cfg: &Config) -> Result<Executive> {
     if !(cfg.revision_tolerance >= 0.0 && cfg.revision_tolerance.is_finite()) {
         return Err(anyhow!("--revision-tolerance {}: must be a number of rad >= 0", cfg.revision_tolerance));
     }
+    if !(cfg.observation_noise >= 0.0 && cfg.observation_noise.is_finite()) {
+        return Err(anyhow!("--observation-noise {}: must be a variance in m², finite and >= 0", cfg.observation_noise));
+    }
+    if cfg.onset_candidates == 0 || cfg.onset_candidates > 64 {
+        return Err(anyhow!("--onset-candidates {}: must be 1 to 64", cfg.onset_candidates));
+    }
+    if !((0.0..=1.0).contains(&cfg.onset_window) && cfg.onset_centre.is_finite() && cfg.onset_centre.abs() <= 1.0) {
+        return Err(anyhow!(
+            "--onset-window {} / --onset-centre {}: must be seconds, the window in [0, 1], the centre at most 1 either way",
+            cfg.onset_window,
+            cfg.onset_centre
+        ));
+    }
     let ec = ExecConfig {
         mode: cfg.exec_mode,
+        observation_noise: cfg.observation_noise,
+        onset_candidates: cfg.onset_candidates,
+        onset_window: cfg.onset_window,
+        onset_centre: cfg.onset_centre,
         pretrigger: cfg.pretrigger,
         confidence: cfg.confidence,
         revision_period: cfg.revision_period,
@@ -340,5 +372,27 @@ mod tests {
         assert_eq!(h.saw(true, 1.3).map(|c| c.t), Some(1.3));
         assert_eq!(h.last().map(|c| (c.t, c.seq)), Some((1.3, 4)), "the newest, again");
         assert_eq!(Handled::default().last(), None);
+    }
+
+    #[test]
+    fn bad_recognition_options_are_named_and_good_ones_reach_the_executive() {
+        use clap::Parser;
+        let parse = |extra: &[&str]| Config::try_parse_from(["aip-primitives"].iter().chain(extra)).unwrap();
+        for (args, needle) in [
+            (&["--onset-candidates", "0"][..], "--onset-candidates 0"),
+            (&["--onset-window", "2"][..], "--onset-window 2"),
+            (&["--onset-centre", "nan"][..], "--onset-centre NaN"),
+            (&["--observation-noise", "-1"][..], "--observation-noise -1"),
+        ] {
+            let e = executive(&parse(args)).err().expect("rejected").to_string();
+            assert!(e.contains(needle), "{args:?}: {e}");
+        }
+        let d = ExecConfig::default();
+        let c = parse(&[]);
+        assert_eq!(
+            (c.observation_noise, c.onset_candidates, c.onset_window, c.onset_centre),
+            (d.observation_noise, d.onset_candidates, d.onset_window, d.onset_centre)
+        );
+        assert!(executive(&parse(&["--onset-candidates", "5", "--onset-window", "0.04", "--onset-centre", "-0.01"])).is_ok());
     }
 }

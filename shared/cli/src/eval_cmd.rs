@@ -13,7 +13,7 @@ use std::time::Instant;
 use aip_arm_sim::world::{Event, Fidelity, World, WorldConfig};
 use aip_cell::CellLayout;
 use aip_core::demos::InteractionDemos;
-use aip_core::eval::{cross_validate, median};
+use aip_core::eval::{Online, cross_validate, median};
 use aip_core::forecast::{ForecastParams, Forecaster};
 use aip_core::ipromp::{HumanObservation, TrainOptions, recognize};
 use aip_core::lookup::{Init, LookupTable};
@@ -63,6 +63,26 @@ pub struct EvalArgs {
     /// `observation_noise`). 0 = the model's alone.
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     pub observation_noise: f64,
+    /// The recognition and coordination cross-validation's held-out movements dated this many
+    /// seconds before their true start (negative: after it): every sample later by this, the
+    /// hand at rest before. `detector`: each dated as the cell's reach detector dated one of
+    /// 400 simulated reaches (the toolbox's types in turn, the 100 Hz wrist stream, 1 mm marker
+    /// noise; `--recognition-only` prints how early).
+    #[arg(long, default_value = "0", allow_hyphen_values = true)]
+    pub onset_error: String,
+    /// Candidate onsets of the phase estimation in the cross-validation (1: the dated onset
+    /// alone), spread evenly over `--onset-centre ± --onset-window` seconds after it.
+    #[arg(long, default_value_t = 1)]
+    pub onset_candidates: usize,
+    /// See `--onset-candidates` (s).
+    #[arg(long, default_value_t = 0.06, allow_hyphen_values = true)]
+    pub onset_window: f64,
+    /// See `--onset-candidates` (s).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub onset_centre: f64,
+    /// Candidate durations per interaction of the cross-validation's phase estimation.
+    #[arg(long, default_value_t = aip_core::phase::DEFAULT_CANDIDATES)]
+    pub phase_candidates: usize,
     /// Observed fractions of the human's movement (comma-separated).
     #[arg(long, default_value = "0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1.0")]
     pub fractions: String,
@@ -159,11 +179,46 @@ fn demo_sets(a: &EvalArgs) -> Result<Vec<InteractionDemos>> {
 /// fraction: what the report's recognition section shows.
 fn recognition_stage(a: &EvalArgs, sets: &[InteractionDemos], layout: &CellLayout, fr: &[f64]) -> Result<(Vec<FractionScore>, Decision)> {
     let (human, robot) = aip_cell::shipped::dofs(layout);
-    let held = cross_validate(sets, &human, &robot, &train_options(a), a.observation_noise, a.folds, fr, |d, n| {
-        progress("recognition", d, n, "folds")
-    })
-    .map_err(|e| anyhow!(e))?;
+    let held =
+        cross_validate(sets, &human, &robot, &train_options(a), online(a)?, a.folds, fr, |d, n| progress("recognition", d, n, "folds"))
+            .map_err(|e| anyhow!(e))?;
     Ok((fraction_scores(&held, fr, layout), decision(&held)))
+}
+
+/// How the cross-validation observes (`--observation-noise`, `--onset-*`).
+fn online(a: &EvalArgs) -> Result<Online> {
+    Ok(Online {
+        noise_floor: a.observation_noise,
+        onset_errors: match onset_error(a)? {
+            OnsetError::Fixed(0.0) => vec![],
+            OnsetError::Fixed(e) => vec![e],
+            OnsetError::Detector => detector_dating(a).iter().flatten().map(|d| d.early).collect(),
+        },
+        onsets: (a.onset_candidates > 1 || a.onset_centre != 0.0).then_some((a.onset_centre, a.onset_window, a.onset_candidates)),
+        durations: a.phase_candidates,
+    })
+}
+
+/// `--onset-error`: seconds, or as the detector dates.
+enum OnsetError {
+    Fixed(f64),
+    Detector,
+}
+
+fn onset_error(a: &EvalArgs) -> Result<OnsetError> {
+    if a.onset_error == "detector" {
+        return Ok(OnsetError::Detector);
+    }
+    match a.onset_error.parse::<f64>() {
+        Ok(e) if e.is_finite() && e.abs() <= 1.0 => Ok(OnsetError::Fixed(e)),
+        _ => bail!("--onset-error {}: give seconds (at most 1 either way) or `detector`", a.onset_error),
+    }
+}
+
+/// The cell's reach detector on 400 simulated reaches ([`aip_eval::onset::dating`]).
+fn detector_dating(a: &EvalArgs) -> Vec<Option<aip_eval::onset::Dating>> {
+    let w = WorldConfig::default();
+    aip_eval::onset::dating(&aip_core::task::Toolbox::default_toolbox(), 400, w.mocap_rate, w.marker_noise, a.seed)
 }
 
 /// The training options of `--basis`, the rest as `aip train`'s defaults.
@@ -178,6 +233,9 @@ fn recognition_only(a: &EvalArgs, fr: &[f64]) -> Result<()> {
     let mut o = String::new();
     aip_eval::report::recognition_md(&mut o, &recognition, &decision, CONFIDENT);
     aip_eval::report::noise_floor_md(&mut o, a.observation_noise);
+    aip_eval::report::onset_md(&mut o, &a.onset_error, online(a)?.onsets, a.phase_candidates);
+    let w = WorldConfig::default();
+    aip_eval::report::dating_md(&mut o, &detector_dating(a), w.mocap_rate, w.marker_noise);
     print!("{o}");
     Ok(())
 }
@@ -756,6 +814,20 @@ pub fn run(a: EvalArgs) -> Result<()> {
     if !(a.observation_noise.is_finite() && a.observation_noise >= 0.0) {
         bail!("--observation-noise {}: give a variance in m², finite and >= 0 (0: the model's own)", a.observation_noise);
     }
+    onset_error(&a)?;
+    if a.phase_candidates == 0 || a.phase_candidates > 64 {
+        bail!("--phase-candidates {}: give 1 to 64", a.phase_candidates);
+    }
+    if a.onset_candidates == 0 || a.onset_candidates > 64 {
+        bail!("--onset-candidates {}: give 1 to 64", a.onset_candidates);
+    }
+    if !(a.onset_window.is_finite() && (0.0..=1.0).contains(&a.onset_window) && a.onset_centre.is_finite() && a.onset_centre.abs() <= 1.0) {
+        bail!(
+            "--onset-window {} / --onset-centre {}: give seconds, the window in [0, 1], the centre at most 1 either way",
+            a.onset_window,
+            a.onset_centre
+        );
+    }
     if a.basis == 0 || a.basis > aip_core::ipromp::MAX_BASIS {
         bail!("--basis {}: give 1 to {} basis functions per DoF", a.basis, aip_core::ipromp::MAX_BASIS);
     }
@@ -850,6 +922,11 @@ pub fn run(a: EvalArgs) -> Result<()> {
             "folds": a.folds,
             "basis": a.basis,
             "observation_noise": a.observation_noise,
+            "onset_error": a.onset_error,
+            "onset_candidates": a.onset_candidates,
+            "onset_window": a.onset_window,
+            "onset_centre": a.onset_centre,
+            "phase_candidates": a.phase_candidates,
             "fractions": fr,
             "confident": CONFIDENT,
         }),

@@ -195,6 +195,11 @@ fn eval_names_bad_options() {
         (vec!["--basis", "0"], "--basis 0"),
         (vec!["--observation-noise", "-1e-4"], "--observation-noise -0.0001"),
         (vec!["--observation-noise", "inf"], "--observation-noise inf"),
+        (vec!["--onset-error", "soon"], "--onset-error soon"),
+        (vec!["--onset-error", "2"], "--onset-error 2"),
+        (vec!["--onset-candidates", "0"], "--onset-candidates 0"),
+        (vec!["--onset-window", "-0.1"], "--onset-window -0.1"),
+        (vec!["--phase-candidates", "0"], "--phase-candidates 0"),
     ] {
         let o = aip().arg("eval").arg("--out").arg(dir.path().join("o")).args(&args).output().unwrap();
         assert!(!o.status.success(), "{args:?} should fail");
@@ -299,4 +304,37 @@ fn eval_recognition_takes_the_cells_observation_noise_floor() {
     assert!(!own.contains("Observation noise of this section"), "{own}");
     assert!(floored.contains("raised to at least 1e-4 m²"), "{floored}");
     assert!(accuracy(&floored) < accuracy(&own), "{own}\n{floored}");
+}
+
+/// `aip eval --recognition-only --onset-error detector` dates every held-out movement as the
+/// cell's reach detector dates a simulated reach: the early recognition with the dated onset
+/// taken as exact is worse than with the onsets exact, candidate onsets (the cell's: 0, 20 and
+/// 40 ms after the dated one) win most of it back, and the report says what it did and how
+/// early the detector dates.
+#[test]
+fn eval_recognition_dates_onsets_as_the_detector_and_estimates_them() {
+    let run = |extra: &[&str]| -> String {
+        let o = aip().args(["eval", "--recognition-only", "--fractions", "0.1,0.5"]).args(extra).output().unwrap();
+        let stdout = String::from_utf8_lossy(&o.stdout).to_string();
+        assert!(o.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&o.stderr));
+        stdout
+    };
+    // the phase table's row for a fraction: accuracy (column 2), ratio to the prior (column 6)
+    let row = |out: &str, fr: &str| -> (f64, f64) {
+        let rows: Vec<&str> = out.lines().filter(|l| l.starts_with(&format!("| {fr} % |"))).collect();
+        assert_eq!(rows.len(), 2, "{out}");
+        let c: Vec<&str> = rows[1].trim_matches('|').split('|').map(str::trim).collect();
+        (c[1].parse().unwrap(), c[5].parse().unwrap())
+    };
+    let exact = run(&[]);
+    let dated = run(&["--onset-error", "detector"]);
+    let onsets = run(&["--onset-error", "detector", "--onset-candidates", "3", "--onset-centre", "0.02", "--onset-window", "0.02"]);
+    assert!(dated.contains("dated as the cell's reach detector dates"), "{dated}");
+    assert!(onsets.contains("3 candidate onsets over 20 ± 20 ms"), "{onsets}");
+    assert!(exact.contains("The cell's reach detector on 400 simulated reaches"), "{exact}");
+    let (e10, e50) = (row(&exact, "10"), row(&exact, "50"));
+    let (d10, d50) = (row(&dated, "10"), row(&dated, "50"));
+    let (o10, o50) = (row(&onsets, "10"), row(&onsets, "50"));
+    assert!(d10.0 < e10.0 && d50.1 > e50.1, "misdated onsets cost: {e10:?} {e50:?} -> {d10:?} {d50:?}");
+    assert!(o10.0 > d10.0 && o50.1 < d50.1, "candidate onsets win back: {d10:?} {d50:?} -> {o10:?} {o50:?}");
 }

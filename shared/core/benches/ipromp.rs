@@ -84,6 +84,37 @@ fn bench(c: &mut Criterion) {
             criterion::BatchSize::SmallInput,
         )
     });
+    // the same with the cell's candidate onsets (aip_core::phase::CELL_ONSETS: 3 onsets by the
+    // 15 durations, what the executive folds every wrist sample into)
+    let (oc, ow, on) = aip_core::phase::CELL_ONSETS;
+    let with_onsets = |p: &InteractionPrimitive| cands(p)?.with_onsets(oc, ow, on);
+    let mut onset_trackers: Vec<aip_core::phase::PhaseTracker> =
+        prims.iter().map(|p| aip_core::phase::PhaseTracker::new(p, with_onsets(p).unwrap())).collect();
+    for i in 0..29 {
+        let v: Vec<f64> = obs.values.row(i).iter().copied().collect();
+        for (t, p) in onset_trackers.iter_mut().zip(&prims) {
+            t.update(p, obs.t[i], &v, p.obs_noise).unwrap();
+        }
+    }
+    c.bench_function("phase_update_one_sample_2_interactions_15_candidates_3_onsets", |b| {
+        b.iter_batched_ref(
+            || onset_trackers.clone(),
+            |ts| {
+                for (t, p) in ts.iter_mut().zip(&prims) {
+                    t.update(p, obs.t[29], &v29, p.obs_noise).unwrap();
+                }
+                black_box(ts[0].log_likelihood())
+            },
+            criterion::BatchSize::SmallInput,
+        )
+    });
+    c.bench_function("phase_recognize_2_and_condition_mean_30obs_3_onsets", |b| {
+        b.iter(|| {
+            let r = aip_core::phase::recognize(black_box(&prims), black_box(&obs), None, with_onsets).unwrap();
+            let best = r.recognition.best;
+            black_box(prims[best].prior.weight_mean(&r.recognition.conditioned[best]))
+        })
+    });
     c.bench_function("phase_recognize_2_and_condition_mean_30obs", |b| {
         b.iter(|| {
             let r = aip_core::phase::recognize(black_box(&prims), black_box(&obs), None, cands).unwrap();

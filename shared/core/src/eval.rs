@@ -128,21 +128,63 @@ pub struct HeldOut {
     pub phase_estimated: f64,
 }
 
+/// What the held-out demonstrations are observed under, as the cell's executive observes a reach:
+/// its observation noise floor, its onset dated off the true start, and the candidate onsets the
+/// phase estimation then considers. The default observes as the demonstrations were recorded
+/// (exact onsets, the models' own noise, no candidate onsets).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Online {
+    /// Floor of the observation noise variance (m²), 0 for the models' alone.
+    pub noise_floor: f64,
+    /// Each held-out movement's onset dated this many seconds before its true start (negative:
+    /// after it): every sample's time is later by this, with the hand at rest (the first sample)
+    /// for the time before; a negative error drops the samples before the dated onset. The
+    /// `i`-th held-out demonstration takes `onset_errors[i % len]` (for every fraction);
+    /// empty: exact onsets.
+    pub onset_errors: Vec<f64>,
+    /// Candidate onsets of the phase estimation, `(centre, half-width, count)` in seconds
+    /// after the dated onset ([`crate::phase::PhaseCandidates::with_onsets`]); `None` for the
+    /// dated onset alone.
+    pub onsets: Option<(f64, f64, usize)>,
+    /// Candidate durations per interaction ([`crate::phase::PhaseCandidates::covering`]); 0
+    /// for [`crate::phase::DEFAULT_CANDIDATES`].
+    pub durations: usize,
+}
+
+/// `obs` (times from the true start) as seen with its start dated `error` seconds early
+/// ([`Online::onset_error`]), sampled at `dt`.
+pub fn misdated(obs: &HumanObservation, error: f64, dt: f64) -> HumanObservation {
+    if error == 0.0 || obs.t.is_empty() {
+        return obs.clone();
+    }
+    if error < 0.0 {
+        let keep: Vec<usize> = (0..obs.t.len()).filter(|&i| obs.t[i] + error >= -1e-12).collect();
+        let keep = if keep.is_empty() { vec![obs.t.len() - 1] } else { keep };
+        let values = DMatrix::from_fn(keep.len(), obs.values.ncols(), |i, j| obs.values[(keep[i], j)]);
+        return HumanObservation { t: keep.iter().map(|&i| (obs.t[i] + error).max(0.0)).collect(), values };
+    }
+    let before = ((error / dt).ceil() as usize).max(1);
+    let mut t: Vec<f64> = (0..before).map(|i| i as f64 * error / before as f64).collect();
+    t.extend(obs.t.iter().map(|t| t + error));
+    let values = DMatrix::from_fn(t.len(), obs.values.ncols(), |i, j| obs.values[(i.saturating_sub(before), j)]);
+    HumanObservation { t, values }
+}
+
 /// `k`-fold cross-validated recognition and conditioning: for every fold, the primitives are
 /// trained on the other folds' demonstrations (eq. 2-3), then every held-out demonstration is
 /// observed up to each of `fractions` and recognised (eq. 4-6, uniform prior, the movement's
 /// duration taken as the demonstrated mean, as online) and the true interaction's primitive is
 /// conditioned on it (eq. 7). Demonstrations are folded per interaction. Each primitive
-/// observes with the larger of its cross-validated `σ²` and `noise_floor` (m², 0 for the
-/// model's alone), as the cell's executive does with its floor. `progress(done, total)` after
-/// each fold.
+/// observes with the larger of its cross-validated `σ²` and `online.noise_floor` (m², 0 for the
+/// model's alone), as the cell's executive does with its floor, and every observation is dated
+/// as `online` says. `progress(done, total)` after each fold.
 #[allow(clippy::too_many_arguments)]
 pub fn cross_validate(
     sets: &[InteractionDemos],
     human: &[String],
     robot: &[String],
     opts: &TrainOptions,
-    noise_floor: f64,
+    online: Online,
     k: usize,
     fractions: &[f64],
     mut progress: impl FnMut(usize, usize),
@@ -153,6 +195,7 @@ pub fn cross_validate(
         return Err("cross-validation needs at least 2 demonstrations per interaction".into());
     }
     let mut out = vec![];
+    let mut held_out = 0;
     for fold in 0..k {
         let train: Vec<InteractionDemos> = sets
             .iter()
@@ -165,24 +208,34 @@ pub fn cross_validate(
             .collect();
         let mut model = Model::train(&train, human, robot, opts)?;
         for p in &mut model.interactions {
-            p.obs_noise = p.obs_noise.max(noise_floor);
+            p.obs_noise = p.obs_noise.max(online.noise_floor);
         }
         for (s, f) in sets.iter().zip(&per_set) {
             let prim = model.get(&s.name).ok_or_else(|| format!("no primitive {}", s.name))?;
             let prior_final = final_row(&prim.robot_mean(&prim.prior.prior_latent(), 2));
             for &i in &f[fold] {
                 let demo = &s.demos[i];
+                let onset_error =
+                    if online.onset_errors.is_empty() { 0.0 } else { online.onset_errors[held_out % online.onset_errors.len()] };
+                held_out += 1;
                 let full = HumanObservation::from_trajectory(demo, human).map_err(|e| e.to_string())?;
                 let human_final: Vec<f64> = full.values.row(full.values.nrows() - 1).iter().copied().collect();
                 for &fr in fractions {
-                    let obs = observed_prefix(demo, human, fr)?;
+                    let truth = observed_prefix(demo, human, fr)?;
+                    let dt = demo.duration() / (demo.t.len().max(2) - 1) as f64;
+                    let obs = misdated(&truth, onset_error, dt);
                     let r = recognize(&model.interactions, &obs, None, None).map_err(|e| e.to_string())?;
                     let last = obs.values.nrows() - 1;
                     let end = HumanObservation { t: vec![prim.duration.mean], values: obs.values.rows(last, 1).into_owned() };
                     let (_, at_end) = prim.condition(&end, None).map_err(|e| e.to_string())?;
                     let true_idx = model.interactions.iter().position(|p| p.name == s.name).expect("trained");
                     let (ph, trackers) = crate::phase::recognize_with_trackers(&model.interactions, &obs, None, |p| {
-                        crate::phase::PhaseCandidates::covering(&p.duration, crate::phase::DEFAULT_CANDIDATES)
+                        let n = if online.durations == 0 { crate::phase::DEFAULT_CANDIDATES } else { online.durations };
+                        let c = crate::phase::PhaseCandidates::covering(&p.duration, n)?;
+                        match online.onsets {
+                            Some((centre, half, n)) => c.with_onsets(centre, half, n),
+                            None => Ok(c),
+                        }
                     })
                     .map_err(|e| e.to_string())?;
                     let est = ph.estimates[true_idx];
@@ -191,7 +244,7 @@ pub fn cross_validate(
                         interaction: s.name.clone(),
                         demo: i,
                         fraction: fr,
-                        observed_s: *obs.t.last().unwrap_or(&0.0),
+                        observed_s: *truth.t.last().unwrap_or(&0.0),
                         recognised: r.names[r.best].clone(),
                         posterior_true: r.posterior[true_idx],
                         robot_final_posterior: final_row(&prim.robot_mean(&r.conditioned[true_idx], 2)),
@@ -206,7 +259,7 @@ pub fn cross_validate(
                         duration_estimated: est.duration,
                         duration_std: est.duration_std,
                         duration_peak: est.peak_duration,
-                        phase_true: (obs.t.last().copied().unwrap_or(0.0) / demo.duration()).clamp(0.0, 1.0),
+                        phase_true: (truth.t.last().copied().unwrap_or(0.0) / demo.duration()).clamp(0.0, 1.0),
                         phase_estimated: est.phase,
                     });
                 }
@@ -244,6 +297,28 @@ pub fn median(v: &[f64]) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_misdated_observation_is_shifted_with_the_hand_at_rest_before_or_cut_after() {
+        let obs = HumanObservation { t: vec![0.0, 0.01, 0.02, 0.03], values: DMatrix::from_fn(4, 2, |i, j| (10 * i + j) as f64) };
+        assert_eq!(misdated(&obs, 0.0, 0.01), obs);
+        // dated 25 ms early: three samples at rest (the first's values) over the 25 ms, then the
+        // movement 25 ms later
+        let e = misdated(&obs, 0.025, 0.01);
+        assert_eq!(e.t.len(), 7);
+        for (a, b) in e.t.iter().zip([0.0, 0.025 / 3.0, 0.05 / 3.0, 0.025, 0.035, 0.045, 0.055]) {
+            assert!((a - b).abs() < 1e-12, "{:?}", e.t);
+        }
+        assert_eq!(e.values.column(0).iter().copied().collect::<Vec<_>>(), vec![0.0, 0.0, 0.0, 0.0, 10.0, 20.0, 30.0]);
+        assert_eq!(e.values.column(1).iter().copied().collect::<Vec<_>>(), vec![1.0, 1.0, 1.0, 1.0, 11.0, 21.0, 31.0]);
+        // dated 15 ms late: the samples before it are not seen, the rest 15 ms earlier
+        let l = misdated(&obs, -0.015, 0.01);
+        assert_eq!(l.values.column(0).iter().copied().collect::<Vec<_>>(), vec![20.0, 30.0]);
+        assert!((l.t[0] - 0.005).abs() < 1e-12 && (l.t[1] - 0.015).abs() < 1e-12);
+        // later than the whole observation: its last sample, at 0
+        let all = misdated(&obs, -0.5, 0.01);
+        assert_eq!((all.t.clone(), all.values[(0, 0)]), (vec![0.0], 30.0));
+    }
 
     fn table(text: &str) -> LookupTable {
         LookupTable::parse(text, "t", None).unwrap()

@@ -31,6 +31,14 @@
 //!   at 30 %, 0.35 against 0.32 at 50 %). Both move smoothly from one sample to the next; the
 //!   arg-max candidate alone jumps between neighbours.
 //!
+//! The movement's start is known only as well as the reach detector dates it (some tens of
+//! milliseconds early or late: `aip eval --recognition-only` measures the cell's). Dated early,
+//! every sample is compared with a later part of the primitive than it belongs to, which
+//! eq. (7) at the model's own small `σ²` trusts. So the onset can be latent as well
+//! ([`PhaseCandidates::with_onsets`]): every candidate duration at every candidate onset, the
+//! samples before a candidate's onset at its phase 0 (the hand at rest), recognition
+//! marginalising both, and eq. (7) with the onset integrated out ([`PhaseTracker::posterior`]).
+//!
 //! A sample later than a candidate's duration is at that candidate's phase 1: the human holds
 //! the end of the movement. When the hand comes to rest, the candidates that end there explain
 //! the resting samples best, and the estimated phase of the latest sample reaches 1 by itself.
@@ -51,13 +59,34 @@ pub const SPEED_RANGE: (f64, f64) = (0.7, 1.4);
 /// candidate's).
 pub const DEFAULT_CANDIDATES: usize = 15;
 
-/// The candidate durations of a movement and their prior.
+/// The candidate onsets the cell's executive tracks, `(centre, half-width, count)` in seconds
+/// after the reach detector's dated start ([`PhaseCandidates::with_onsets`]): 0, 20 and 40 ms.
+/// The detector dates a simulated reach 16 ms early (median; 5-95 %: -8 to 46 ms; `aip eval
+/// --recognition-only` measures it). Three onsets, not more: on the shipped demonstrations dated
+/// as the detector dates them, 5 or 9 candidates over the same span recognise fewer reaches at
+/// 10 % observed (docs/executive.md).
+pub const CELL_ONSETS: (f64, f64, usize) = (0.02, 0.02, 3);
+
+/// The candidate durations of a movement and their prior, and the candidate onsets.
+///
+/// The tracker's candidates are every pair of an onset and a duration: candidate
+/// `c = o · durations.len() + k` starts at `onsets[o]` and lasts `durations[k]`, so a sample
+/// `t` seconds after the dated start is at phase `(t - onsets[o]) / durations[k]`. With the
+/// onset known (`onsets == [0.0]`, what every constructor gives) the candidates are the
+/// durations alone.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PhaseCandidates {
     /// Durations (s), increasing.
     pub durations: Vec<f64>,
     /// `log p(d_k)`, normalised.
     pub log_prior: Vec<f64>,
+    /// Where the movement may really have started, in seconds after the time origin of the
+    /// samples (the dated onset): increasing, uniform prior. A detector that dates a reach's
+    /// start from the first samples that leave rest is off by some tens of milliseconds
+    /// (`aip-primitives`' `ReachDetector`); the onset is then a latent variable as the duration
+    /// is, as in Bayesian Interaction Primitives' filter over the phase (Campbell and Ben Amor,
+    /// CoRL 2017), here on a grid.
+    pub onsets: Vec<f64>,
 }
 
 impl PhaseCandidates {
@@ -81,7 +110,7 @@ impl PhaseCandidates {
         }
         let durations: Vec<f64> =
             if n == 1 { vec![(lo * hi).sqrt()] } else { (0..n).map(|i| lo * (hi / lo).powf(i as f64 / (n - 1) as f64)).collect() };
-        Ok(PhaseCandidates { log_prior: vec![-(n as f64).ln(); n], durations })
+        Ok(PhaseCandidates { log_prior: vec![-(n as f64).ln(); n], durations, onsets: vec![0.0] })
     }
 
     /// One known duration (what `--duration` gives): no phase estimation.
@@ -89,9 +118,49 @@ impl PhaseCandidates {
         Self::geometric(duration, duration, 1)
     }
 
-    /// Number of candidates.
+    /// The same durations with `n` candidate onsets spaced evenly over `center ± half_width`
+    /// seconds (one at `center` when `n == 1` or `half_width == 0`), uniform prior.
+    pub fn with_onsets(self, center: f64, half_width: f64, n: usize) -> Result<Self, PrimitiveError> {
+        if !(center.is_finite() && half_width.is_finite() && half_width >= 0.0) {
+            return Err(PrimitiveError::Numeric(format!(
+                "candidate onsets {center} ± {half_width} s: the centre must be finite and the half-width finite and >= 0"
+            )));
+        }
+        if n == 0 {
+            return Err(PrimitiveError::Numeric("at least one candidate onset is needed".into()));
+        }
+        let onsets = if n == 1 || half_width == 0.0 {
+            vec![center]
+        } else {
+            (0..n).map(|i| center - half_width + 2.0 * half_width * i as f64 / (n - 1) as f64).collect()
+        };
+        Ok(PhaseCandidates { onsets, ..self })
+    }
+
+    /// Number of candidates: onsets times durations.
     pub fn len(&self) -> usize {
-        self.durations.len()
+        self.durations.len() * self.onsets.len()
+    }
+
+    /// Candidate `c`'s duration (s).
+    pub fn duration_of(&self, c: usize) -> f64 {
+        self.durations[c % self.durations.len()]
+    }
+
+    /// Candidate `c`'s onset (s after the samples' time origin).
+    pub fn onset_of(&self, c: usize) -> f64 {
+        self.onsets[c / self.durations.len()]
+    }
+
+    /// Phase of a sample `t` seconds after the samples' time origin under candidate `c`.
+    pub fn phase(&self, c: usize, t: f64) -> f64 {
+        phase_of(t - self.onset_of(c), self.duration_of(c))
+    }
+
+    /// `log p(c)` of every candidate: the duration's prior, the onset's uniform.
+    fn joint_log_prior(&self) -> Vec<f64> {
+        let lo = -(self.onsets.len() as f64).ln();
+        (0..self.len()).map(|c| self.log_prior[c % self.durations.len()] + lo).collect()
     }
 
     /// True when there are none (never, for a value made by the constructors).
@@ -117,6 +186,11 @@ pub struct PhaseEstimate {
     pub phase: f64,
     /// The most probable candidate duration (s).
     pub map_duration: f64,
+    /// Posterior mean of the movement's onset, in seconds after the samples' time origin
+    /// (0 when the onset is known: [`PhaseCandidates::onsets`]).
+    pub onset: f64,
+    /// Its posterior standard deviation (s).
+    pub onset_std: f64,
     /// The most probable duration between the candidates (s): [`PhaseTracker::peak`], where
     /// eq. (7) is conditioned ([`PhaseTracker::posterior`]).
     pub peak_duration: f64,
@@ -139,6 +213,8 @@ pub struct Peak {
 #[derive(Debug, Clone, PartialEq)]
 pub struct PhaseTracker {
     candidates: PhaseCandidates,
+    /// `log p(c)` of every candidate (onset and duration).
+    log_prior: Vec<f64>,
     /// Every candidate's posterior, updated together ([`LatentBank`]).
     posts: LatentBank,
     scratch: BankScratch,
@@ -153,7 +229,15 @@ impl PhaseTracker {
     /// Nothing observed yet: every candidate at the prior.
     pub fn new(p: &InteractionPrimitive, candidates: PhaseCandidates) -> Self {
         let posts = LatentBank::prior(p.prior.rank(), candidates.len());
-        PhaseTracker { posts, scratch: BankScratch::default(), phases: vec![], dofs: p.human_indices(), candidates, last_t: None }
+        PhaseTracker {
+            posts,
+            scratch: BankScratch::default(),
+            phases: vec![],
+            dofs: p.human_indices(),
+            log_prior: candidates.joint_log_prior(),
+            candidates,
+            last_t: None,
+        }
     }
 
     /// The candidates.
@@ -190,7 +274,7 @@ impl PhaseTracker {
             return Err(PrimitiveError::Numeric(format!("observation noise {noise_var} must be positive and finite")));
         }
         self.phases.clear();
-        self.phases.extend(self.candidates.durations.iter().map(|d| phase_of(t, *d)));
+        self.phases.extend((0..self.candidates.len()).map(|c| self.candidates.phase(c, t)));
         self.posts.update(&p.prior, &p.basis, &self.dofs, &self.phases, values, noise_var, &mut self.scratch);
         self.last_t = Some(t);
         Ok(())
@@ -210,46 +294,64 @@ impl PhaseTracker {
             return Err(PrimitiveError::Numeric(format!("observation noise {noise_var} must be positive and finite")));
         }
         let dofs = p.human_indices();
-        let phases: Vec<f64> = candidates.durations.iter().flat_map(|d| obs.t.iter().map(move |t| phase_of(*t, *d))).collect();
+        let phases: Vec<f64> =
+            (0..candidates.len()).flat_map(|c| obs.t.iter().map(move |t| (c, *t))).map(|(c, t)| candidates.phase(c, t)).collect();
         let posts = LatentBank::condition(&p.prior, &p.basis, &dofs, &phases, &obs.values, noise_var).map_err(|k| {
             PrimitiveError::Numeric(format!(
-                "{}: the innovation covariance is not positive definite (candidate duration {} s)",
-                p.name, candidates.durations[k]
+                "{}: the innovation covariance is not positive definite (candidate duration {} s, onset {} s)",
+                p.name,
+                candidates.duration_of(k),
+                candidates.onset_of(k)
             ))
         })?;
-        Ok(PhaseTracker { posts, scratch: BankScratch::default(), phases: vec![], dofs, candidates, last_t: obs.t.last().copied() })
+        Ok(PhaseTracker {
+            posts,
+            scratch: BankScratch::default(),
+            phases: vec![],
+            dofs,
+            log_prior: candidates.joint_log_prior(),
+            candidates,
+            last_t: obs.t.last().copied(),
+        })
     }
 
-    /// `log p(y | d_k)` of every candidate (eq. 5).
+    /// `log p(y | d_k)` of every candidate (eq. 5), in the order of [`PhaseCandidates`].
     pub fn log_likelihoods(&self) -> Vec<f64> {
         self.posts.log_likelihoods().to_vec()
     }
 
-    /// Eq. (5) with the duration marginalised: `log Σ_k p(d_k) p(y | d_k)`.
+    /// Eq. (5) with the duration (and the onset) marginalised: `log Σ_k p(d_k) p(y | d_k)`.
     pub fn log_likelihood(&self) -> f64 {
-        let joint: Vec<f64> = self.posts.log_likelihoods().iter().zip(&self.candidates.log_prior).map(|(p, l)| p + l).collect();
+        let joint: Vec<f64> = self.posts.log_likelihoods().iter().zip(&self.log_prior).map(|(p, l)| p + l).collect();
         log_sum_exp(&joint)
     }
 
     /// `p(d_k | y)`, the posterior over the candidates.
     pub fn weights(&self) -> Vec<f64> {
-        posterior_from_log(&self.log_likelihoods(), &self.candidates.log_prior)
+        posterior_from_log(&self.log_likelihoods(), &self.log_prior)
     }
 
     /// The duration's posterior mean and spread, and the phase of the latest sample.
     pub fn estimate(&self) -> PhaseEstimate {
         let w = self.weights();
-        let d = &self.candidates.durations;
-        let mean: f64 = w.iter().zip(d).map(|(w, d)| w * d).sum();
-        let var: f64 = w.iter().zip(d).map(|(w, d)| w * (d - mean).powi(2)).sum();
+        let c = &self.candidates;
+        let moments = |f: &dyn Fn(usize) -> f64| {
+            let mean: f64 = w.iter().enumerate().map(|(k, w)| w * f(k)).sum();
+            let var: f64 = w.iter().enumerate().map(|(k, w)| w * (f(k) - mean).powi(2)).sum();
+            (mean, var.max(0.0).sqrt())
+        };
+        let (duration, duration_std) = moments(&|k| c.duration_of(k));
+        let (onset, onset_std) = moments(&|k| c.onset_of(k));
         let t = self.last_t.unwrap_or(0.0);
-        let phase: f64 = w.iter().zip(d).map(|(w, d)| w * phase_of(t, *d)).sum();
+        let phase: f64 = w.iter().enumerate().map(|(k, w)| w * c.phase(k, t)).sum();
         let best = (0..w.len()).fold(0, |b, i| if w[i] > w[b] { i } else { b });
         PhaseEstimate {
-            duration: mean,
-            duration_std: var.max(0.0).sqrt(),
+            duration,
+            duration_std,
             phase: phase.clamp(0.0, 1.0),
-            map_duration: d[best],
+            map_duration: c.duration_of(best),
+            onset,
+            onset_std,
             peak_duration: self.peak().duration,
         }
     }
@@ -276,17 +378,33 @@ impl PhaseTracker {
     /// `ln p(d_k | y)` at the best candidate and its two neighbours, as a function of `ln d`
     /// (sub-grid peak interpolation; on the geometric grid of [`PhaseCandidates::geometric`]
     /// the points are evenly spaced there). The best candidate itself at either end of the grid,
-    /// with fewer than 3 candidates, or where a neighbour's evidence is not finite.
+    /// with fewer than 3 candidates, or where a neighbour's evidence is not finite. With
+    /// candidate onsets, along the durations at the best candidate's onset.
     pub fn peak(&self) -> Peak {
-        let d = &self.candidates.durations;
-        let lp: Vec<f64> = self.posts.log_likelihoods().iter().zip(&self.candidates.log_prior).map(|(p, l)| p + l).collect();
+        let lp = self.log_joint();
         let best = (0..lp.len()).fold(0, |b, i| if lp[i] > lp[b] || (lp[i].is_finite() && !lp[b].is_finite()) { i } else { b });
-        let at = Peak { duration: d[best], lo: best, hi: best, frac: 0.0 };
-        if best == 0 || best + 1 >= lp.len() {
+        self.peak_in_row(&lp, best / self.candidates.durations.len())
+    }
+
+    /// `log p(c) p(y | c)` of every candidate.
+    fn log_joint(&self) -> Vec<f64> {
+        self.posts.log_likelihoods().iter().zip(&self.log_prior).map(|(p, l)| p + l).collect()
+    }
+
+    /// [`PhaseTracker::peak`] along the durations of candidate onset `o`, given `lp`
+    /// ([`PhaseTracker::log_joint`]).
+    fn peak_in_row(&self, lp: &[f64], o: usize) -> Peak {
+        let d = &self.candidates.durations;
+        let row = o * d.len();
+        let lr = &lp[row..row + d.len()];
+        let k = (0..lr.len()).fold(0, |b, i| if lr[i] > lr[b] || (lr[i].is_finite() && !lr[b].is_finite()) { i } else { b });
+        let best = row + k;
+        let at = Peak { duration: d[k], lo: best, hi: best, frac: 0.0 };
+        if k == 0 || k + 1 >= d.len() {
             return at;
         }
-        let (x0, x1, x2) = (d[best - 1].ln(), d[best].ln(), d[best + 1].ln());
-        let (y0, y1, y2) = (lp[best - 1], lp[best], lp[best + 1]);
+        let (x0, x1, x2) = (d[k - 1].ln(), d[k].ln(), d[k + 1].ln());
+        let (y0, y1, y2) = (lp[row + k - 1], lp[best], lp[row + k + 1]);
         if !(y0.is_finite() && y1.is_finite() && y2.is_finite() && x0 < x1 && x1 < x2) {
             return at;
         }
@@ -310,11 +428,32 @@ impl PhaseTracker {
     /// the candidates' mixture's spread about that mean as covariance,
     /// `Σ w_k (P_k + (m_k - m)(m_k - m)ᵀ)` (at least the mixture's own). What the module's
     /// documentation says, and why, is above. Its `log_likelihood` is the marginal one.
+    ///
+    /// With candidate onsets the onset is integrated out: the mean is the mixture, over the
+    /// onsets by their posterior mass, of each onset's mean at its own most probable duration
+    /// ([`PhaseTracker::peak`] along that onset's durations). The onset is a nuisance here; the
+    /// duration's peak is kept for the reason above. (On the shipped demonstrations dated as the
+    /// cell's detector dates them, `aip eval --recognition-only --onset-error detector
+    /// --onset-candidates 3 --onset-centre 0.025 --onset-window 0.025`, this gives 0.51 of the
+    /// prior's error at 50 % observed where the best onset's peak alone gives 0.58.)
     pub fn posterior(&self) -> LatentPosterior {
+        let w = self.weights();
+        if self.candidates.onsets.len() > 1 {
+            let lp = self.log_joint();
+            let nd = self.candidates.durations.len();
+            let mut mean = DVector::zeros(self.posts.rank());
+            for o in 0..self.candidates.onsets.len() {
+                let wo: f64 = w[o * nd..(o + 1) * nd].iter().sum();
+                let pk = self.peak_in_row(&lp, o);
+                mean.axpy(wo * (1.0 - pk.frac), &self.posts.mean(pk.lo), 1.0);
+                mean.axpy(wo * pk.frac, &self.posts.mean(pk.hi), 1.0);
+            }
+            return self.about(&w, mean);
+        }
         let pk = self.peak();
         let mut mean = self.posts.mean(pk.lo) * (1.0 - pk.frac);
         mean.axpy(pk.frac, &self.posts.mean(pk.hi), 1.0);
-        self.about(&self.weights(), mean)
+        self.about(&w, mean)
     }
 
     /// The candidates weighted by `w`, as one Gaussian with mean `mean`: covariance
@@ -436,6 +575,10 @@ mod tests {
     /// A tracker whose candidates have the given log-evidences and the means `[k]` (candidate
     /// `k`'s index), zero covariance.
     fn tracker(durations: &[f64], ll: &[f64]) -> PhaseTracker {
+        tracker_with_onsets(durations, &[0.0], ll)
+    }
+
+    fn tracker_with_onsets(durations: &[f64], onsets: &[f64], ll: &[f64]) -> PhaseTracker {
         let posts: Vec<LatentPosterior> = ll
             .iter()
             .enumerate()
@@ -447,8 +590,10 @@ mod tests {
             })
             .collect();
         let n = durations.len();
+        let candidates = PhaseCandidates { durations: durations.to_vec(), log_prior: vec![-(n as f64).ln(); n], onsets: onsets.to_vec() };
         PhaseTracker {
-            candidates: PhaseCandidates { durations: durations.to_vec(), log_prior: vec![-(n as f64).ln(); n] },
+            log_prior: candidates.joint_log_prior(),
+            candidates,
             posts: LatentBank::from_posteriors(&posts),
             scratch: BankScratch::default(),
             phases: vec![],
@@ -484,6 +629,30 @@ mod tests {
         let d2 = [1.0, 1.1, 1.4, 1.5];
         let ll2: Vec<f64> = d2.iter().map(|d: &f64| -(d.ln() - 1.2f64.ln()).powi(2)).collect();
         assert!((tracker(&d2, &ll2).peak().duration - 1.2).abs() < 1e-12);
+    }
+
+    #[test]
+    fn with_candidate_onsets_the_onset_is_integrated_out_and_each_onset_peaks_on_its_own() {
+        // two onsets over five durations: onset 0 peaks at 1.2 (log-evidence up to 0), onset 1
+        // at 1.35 (up to -1): the peak is onset 0's; the posterior mean mixes each onset's own
+        // peak by the onset's mass
+        let d = [1.0, 1.1, 1.21, 1.331, 1.4641];
+        let row = |c: f64, top: f64| d.iter().map(move |x: &f64| top - (x.ln() - c.ln()).powi(2) / 0.01).collect::<Vec<f64>>();
+        let ll: Vec<f64> = row(1.2, 0.0).into_iter().chain(row(1.35, -1.0)).collect();
+        let t = tracker_with_onsets(&d, &[0.0, 0.05], &ll);
+        let pk = t.peak();
+        assert!((pk.duration - 1.2).abs() < 1e-12 && pk.hi < 5, "{pk:?}");
+        let lp = t.log_joint();
+        let p1 = t.peak_in_row(&lp, 1);
+        assert!((p1.duration - 1.35).abs() < 1e-12 && p1.lo >= 5, "{p1:?}");
+        let w = t.weights();
+        let (w0, w1): (f64, f64) = (w[..5].iter().sum(), w[5..].iter().sum());
+        let want = w0 * (pk.lo as f64 + pk.frac * (pk.hi - pk.lo) as f64) + w1 * (p1.lo as f64 + p1.frac * (p1.hi - p1.lo) as f64);
+        assert!((t.posterior().mean[0] - want).abs() < 1e-12, "{} vs {want}", t.posterior().mean[0]);
+        // the onset's estimate is its posterior mean
+        let e = t.estimate();
+        assert!((e.onset - w1 * 0.05).abs() < 1e-12 && (e.onset_std - (w0 * w1).sqrt() * 0.05).abs() < 1e-12, "{e:?}");
+        assert_eq!(e.peak_duration, pk.duration);
     }
 
     #[test]

@@ -309,3 +309,107 @@ fn training_rejects_absurd_options_and_duplicate_dofs() {
     let e = train(&HUMAN, &ROBOT, &TrainOptions { obs_noise: Some(f64::INFINITY), ..Default::default() }).unwrap_err().to_string();
     assert!(e.contains("observation noise inf"), "{e}");
 }
+
+/// The observation as a detector that dated the movement's start `late` seconds too early
+/// would give it: every time `late` later, and the hand at rest (its first sample) before.
+fn dated_early(obs: &HumanObservation, late: f64) -> HumanObservation {
+    let rest: Vec<f64> = obs.values.row(0).iter().copied().collect();
+    let before = (late / 0.01).round() as usize;
+    let mut values = DMatrix::zeros(obs.values.nrows() + before, obs.values.ncols());
+    for i in 0..before {
+        for (j, v) in rest.iter().enumerate() {
+            values[(i, j)] = *v;
+        }
+    }
+    values.rows_mut(before, obs.values.nrows()).copy_from(&obs.values);
+    let t = (0..before).map(|i| i as f64 * 0.01).chain(obs.t.iter().map(|t| t + late)).collect();
+    HumanObservation { t, values }
+}
+
+#[test]
+fn candidate_onsets_make_a_grid_of_onsets_by_durations_and_reject_bad_windows() {
+    let d = ipromp::Duration { mean: 1.0, std: 0.1, min: 0.8, max: 1.3 };
+    let c = PhaseCandidates::covering(&d, 5).unwrap();
+    assert_eq!(c.onsets, vec![0.0], "the onset known by default");
+    let c = c.with_onsets(0.02, 0.04, 5).unwrap();
+    assert_eq!(c.len(), 25);
+    for (o, want) in c.onsets.iter().zip([-0.02, 0.0, 0.02, 0.04, 0.06]) {
+        assert!((o - want).abs() < 1e-15, "{:?}", c.onsets);
+    }
+    // candidate 7 is onset 1, duration 2
+    assert_eq!((c.onset_of(7), c.duration_of(7)), (c.onsets[1], c.durations[2]));
+    assert_eq!(c.phase(7, 0.5), phase::phase_of(0.5 - c.onsets[1], c.durations[2]));
+    assert_eq!(c.phase(0, -1.0), 0.0, "before its onset a candidate is at phase 0");
+    assert_eq!(c.clone().with_onsets(0.01, 0.0, 4).unwrap().onsets, vec![0.01]);
+    for bad in [(f64::NAN, 0.1, 3), (0.0, -0.1, 3), (0.0, f64::INFINITY, 3), (0.0, 0.1, 0)] {
+        assert!(c.clone().with_onsets(bad.0, bad.1, bad.2).is_err(), "{bad:?}");
+    }
+}
+
+#[test]
+fn a_misdated_onset_is_estimated_and_recovers_what_the_known_onset_gives() {
+    // movements dated 40 ms before they started: with candidate onsets the tracker finds the
+    // true start, and its candidate at the true onset is the known onset's tracker, exactly
+    let p = train(1, 20);
+    let durations = PhaseCandidates::covering(&p.duration, 9).unwrap();
+    let onsets = durations.clone().with_onsets(0.0, 0.06, 7).unwrap(); // every 20 ms
+    let (mut found, mut total) = (0, 0);
+    for seed in 800..806u64 {
+        let d = demo(1, seed, 100.0, 0.002);
+        let obs = prefix(&d, 0.3);
+        let shifted = dated_early(&obs, 0.04);
+        let known = PhaseTracker::batch(&p, durations.clone(), &obs, p.obs_noise).unwrap();
+        let t = PhaseTracker::batch(&p, onsets.clone(), &shifted, p.obs_noise).unwrap();
+        // candidates at onset 0.04 (index 5) see the movement's samples at the known
+        // onset's phases, and four samples at rest before it at phase 0
+        let e = t.estimate();
+        total += 1;
+        if (e.onset - 0.04).abs() < 0.02 {
+            found += 1;
+        }
+        assert!(e.onset_std < 0.05 && e.onset_std >= 0.0);
+        // the phase of the latest sample is the known onset's
+        assert!((e.phase - known.estimate().phase).abs() < 0.05, "{} vs {}", e.phase, known.estimate().phase);
+        // ignoring the misdating costs evidence
+        let blind = PhaseTracker::batch(&p, durations.clone(), &shifted, p.obs_noise).unwrap();
+        assert!(t.log_likelihood() > blind.log_likelihood(), "seed {seed}");
+    }
+    assert!(found >= total - 1, "the onset found within 20 ms in {found} of {total}");
+    // one candidate onset at the true start, on a movement with no samples before it, gives
+    // the known onset's posterior
+    let d = demo(1, 900, 100.0, 0.002);
+    let obs = prefix(&d, 0.5);
+    let late = HumanObservation { t: obs.t.iter().map(|t| t + 0.25).collect(), values: obs.values.clone() };
+    let at = PhaseTracker::batch(&p, durations.clone().with_onsets(0.25, 0.0, 1).unwrap(), &late, p.obs_noise).unwrap();
+    let known = PhaseTracker::batch(&p, durations.clone(), &obs, p.obs_noise).unwrap();
+    for (a, b) in at.log_likelihoods().iter().zip(known.log_likelihoods()) {
+        assert!((a - b).abs() < 1e-8 * b.abs().max(1.0), "{a} vs {b}");
+    }
+    assert!((&at.posterior().mean - &known.posterior().mean).amax() < 1e-8);
+    assert!((at.estimate().onset - 0.25).abs() < 1e-12 && at.estimate().onset_std < 1e-9, "{:?}", at.estimate());
+}
+
+#[test]
+fn incremental_tracking_equals_the_batch_with_candidate_onsets() {
+    let p = train(0, 20);
+    let obs = dated_early(&prefix(&demo(0, 950, 100.0, 0.002), 0.5), 0.03);
+    let cands = PhaseCandidates::covering(&p.duration, 6).unwrap().with_onsets(0.02, 0.04, 3).unwrap();
+    let batch = PhaseTracker::batch(&p, cands.clone(), &obs, p.obs_noise).unwrap();
+    let mut inc = PhaseTracker::new(&p, cands);
+    for i in 0..obs.t.len() {
+        let v: Vec<f64> = obs.values.row(i).iter().copied().collect();
+        inc.update(&p, obs.t[i], &v, p.obs_noise).unwrap();
+    }
+    assert_eq!(inc.log_likelihoods().len(), 18);
+    for (a, b) in inc.log_likelihoods().iter().zip(batch.log_likelihoods()) {
+        assert!((a - b).abs() < 1e-8 * b.abs().max(1.0), "{a} vs {b}");
+    }
+    let (pi, pb) = (inc.posterior(), batch.posterior());
+    assert!((&pi.mean - &pb.mean).amax() < 1e-8);
+    let (ei, eb) = (inc.estimate(), batch.estimate());
+    assert!((ei.onset - eb.onset).abs() < 1e-9 && (ei.peak_duration - eb.peak_duration).abs() < 1e-9);
+    // the peak lies along the best candidate's onset: its bracketing candidates share it
+    let pk = inc.peak();
+    let c = inc.candidates();
+    assert_eq!(c.onset_of(pk.lo), c.onset_of(pk.hi));
+}

@@ -10,6 +10,7 @@
 //! other nor it.
 
 pub mod harness;
+pub mod onset;
 pub mod plots;
 pub mod record;
 pub mod render;

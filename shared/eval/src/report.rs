@@ -370,6 +370,10 @@ pub fn markdown(
 
     recognition_md(&mut o, &r.recognition, &r.decision, r.setting["confident"].as_f64().unwrap_or(crate::results::CONFIDENT));
     noise_floor_md(&mut o, r.setting["observation_noise"].as_f64().unwrap_or(0.0));
+    let n = r.setting["onset_candidates"].as_u64().unwrap_or(1) as usize;
+    let onsets = (n > 1).then(|| (r.setting["onset_centre"].as_f64().unwrap_or(0.0), r.setting["onset_window"].as_f64().unwrap_or(0.0), n));
+    let durations = r.setting["phase_candidates"].as_u64().map_or(aip_core::phase::DEFAULT_CANDIDATES, |n| n as usize);
+    onset_md(&mut o, r.setting["onset_error"].as_str().unwrap_or("0"), onsets, durations);
 
     let _ = writeln!(o, "## Speed\n");
     let s = &r.speed;
@@ -431,6 +435,58 @@ pub fn noise_floor_md(o: &mut String, floor: f64) {
             "Observation noise of this section: each interaction's cross-validated `σ²` raised to at least {floor:e} m² (`--observation-noise`), as the cell's executive does with its floor.\n"
         );
     }
+}
+
+/// What the recognition section's onsets were (`aip eval --onset-error`, `--onset-candidates`):
+/// nothing when the onsets were exact and known.
+pub fn onset_md(o: &mut String, error: &str, onsets: Option<(f64, f64, usize)>, durations: usize) {
+    if durations != aip_core::phase::DEFAULT_CANDIDATES {
+        let _ =
+            writeln!(o, "Phase estimation of this section with {durations} candidate durations per interaction (`--phase-candidates`).\n");
+    }
+    match error.parse::<f64>() {
+        Ok(0.0) => {}
+        Ok(e) => {
+            let _ = writeln!(
+                o,
+                "Onsets of this section: every held-out movement dated {:.0} ms before its true start (`--onset-error`).\n",
+                e * 1e3
+            );
+        }
+        Err(_) => {
+            let _ = writeln!(
+                o,
+                "Onsets of this section: every held-out movement dated as the cell's reach detector dates a simulated reach (`--onset-error {error}`).\n"
+            );
+        }
+    }
+    if let Some((c, h, n)) = onsets {
+        let _ = writeln!(
+            o,
+            "Phase estimation with {n} candidate onsets over {:.0} ± {:.0} ms after the dated one (`--onset-candidates`), by the candidate durations.\n",
+            c * 1e3,
+            h * 1e3
+        );
+    }
+}
+
+/// How early the cell's reach detector dates simulated reaches ([`crate::onset::dating`]).
+pub fn dating_md(o: &mut String, dated: &[Option<crate::onset::Dating>], rate: f64, noise: f64) {
+    let mut early: Vec<f64> = dated.iter().flatten().map(|d| d.early * 1e3).collect();
+    let noticed: Vec<f64> = dated.iter().flatten().map(|d| d.noticed * 1e3).collect();
+    early.sort_by(f64::total_cmp);
+    let q = |p: f64| early.get(((early.len() as f64 - 1.0) * p).round() as usize).copied().unwrap_or(f64::NAN);
+    let _ = writeln!(
+        o,
+        "The cell's reach detector on {} simulated reaches ({rate:.0} Hz, {:.1} mm marker noise; {} never detected): it dates the start {:.0} ms early (median; 5-95 %: {:.0} to {:.0} ms) and notices the reach {:.0} ms after it started (median).\n",
+        dated.len(),
+        noise * 1e3,
+        dated.iter().filter(|d| d.is_none()).count(),
+        q(0.5),
+        q(0.05),
+        q(0.95),
+        aip_core::eval::median(&noticed).unwrap_or(f64::NAN)
+    );
 }
 
 pub fn recognition_md(o: &mut String, recognition: &[FractionScore], decision: &Decision, confident: f64) {

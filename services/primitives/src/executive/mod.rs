@@ -199,6 +199,15 @@ pub struct ExecConfig {
     /// (`aip_core::phase`) over this many candidate durations per interaction, covering its
     /// demonstrated durations and a human 0.7-1.4x its mean speed.
     pub phase_candidates: usize,
+    /// The reach's start is dated by the detector ([`ReachDetector`]) from the first samples
+    /// that leave rest, some tens of milliseconds off: recognition and coordination take it as
+    /// latent too, over this many candidate onsets (by the candidate durations) spread evenly
+    /// over `onset_centre ± onset_window` seconds after the dated start. 1: the dated start.
+    pub onset_candidates: usize,
+    /// See `onset_candidates` (s).
+    pub onset_window: f64,
+    /// See `onset_candidates` (s).
+    pub onset_centre: f64,
     /// An offered part not taken within this many seconds after the approach ended was the
     /// wrong one (recognition erred): back off with it and bring the next most likely type.
     pub offer_timeout: f64,
@@ -216,6 +225,13 @@ pub struct ExecConfig {
     pub pretrigger: Pretrigger,
 }
 
+impl ExecConfig {
+    /// The candidate onsets `(centre, half-width, count)`, as [`Recognizer::new`] takes them.
+    pub fn onsets(&self) -> (f64, f64, usize) {
+        (self.onset_centre, self.onset_window, self.onset_candidates)
+    }
+}
+
 impl Default for ExecConfig {
     fn default() -> Self {
         ExecConfig {
@@ -227,6 +243,9 @@ impl Default for ExecConfig {
             observation_noise: 1e-4,
             min_fraction: 0.25,
             phase_candidates: aip_core::phase::DEFAULT_CANDIDATES,
+            onset_centre: aip_core::phase::CELL_ONSETS.0,
+            onset_window: aip_core::phase::CELL_ONSETS.1,
+            onset_candidates: aip_core::phase::CELL_ONSETS.2,
             offer_timeout: 4.0,
             revision_period: 0.05,
             revision_tolerance: 1e-3,
@@ -776,7 +795,7 @@ impl Executive {
         if !self.phase.takes_requests() || self.current.as_ref().is_some_and(|c| c.requested_at.is_some()) {
             return vec![];
         }
-        match Recognizer::new(&self.model, self.cfg.phase_candidates, onset) {
+        match Recognizer::new(&self.model, self.cfg.phase_candidates, self.cfg.onsets(), onset) {
             Ok(r) => self.recog = Some(r),
             Err(e) => {
                 tracing::warn!(error = %e, "cannot recognise this reach");

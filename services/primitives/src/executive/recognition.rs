@@ -59,12 +59,18 @@ pub struct Update {
 
 impl Recognizer {
     /// A recognition starting at `onset`, with `candidates` durations per interaction covering
-    /// each one's demonstrated durations and a human 0.7-1.4x their mean speed.
-    pub fn new(model: &Model, candidates: usize, onset: f64) -> Result<Self, String> {
+    /// each one's demonstrated durations and a human 0.7-1.4x their mean speed, by the candidate
+    /// onsets `(centre, half-width, count)` (s after `onset`,
+    /// [`PhaseCandidates::with_onsets`]).
+    pub fn new(model: &Model, candidates: usize, onsets: (f64, f64, usize), onset: f64) -> Result<Self, String> {
         let trackers = model
             .interactions
             .iter()
-            .map(|m| PhaseCandidates::covering(&m.duration, candidates).map(|c| PhaseTracker::new(m, c)))
+            .map(|m| {
+                PhaseCandidates::covering(&m.duration, candidates)
+                    .and_then(|c| c.with_onsets(onsets.0, onsets.1, onsets.2))
+                    .map(|c| PhaseTracker::new(m, c))
+            })
             .collect::<Result<Vec<_>, _>>()
             .map_err(|e| e.to_string())?;
         Ok(Recognizer { onset, samples: vec![], trackers, folded_at: None, decided: None, posterior: vec![], refused: vec![] })
@@ -154,7 +160,15 @@ mod tests {
     fn update(best: usize, p: f64, fraction: f64) -> Update {
         let mut posterior = vec![1.0 - p, 1.0 - p];
         posterior[best] = p;
-        let e = PhaseEstimate { duration: 1.0, duration_std: 0.1, phase: fraction, map_duration: 1.0, peak_duration: 1.0 };
+        let e = PhaseEstimate {
+            duration: 1.0,
+            duration_std: 0.1,
+            phase: fraction,
+            map_duration: 1.0,
+            onset: 0.0,
+            onset_std: 0.0,
+            peak_duration: 1.0,
+        };
         Update { posterior, log_likelihood: vec![0.0, 0.0], best, fraction, estimates: vec![e, e] }
     }
 
@@ -176,11 +190,12 @@ mod tests {
         let layout = CellLayout::default_cell();
         let model = aip_cell::shipped::default_model(&layout).unwrap();
         let sets = aip_cell::shipped::default_demos().unwrap();
-        let candidates = ExecConfig::default().phase_candidates;
+        let cfg = ExecConfig::default();
+        let candidates = cfg.phase_candidates;
         for set in &sets {
             let want = model.interactions.iter().position(|m| m.name == set.name).unwrap();
             let d = &set.demos[0];
-            let mut r = Recognizer::new(&model, candidates, 0.0).unwrap();
+            let mut r = Recognizer::new(&model, candidates, cfg.onsets(), 0.0).unwrap();
             let mut last = None;
             for (i, t) in d.t.iter().enumerate() {
                 let p = Vector3::new(d.values[(i, 0)], d.values[(i, 1)], d.values[(i, 2)]);
@@ -206,7 +221,7 @@ mod tests {
     #[test]
     fn a_refusal_switches_to_the_most_probable_interaction_not_refused() {
         let model = aip_cell::shipped::default_model(&CellLayout::default_cell()).unwrap();
-        let mut r = Recognizer::new(&model, 1, 0.0).unwrap();
+        let mut r = Recognizer::new(&model, 1, (0.0, 0.0, 1), 0.0).unwrap();
         r.posterior = vec![0.7, 0.3];
         r.decided = Some(0);
         assert_eq!(r.switch(), Some(1));
