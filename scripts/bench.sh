@@ -114,6 +114,8 @@ numpy_ms=$(awk '/^numpy_lookup_ms/ {print $2}' "$tmp/numpy" 2>/dev/null || true)
 ip_us=$(us "$(crit recognize_2_and_condition_mean_30obs)")
 phase_us=$(us "$(crit phase_recognize_2_and_condition_mean_30obs)")
 phase_upd_us=$(us "$(crit phase_update_one_sample_2_interactions_15_candidates)")
+phase_on_us=$(us "$(crit phase_recognize_2_and_condition_mean_30obs_3_onsets)")
+phase_upd_on_us=$(us "$(crit phase_update_one_sample_2_interactions_15_candidates_3_onsets)")
 robot_mean_us=$(us "$(crit robot_mean_161_steps)")
 mp_ms=$(awk '/^mp_condition_ms/ {print $2}' "$tmp/mp" 2>/dev/null || true)
 mp_us=$(awk -v m="${mp_ms:-nan}" 'BEGIN { if (m == "nan") print "nan"; else printf "%.1f", m * 1e3 }')
@@ -155,6 +157,8 @@ r_lat99=$(ratio "$lat_p99" "$ping_p99")
   echo "| IP recognition + conditioning (2 interactions, 30 samples, 3 + 7 DoF, K = 20) | ${ip_us} us | movement_primitives conditioning alone ${mp_us} us | ${r_ip} | <= 35 us, >= 50x | $(yes_no "$ip_us" 35 le), $(yes_no "$r_ip" 50 ge) | ${loads[ipromp]} |"
   echo "| the same with phase estimation (15 candidate durations per interaction), batch | ${phase_us} us | | | (#12: <= 250 us) | $(yes_no "$phase_us" 250 le) | ${loads[ipromp]} |"
   echo "| phase estimation, one wrist sample folded into both interactions' trackers | ${phase_upd_us} us | | | (#12: <= 25 us) | $(yes_no "$phase_upd_us" 25 le) | ${loads[ipromp]} |"
+  echo "| the same by the cell's 3 candidate onsets (what the executive runs), batch | ${phase_on_us} us | | | (#12: <= 250 us) | $(yes_no "$phase_on_us" 250 le) | ${loads[ipromp]} |"
+  echo "| the same by the cell's 3 candidate onsets, one wrist sample | ${phase_upd_on_us} us | | | (#12: <= 25 us) | $(yes_no "$phase_upd_on_us" 25 le) | ${loads[ipromp]} |"
   echo "| eq. (3): the robot's posterior-mean trajectory, 161 steps (what the executive computes per handover revision) | ${robot_mean_us} us | | | | | ${loads[ipromp]} |"
   echo "| physics step, 1 kHz, pybullet's kuka_iiwa URDF | ${iiwa_us} us | pybullet 3.2.7, same URDF ${pyb_us:-not measured} us | ${r_phys} | ratio >= 1.0 | $(yes_no "$r_phys" 1.0 ge) | ${loads[physics]} |"
   echo "| physics step, our arm + 5-finger hand | ${arm_us} us | | | <= 20 us | $(yes_no "$arm_us" 20 le) | ${loads[physics]} |"
