@@ -54,6 +54,10 @@ pub struct Config {
     /// interaction uses the larger of this and its model's cross-validated `σ²`.
     #[arg(long, default_value_t = ExecConfig::default().observation_noise, allow_hyphen_values = true)]
     pub observation_noise: f64,
+    /// Candidate durations per interaction of the phase estimation, covering its demonstrated
+    /// durations and a human 0.7-1.4x its mean speed.
+    #[arg(long, default_value_t = ExecConfig::default().phase_candidates)]
+    pub phase_candidates: usize,
     /// Candidate onsets of the reach (1: the detector's dated start alone), spread evenly over
     /// `--onset-centre ± --onset-window` seconds after the dated start, by the candidate
     /// durations (docs/executive.md).
@@ -102,6 +106,9 @@ pub fn executive(cfg: &Config) -> Result<Executive> {
     if !(cfg.observation_noise >= 0.0 && cfg.observation_noise.is_finite()) {
         return Err(anyhow!("--observation-noise {}: must be a variance in m², finite and >= 0", cfg.observation_noise));
     }
+    if cfg.phase_candidates == 0 || cfg.phase_candidates > 64 {
+        return Err(anyhow!("--phase-candidates {}: must be 1 to 64", cfg.phase_candidates));
+    }
     if cfg.onset_candidates == 0 || cfg.onset_candidates > 64 {
         return Err(anyhow!("--onset-candidates {}: must be 1 to 64", cfg.onset_candidates));
     }
@@ -115,6 +122,7 @@ pub fn executive(cfg: &Config) -> Result<Executive> {
     let ec = ExecConfig {
         mode: cfg.exec_mode,
         observation_noise: cfg.observation_noise,
+        phase_candidates: cfg.phase_candidates,
         onset_candidates: cfg.onset_candidates,
         onset_window: cfg.onset_window,
         onset_centre: cfg.onset_centre,
@@ -380,6 +388,7 @@ mod tests {
         let parse = |extra: &[&str]| Config::try_parse_from(["aip-primitives"].iter().chain(extra)).unwrap();
         for (args, needle) in [
             (&["--onset-candidates", "0"][..], "--onset-candidates 0"),
+            (&["--phase-candidates", "0"][..], "--phase-candidates 0"),
             (&["--onset-window", "2"][..], "--onset-window 2"),
             (&["--onset-centre", "nan"][..], "--onset-centre NaN"),
             (&["--observation-noise", "-1"][..], "--observation-noise -1"),
@@ -390,8 +399,8 @@ mod tests {
         let d = ExecConfig::default();
         let c = parse(&[]);
         assert_eq!(
-            (c.observation_noise, c.onset_candidates, c.onset_window, c.onset_centre),
-            (d.observation_noise, d.onset_candidates, d.onset_window, d.onset_centre)
+            (c.observation_noise, c.phase_candidates, c.onset_candidates, c.onset_window, c.onset_centre),
+            (d.observation_noise, d.phase_candidates, d.onset_candidates, d.onset_window, d.onset_centre)
         );
         assert!(executive(&parse(&["--onset-candidates", "5", "--onset-window", "0.04", "--onset-centre", "-0.01"])).is_ok());
     }

@@ -84,9 +84,10 @@ fn bench(c: &mut Criterion) {
             criterion::BatchSize::SmallInput,
         )
     });
-    // the same with the cell's candidate onsets (aip_core::phase::CELL_ONSETS: 3 onsets by the
-    // 15 durations, what the executive folds every wrist sample into)
-    let (oc, ow, on) = aip_core::phase::CELL_ONSETS;
+    // the same by the candidate onsets that cover the detector's dating error
+    // (aip_core::phase::DETECTOR_ONSETS: 15 durations by 3 onsets, what the executive folds
+    // every wrist sample into with `--onset-candidates 3`)
+    let (oc, ow, on) = aip_core::phase::DETECTOR_ONSETS;
     let with_onsets = |p: &InteractionPrimitive| cands(p)?.with_onsets(oc, ow, on);
     let mut onset_trackers: Vec<aip_core::phase::PhaseTracker> =
         prims.iter().map(|p| aip_core::phase::PhaseTracker::new(p, with_onsets(p).unwrap())).collect();

@@ -59,13 +59,13 @@ pub const SPEED_RANGE: (f64, f64) = (0.7, 1.4);
 /// candidate's).
 pub const DEFAULT_CANDIDATES: usize = 15;
 
-/// The candidate onsets the cell's executive tracks, `(centre, half-width, count)` in seconds
-/// after the reach detector's dated start ([`PhaseCandidates::with_onsets`]): 0, 20 and 40 ms.
-/// The detector dates a simulated reach 16 ms early (median; 5-95 %: -8 to 46 ms; `aip eval
-/// --recognition-only` measures it). Three onsets, not more: on the shipped demonstrations dated
-/// as the detector dates them, 5 or 9 candidates over the same span recognise fewer reaches at
-/// 10 % observed (docs/executive.md).
-pub const CELL_ONSETS: (f64, f64, usize) = (0.02, 0.02, 3);
+/// Candidate onsets, `(centre, half-width, count)` in seconds after the reach detector's dated
+/// start ([`PhaseCandidates::with_onsets`]), that cover the cell's detector's dating error: 0, 20
+/// and 40 ms. The detector dates a simulated reach 16 ms early (median; 5-95 %: -8 to 46 ms;
+/// `aip eval --recognition-only` measures it). The primitives service takes them with
+/// `--onset-candidates 3 --onset-centre 0.02 --onset-window 0.02`; its default is the dated
+/// start alone (docs/executive.md says why).
+pub const DETECTOR_ONSETS: (f64, f64, usize) = (0.02, 0.02, 3);
 
 /// The candidate durations of a movement and their prior, and the candidate onsets.
 ///

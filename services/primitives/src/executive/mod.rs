@@ -197,7 +197,8 @@ pub struct ExecConfig {
     pub min_fraction: f64,
     /// The movement's duration is not known online: recognition and coordination estimate it
     /// (`aip_core::phase`) over this many candidate durations per interaction, covering its
-    /// demonstrated durations and a human 0.7-1.4x its mean speed.
+    /// demonstrated durations and a human 0.7-1.4x its mean speed, each at every candidate
+    /// onset (`onset_candidates`).
     pub phase_candidates: usize,
     /// The reach's start is dated by the detector ([`ReachDetector`]) from the first samples
     /// that leave rest, some tens of milliseconds off: recognition and coordination take it as
@@ -243,9 +244,9 @@ impl Default for ExecConfig {
             observation_noise: 1e-4,
             min_fraction: 0.25,
             phase_candidates: aip_core::phase::DEFAULT_CANDIDATES,
-            onset_centre: aip_core::phase::CELL_ONSETS.0,
-            onset_window: aip_core::phase::CELL_ONSETS.1,
-            onset_candidates: aip_core::phase::CELL_ONSETS.2,
+            onset_centre: 0.0,
+            onset_window: 0.0,
+            onset_candidates: 1,
             offer_timeout: 4.0,
             revision_period: 0.05,
             revision_tolerance: 1e-3,
