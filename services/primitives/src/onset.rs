@@ -56,10 +56,10 @@ const MAX_LEAVING: usize = 200;
 /// While armed, the rest position follows the hand as long as it stays within `start_radius`:
 /// each sample's window average moves it this fraction of the way (a running mean over about
 /// 50 samples, half a second at 100 Hz). The place where the detector armed is the average of
-/// its first `still_time` of stillness, which may still hold the end of the movement that
-/// brought the hand there or a shift of the hand within `still_radius` (the simulated human
-/// starts each work period where its next reach starts); a rest off by a few millimetres dates
-/// the next reach's start tens of milliseconds off in either direction.
+/// its first `still_time` within `still_radius` of one place, which may still hold the slow end
+/// of the movement that brought the hand there (the simulated human's return to its next
+/// reach's start); a rest off by a few millimetres dates the next reach's start tens of
+/// milliseconds off in either direction.
 const REST_TRACKING: f64 = 0.02;
 
 /// The zero `t0` of `d(t) ≈ c (t - t0)³`: a least-squares line through `(t, d^⅓)`. `None` with

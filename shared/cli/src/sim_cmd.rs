@@ -120,6 +120,7 @@ impl SimRun<'_> {
 }
 
 pub fn run(a: SimArgs) -> Result<()> {
+    aip_node::init_tracing_default("warn");
     let layout = a.files.layout()?;
     let (table, labels) = a.scenario.load(&layout.toolbox)?;
     if let Some(s) = a.time_scale

@@ -520,6 +520,7 @@ impl Executive {
 
     /// A motion of the arm from where it will be when the motion starts to `to`.
     fn go(&self, m: Move, to: &[f64], duration: f64) -> RobotCommand {
+        tracing::debug!(id = m.id, purpose = ?m.purpose, step = m.step, part = m.part, start = m.start, duration, "motion");
         motion(&self.layout, m, &self.position_at(m.start), to, duration)
     }
 
@@ -768,8 +769,18 @@ impl Executive {
     /// back to its fixture), switch to the most likely interaction not yet refused, correct the
     /// confirmed action (the sequencer recomputes), and bring that part.
     fn refused(&mut self, now: f64) -> Vec<Output> {
-        let Some(step) = self.current.as_ref().map(|c| c.step) else { return vec![] };
-        let Some(next) = self.recog.as_mut().and_then(|r| r.switch()) else { return vec![] };
+        let Some(step) = self.current.as_ref().map(|c| c.step) else {
+            tracing::warn!(now, "refused outside a step: nothing to switch");
+            return vec![];
+        };
+        let exhausted = self.recog.as_ref().is_some_and(|r| r.exhausted());
+        let Some(next) = self.recog.as_mut().and_then(|r| r.switch()) else {
+            if !exhausted {
+                tracing::warn!(now, step, "refused, and no interaction is left to switch to: the robot holds the part and waits");
+            }
+            return vec![];
+        };
+        tracing::debug!(now, step, to = %self.model.interactions[next].name, "refused: switching");
         let ty = self.model.interactions[next].name.clone();
         let previous = self.current.as_ref().and_then(|c| c.confirmed.as_ref()).map(|p| p.label.clone());
         self.history.truncate(step as usize);

@@ -130,8 +130,12 @@ impl Recognizer {
 
     /// After a refusal: the most probable interaction not yet refused (the decided one is
     /// refused first), which becomes the decided one.
+    /// `None` when every interaction has been refused (the last stays decided: recognition
+    /// does not decide again for this reach).
     pub fn switch(&mut self) -> Option<usize> {
-        if let Some(d) = self.decided {
+        if let Some(d) = self.decided
+            && !self.refused.contains(&d)
+        {
             self.refused.push(d);
         }
         let post = &self.posterior;
@@ -140,6 +144,11 @@ impl Recognizer {
             .max_by(|a, b| post.get(*a).unwrap_or(&0.0).total_cmp(post.get(*b).unwrap_or(&0.0)))?;
         self.decided = Some(next);
         Some(next)
+    }
+
+    /// Every interaction refused: [`Recognizer::switch`] has nothing left.
+    pub fn exhausted(&self) -> bool {
+        (0..self.trackers.len()).all(|i| self.refused.contains(&i))
     }
 }
 
@@ -226,6 +235,13 @@ mod tests {
         r.decided = Some(0);
         assert_eq!(r.switch(), Some(1));
         assert_eq!(r.refused, vec![0]);
+        assert!(!r.exhausted());
         assert_eq!(r.switch(), None, "both refused");
+        assert!(r.exhausted());
+        assert_eq!(r.decided, Some(1), "the last refused stays decided: no new decision for this reach");
+        // asked again (every wrist sample while the offer stays refused): still nothing, and the
+        // refusals do not pile up
+        assert_eq!(r.switch(), None);
+        assert_eq!(r.refused, vec![0, 1]);
     }
 }
