@@ -64,51 +64,38 @@ fn bench(c: &mut Criterion) {
     // wrist sample folded into both interactions' trackers (every candidate), and the batch
     // recognition + conditioning (at the most probable duration) over 30 samples
     let cands = |p: &InteractionPrimitive| aip_core::phase::PhaseCandidates::covering(&p.duration, aip_core::phase::DEFAULT_CANDIDATES);
-    let mut trackers: Vec<aip_core::phase::PhaseTracker> =
-        prims.iter().map(|p| aip_core::phase::PhaseTracker::new(p, cands(p).unwrap())).collect();
-    for i in 0..29 {
-        let v: Vec<f64> = obs.values.row(i).iter().copied().collect();
-        for (t, p) in trackers.iter_mut().zip(&prims) {
-            t.update(p, obs.t[i], &v, p.obs_noise).unwrap();
+    // both interactions' trackers after the first 29 samples; the bench folds in the 30th
+    let warmed = |c: &dyn Fn(&InteractionPrimitive) -> aip_core::phase::PhaseCandidates| -> Vec<aip_core::phase::PhaseTracker> {
+        let mut ts: Vec<_> = prims.iter().map(|p| aip_core::phase::PhaseTracker::new(p, c(p))).collect();
+        for i in 0..29 {
+            let v: Vec<f64> = obs.values.row(i).iter().copied().collect();
+            for (t, p) in ts.iter_mut().zip(&prims) {
+                t.update(p, obs.t[i], &v, p.obs_noise).unwrap();
+            }
         }
-    }
-    c.bench_function("phase_update_one_sample_2_interactions_15_candidates", |b| {
-        b.iter_batched_ref(
-            || trackers.clone(),
-            |ts| {
-                for (t, p) in ts.iter_mut().zip(&prims) {
-                    t.update(p, obs.t[29], &v29, p.obs_noise).unwrap();
-                }
-                black_box(ts[0].log_likelihood())
-            },
-            criterion::BatchSize::SmallInput,
-        )
-    });
+        ts
+    };
+    let mut bench_update = |name: &str, trackers: Vec<aip_core::phase::PhaseTracker>| {
+        c.bench_function(name, |b| {
+            b.iter_batched_ref(
+                || trackers.clone(),
+                |ts| {
+                    for (t, p) in ts.iter_mut().zip(&prims) {
+                        t.update(p, obs.t[29], &v29, p.obs_noise).unwrap();
+                    }
+                    black_box(ts[0].log_likelihood())
+                },
+                criterion::BatchSize::SmallInput,
+            )
+        });
+    };
+    bench_update("phase_update_one_sample_2_interactions_15_candidates", warmed(&|p| cands(p).unwrap()));
     // the same by the candidate onsets that cover the detector's dating error
     // (aip_core::phase::DETECTOR_ONSETS: 15 durations by 3 onsets, what the executive folds
     // every wrist sample into with `--onset-candidates 3`)
     let (oc, ow, on) = aip_core::phase::DETECTOR_ONSETS;
     let with_onsets = |p: &InteractionPrimitive| cands(p)?.with_onsets(oc, ow, on);
-    let mut onset_trackers: Vec<aip_core::phase::PhaseTracker> =
-        prims.iter().map(|p| aip_core::phase::PhaseTracker::new(p, with_onsets(p).unwrap())).collect();
-    for i in 0..29 {
-        let v: Vec<f64> = obs.values.row(i).iter().copied().collect();
-        for (t, p) in onset_trackers.iter_mut().zip(&prims) {
-            t.update(p, obs.t[i], &v, p.obs_noise).unwrap();
-        }
-    }
-    c.bench_function("phase_update_one_sample_2_interactions_15_candidates_3_onsets", |b| {
-        b.iter_batched_ref(
-            || onset_trackers.clone(),
-            |ts| {
-                for (t, p) in ts.iter_mut().zip(&prims) {
-                    t.update(p, obs.t[29], &v29, p.obs_noise).unwrap();
-                }
-                black_box(ts[0].log_likelihood())
-            },
-            criterion::BatchSize::SmallInput,
-        )
-    });
+    bench_update("phase_update_one_sample_2_interactions_15_candidates_3_onsets", warmed(&|p| with_onsets(p).unwrap()));
     c.bench_function("phase_recognize_2_and_condition_mean_30obs_3_onsets", |b| {
         b.iter(|| {
             let r = aip_core::phase::recognize(black_box(&prims), black_box(&obs), None, with_onsets).unwrap();

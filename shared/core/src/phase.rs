@@ -382,8 +382,7 @@ impl PhaseTracker {
     /// candidate onsets, along the durations at the best candidate's onset.
     pub fn peak(&self) -> Peak {
         let lp = self.log_joint();
-        let best = (0..lp.len()).fold(0, |b, i| if lp[i] > lp[b] || (lp[i].is_finite() && !lp[b].is_finite()) { i } else { b });
-        self.peak_in_row(&lp, best / self.candidates.durations.len())
+        self.peak_in_row(&lp, best_of(&lp) / self.candidates.durations.len())
     }
 
     /// `log p(c) p(y | c)` of every candidate.
@@ -397,7 +396,7 @@ impl PhaseTracker {
         let d = &self.candidates.durations;
         let row = o * d.len();
         let lr = &lp[row..row + d.len()];
-        let k = (0..lr.len()).fold(0, |b, i| if lr[i] > lr[b] || (lr[i].is_finite() && !lr[b].is_finite()) { i } else { b });
+        let k = best_of(lr);
         let best = row + k;
         let at = Peak { duration: d[k], lo: best, hi: best, frac: 0.0 };
         if k == 0 || k + 1 >= d.len() {
@@ -472,6 +471,12 @@ impl PhaseTracker {
         crate::promp::symmetrize(&mut cov);
         LatentPosterior { mean, cov, log_likelihood: self.log_likelihood(), observed: self.posts.observed() }
     }
+}
+
+/// Index of the largest of `lp` (the first of equals; a finite value beats a non-finite one, a
+/// NaN is never the best unless all are).
+fn best_of(lp: &[f64]) -> usize {
+    (0..lp.len()).fold(0, |b, i| if lp[i] > lp[b] || (lp[i].is_finite() && !lp[b].is_finite()) { i } else { b })
 }
 
 /// Checks that an observation can be used: as many columns as human DoFs, at least one sample,
