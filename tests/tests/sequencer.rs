@@ -18,12 +18,21 @@ fn action(step: u32, label: &str) -> TaskAction {
     }
 }
 
+/// The next prediction that answers a confirmed action. The sequencer also publishes one for the
+/// empty history as soon as a cell is served; on a busy machine that one can reach a subscriber
+/// declared after the cell's liveliness token, so it is skipped here (no action in these tests
+/// empties a history again).
 async fn next_prediction(
     sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
 ) -> (Prediction, String) {
-    let s = tokio::time::timeout(Duration::from_secs(10), sub.recv_async()).await.expect("a prediction within 10 s").unwrap();
-    let enc = s.encoding().to_string();
-    (aip_node::decode_sample::<Prediction>(&s).unwrap(), enc)
+    loop {
+        let s = tokio::time::timeout(Duration::from_secs(10), sub.recv_async()).await.expect("a prediction within 10 s").unwrap();
+        let enc = s.encoding().to_string();
+        let p = aip_node::decode_sample::<Prediction>(&s).unwrap();
+        if p.history_len > 0 {
+            return (p, enc);
+        }
+    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
