@@ -469,3 +469,121 @@ fn the_rule_learns_the_human_s_work_time_and_rule_always_still_reports_what_it_w
     assert_eq!(exec.work_times().len(), 1);
     assert!((exec.work_times()[0] - 20.0).abs() < 0.3, "{:?}", exec.work_times());
 }
+
+/// The hand held still at `at` from `t0` to `t1` (100 Hz).
+fn still(at: [f64; 3], t0: f64, t1: f64, seq0: u64) -> Vec<aip_msgs::WristSample> {
+    let n = ((t1 - t0) * 100.0).round() as u64;
+    (0..=n).map(|k| aip_msgs::WristSample { stamp: t0 + k as f64 * 0.01, seq: seq0 + k, position: at }).collect()
+}
+
+/// Follows the executive's motions to the next offer (each motion done as it ends, the arm
+/// where it ended), feeding the still hand at `hand` meanwhile; returns the offer and the
+/// cell time it ends.
+fn to_offer(exec: &mut Executive, mut out: Vec<Output>, mut now: f64, hand: [f64; 3]) -> (RobotCommand, f64) {
+    for _ in 0..8 {
+        let c = commands(&out).into_iter().last().expect("a motion").clone();
+        let end = c.start + c.trajectory.points.last().unwrap().t;
+        if c.purpose == Purpose::Handover && c.grasp == Some(false) {
+            return (c, end);
+        }
+        for w in still(hand, now, end, 0) {
+            assert!(commands(&exec.on_wrist(&w)).is_empty(), "nothing new while a motion runs");
+        }
+        exec.on_joints(&c.trajectory.points.last().unwrap().q);
+        now = end;
+        out = exec.on_status(&done(&c, now));
+    }
+    panic!("no offer after 8 motions");
+}
+
+/// A plate pre-grasped on the sequencer's prediction at 0, then the human's plate reach at 12 s
+/// (the samples not yet given to the executive).
+fn plate_reach_at_the_plate_pre_grasp() -> (CellLayout, ExecConfig, Executive, Vec<aip_msgs::WristSample>) {
+    let layout = CellLayout::default_cell();
+    let cfg = ExecConfig::default();
+    let mut exec = Executive::new(cfg.clone(), layout.clone(), model(), table()).unwrap();
+    let pre = commands(&exec.on_prediction(&prediction(0, "FP"), 0.0))[0].clone();
+    exec.on_joints(&pre.trajectory.points.last().unwrap().q);
+    exec.on_status(&done(&pre, 10.0));
+    (layout, cfg, exec, reach("plate", 12.0))
+}
+
+#[test]
+fn every_refused_primitive_handover_is_offered_again_at_the_hand_and_then_the_step_given_up_for_the_next_reach() {
+    let (layout, cfg, mut exec, samples) = plate_reach_at_the_plate_pre_grasp();
+    let hand = samples.last().unwrap().position;
+    let mut out = vec![];
+    for w in &samples {
+        out.extend(exec.on_wrist(w));
+    }
+    let t_reach = samples.last().unwrap().stamp;
+    // the human takes nothing: the plate on its primitive, then the screw on its primitive,
+    // then each at the hand, each refused once its offer has run out
+    let mut now = t_reach;
+    let mut offers = vec![];
+    for round in 0..4 {
+        let (offer, end) = to_offer(&mut exec, out, now, hand);
+        offers.push(offer.clone());
+        exec.on_joints(&offer.trajectory.points.last().unwrap().q);
+        let mut next = vec![];
+        for w in still(hand, end.max(now), end + cfg.offer_timeout + 0.05, 0) {
+            next.extend(exec.on_wrist(&w));
+        }
+        now = end + cfg.offer_timeout + 0.05;
+        assert!(!commands(&next).is_empty(), "round {round}: refused, something happens");
+        out = next;
+    }
+    let parts: Vec<&str> = offers.iter().map(|c| c.part.as_str()).collect();
+    assert_eq!(parts, ["FP", "SC", "SC", "FP"], "primitives' offers, then the held part at the hand, then the other");
+    // the placed offers put the grasp frame at the hand plus the type's handover offset
+    for (c, ty) in [(&offers[2], "screw"), (&offers[3], "plate")] {
+        let q = &c.trajectory.points.last().unwrap().q;
+        let g = layout.arm.forward(q).translation.vector;
+        let want = nalgebra::Vector3::from(hand) + layout.handover_offset(ty).unwrap();
+        assert!((g - want).norm() < 2e-3, "{ty}: grasp frame {g:?} for {want:?}");
+    }
+    // the fourth refusal: back off with the plate, the step's action withdrawn, nothing fetched
+    let back = commands(&out)[0].clone();
+    assert_eq!((commands(&out).len(), back.purpose, back.part.as_str()), (1, Purpose::Return, "FP"));
+    assert!(exec.history().is_empty(), "the step's confirmed action is withdrawn: {:?}", exec.history());
+    exec.on_joints(&back.trajectory.points.last().unwrap().q);
+    let end = back.start + back.trajectory.points.last().unwrap().t;
+    assert!(commands(&exec.on_status(&done(&back, end))).is_empty(), "at rest, waiting for the next reach");
+    // the hand goes back to rest and reaches again: recognised afresh and served; the step's
+    // wait counts from the first reach
+    let again = reach("plate", end + 3.0);
+    let mut out = vec![];
+    for w in again.iter().filter(|w| w.stamp > end) {
+        out.extend(exec.on_wrist(w));
+    }
+    assert!(out.iter().any(|o| matches!(o, Output::Action(a) if a.step == 0 && a.interaction == "plate")), "a new decision");
+    let (offer, t_end) = to_offer(&mut exec, out, again.last().unwrap().stamp, again.last().unwrap().position);
+    let out = exec.on_status(&done(&offer, t_end + 0.5));
+    let report = out.iter().find_map(|o| if let Output::Handover(h) = o { Some(h.clone()) } else { None }).expect("a report");
+    assert!((report.requested_at - 12.0).abs() < 0.3, "the first reach's onset, not {}", report.requested_at);
+}
+
+#[test]
+fn a_hand_out_of_the_arm_s_reach_is_not_offered_at_and_the_step_is_given_up_at_once() {
+    let (_, cfg, mut exec, samples) = plate_reach_at_the_plate_pre_grasp();
+    let mut out = vec![];
+    for w in &samples {
+        out.extend(exec.on_wrist(w));
+    }
+    // after the reach the hand goes 3 m away (out of the arm's reach) and stays
+    let far = [4.0, 0.0, 1.0];
+    let mut now = samples.last().unwrap().stamp;
+    for _ in 0..2 {
+        let (offer, end) = to_offer(&mut exec, out, now, far);
+        exec.on_joints(&offer.trajectory.points.last().unwrap().q);
+        out = vec![];
+        for w in still(far, end.max(now), end + cfg.offer_timeout + 0.05, 0) {
+            out.extend(exec.on_wrist(&w));
+        }
+        now = end + cfg.offer_timeout + 0.05;
+    }
+    // both primitives' offers refused and no placement possible: straight back, nothing fetched
+    let c = commands(&out);
+    assert_eq!((c.len(), c[0].purpose), (1, Purpose::Return), "{c:?}");
+    assert!(exec.history().is_empty());
+}

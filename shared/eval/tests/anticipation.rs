@@ -117,3 +117,36 @@ fn a_refused_part_is_taken_back_and_the_other_type_brought() {
         assert_eq!(world_type(s_(&s.wanted)), world_type(s_(&s.delivered)), "step {}: the right type in the end", s.step);
     }
 }
+
+#[test]
+fn primitives_that_cannot_reach_the_hand_fall_back_to_a_handover_at_the_observed_hand() {
+    // the plate's primitive named screw and the screw's named plate (as a model trained on
+    // demonstrations filed in each other's folders would be): every reach is recognised as the
+    // other type, whose part is refused, and the switched part's primitive ends far from the
+    // hand, so it is refused too. Before the fallback the robot held that part for ever.
+    let t = table();
+    let mut m = model();
+    let (a, b) = (m.interactions[0].name.clone(), m.interactions[1].name.clone());
+    (m.interactions[0].name, m.interactions[1].name) = (b, a);
+    let scenario = t.row(0).unwrap();
+    let cfg = ExecConfig { mode: Mode::Reactive, ..ExecConfig::default() };
+    let (r, _) = go_with(cfg, WorldConfig::default(), scenario, &t, &m);
+    assert!(r.rejected.is_empty(), "{:?}", r.rejected);
+    assert_eq!(r.out.steps.len(), 17);
+    for s in steps(&r) {
+        assert_eq!(world_type(s_(&s.wanted)), world_type(s_(&s.delivered)), "step {}: the right type in the end", s.step);
+    }
+    // offers per step (handover commands that end by opening the hand; revisions share an id):
+    // the two primitives' and at least one placed at the hand, in some step
+    let mut offers = std::collections::BTreeMap::<u32, usize>::new();
+    for c in r.commands.values().filter(|c| c.purpose == aip_msgs::Purpose::Handover && c.grasp == Some(false)) {
+        *offers.entry(c.step).or_default() += 1;
+    }
+    let most = offers.values().copied().max().unwrap_or(0);
+    assert!(most >= 3, "no step needed a third offer: {offers:?}");
+    // the step's wait counts from the reach, as the world saw it
+    for s in steps(&r) {
+        let off = s.report_requested_at.unwrap() - s.requested_at.unwrap();
+        assert!(off.abs() < 0.25, "step {}: onset reported {off:.2} s off", s.step);
+    }
+}

@@ -773,12 +773,25 @@ impl Executive {
             tracing::warn!(now, "refused outside a step: nothing to switch");
             return vec![];
         };
-        let exhausted = self.recog.as_ref().is_some_and(|r| r.exhausted());
         let Some(next) = self.recog.as_mut().and_then(|r| r.switch()) else {
-            if !exhausted {
-                tracing::warn!(now, step, "refused, and no interaction is left to switch to: the robot holds the part and waits");
+            // every primitive's handover refused: the part may be right and the place wrong
+            // (a model trained in another cell, a hand where no demonstration went), so each
+            // part is offered once more where the hand is; when that fails too, give up
+            let held = match &self.phase {
+                Phase::Offer(o) => Some(o.part.clone()),
+                _ => None,
+            };
+            let label = held.as_ref().map(|p| p.label.clone()).unwrap_or_default();
+            if let Some(part) = held
+                && self.recog.as_mut().is_some_and(|r| r.place())
+            {
+                tracing::warn!(now, step, part = %part.label, "every primitive's handover was refused: offering at the observed hand");
+                let out = self.place_offer(part, now);
+                if !out.is_empty() {
+                    return out;
+                }
             }
-            return vec![];
+            return self.give_up(&label, now);
         };
         tracing::debug!(now, step, to = %self.model.interactions[next].name, "refused: switching");
         let ty = self.model.interactions[next].name.clone();
@@ -791,6 +804,58 @@ impl Executive {
         }
         let back = self.back_off(previous.as_deref().unwrap_or(""), now);
         vec![Output::Action(TaskAction { stamp: now, step, label, interaction: ty, predicted: previous }), back]
+    }
+
+    /// Offers `part` (in the robot's hand) at the observed hand: the grasp frame at the latest
+    /// wrist position plus the type's handover offset, in the handover orientation
+    /// ([`CellLayout::handover_posture`], IK from where the arm is), at the pre-grasp moves'
+    /// peak joint speed ([`Timings::scaled`]). Nothing (after a warning) when no wrist sample
+    /// has come or the hand is out of the arm's reach.
+    fn place_offer(&mut self, part: Part, now: f64) -> Vec<Output> {
+        let from = self.position_at(now);
+        let Some(hand) = offer::hand_position(&self.buffer) else {
+            tracing::warn!(now, "no wrist sample: the part cannot be placed at the hand");
+            return vec![];
+        };
+        let planned = self.layout.handover_posture(&part.ty, &hand, &from).and_then(|q| {
+            let pg = self.layout.pregrasp(&part.ty)?;
+            Ok((self.timings.scaled(&self.layout, &part.ty, &pg, &from, &q)?.max(MIN_MOTION_S), q))
+        });
+        let (d, q) = match planned {
+            Ok(p) => p,
+            Err(e) => {
+                tracing::warn!(now, part = %part.label, error = %e, "the part cannot be placed at the hand");
+                return vec![];
+            }
+        };
+        let id = self.id();
+        let cmd = self.go(self.what(id, Purpose::Handover, &part.label, now, Some(false)), &q, d);
+        if let Some(c) = self.current.as_mut() {
+            c.offer_start = Some(now);
+        }
+        let until = now + d + self.cfg.offer_timeout;
+        let sent = Arc::new(cmd.clone());
+        self.phase = Phase::Offer(Box::new(Offer { id, part, until, cmd: sent.clone(), revised_at: now, base: sent, placed: true }));
+        vec![Output::Command(cmd)]
+    }
+
+    /// Every part refused, on the primitives and at the hand: the part goes back to its
+    /// fixture, the step's confirmed action is withdrawn, and the next reach the detector sees
+    /// is recognised afresh (the step's wait still counts from its first reach).
+    /// `held`: the label of the part in the robot's hand ("" for none).
+    fn give_up(&mut self, held: &str, now: f64) -> Vec<Output> {
+        let Some(step) = self.current.as_ref().map(|c| c.step) else { return vec![] };
+        tracing::warn!(
+            now,
+            step,
+            "every part was refused, on the primitives and at the hand: putting it back and waiting for the next reach"
+        );
+        self.recog = None;
+        self.history.truncate(step as usize);
+        if let Some(c) = self.current.as_mut() {
+            (c.confirmed, c.requested_at, c.offer_start) = (None, None, None);
+        }
+        vec![self.back_off(held, now)]
     }
 
     /// A wrist sample: detect the reach's onset, then recognise it.
@@ -815,7 +880,9 @@ impl Executive {
             }
         }
         let step = self.history.len() as u32;
-        self.current.get_or_insert_with(|| Step::new(step)).requested_at = Some(onset);
+        let cur = self.current.get_or_insert_with(|| Step::new(step));
+        cur.requested_at = Some(onset);
+        cur.first_requested_at.get_or_insert(onset);
         if let Some(since) = self.work_since.take()
             && onset >= since
         {
@@ -963,6 +1030,9 @@ impl Executive {
     /// is left to change.
     fn revise_offer(&mut self, now: f64) -> Option<RobotCommand> {
         let Phase::Offer(o) = &self.phase else { return None };
+        if o.placed {
+            return None;
+        }
         // a revision replaces the rest of a running trajectory: not before the arm runs it
         if self.following.as_ref().is_none_or(|f| f.id != o.id) {
             return None;
@@ -1100,6 +1170,11 @@ impl Executive {
                 self.phase = Phase::Lift { id, part };
                 vec![Output::Command(c)]
             }
+            Phase::Lift { part, .. } if self.recog.as_ref().is_some_and(|r| r.placing) => {
+                let label = part.label.clone();
+                let out = self.place_offer(part, now);
+                if out.is_empty() { self.give_up(&label, now) } else { out }
+            }
             Phase::Lift { part, .. } => {
                 let Ok(d) = self.timings.handover_of(&part.ty) else { return vec![] };
                 let d = d * HANDOVER_SPLIT[2];
@@ -1113,7 +1188,8 @@ impl Executive {
                 }
                 let until = start + d + self.cfg.offer_timeout;
                 let sent = Arc::new(cmd.clone());
-                self.phase = Phase::Offer(Box::new(Offer { id, part, until, cmd: sent.clone(), revised_at: now, base: sent }));
+                self.phase =
+                    Phase::Offer(Box::new(Offer { id, part, until, cmd: sent.clone(), revised_at: now, base: sent, placed: false }));
                 vec![Output::Command(cmd)]
             }
             Phase::Offer(o) => {
@@ -1150,7 +1226,7 @@ impl Executive {
     /// (the pre-grasp is per station, that is per type); which part of the type it was is the
     /// table's guess.
     fn report(&self, c: &Step, part: &Part, now: f64) -> Handover {
-        let requested_at = c.requested_at.unwrap_or_else(|| {
+        let requested_at = c.first_requested_at.or(c.requested_at).unwrap_or_else(|| {
             tracing::warn!(step = c.step, "a handover without a detected request: its wait counts from the delivery");
             now
         });

@@ -38,8 +38,11 @@ pub struct Recognizer {
     pub decided: Option<usize>,
     /// The latest posterior over the interactions (eq. 4).
     pub posterior: Vec<f64>,
-    /// Interactions the human refused this step.
+    /// Interactions the human refused this step (in the current round of offers).
     pub refused: Vec<usize>,
+    /// Every interaction's offer on its primitive was refused: this reach's offers now go to
+    /// the observed hand by inverse kinematics ([`Recognizer::place`]).
+    pub placing: bool,
 }
 
 /// What one sample told.
@@ -73,7 +76,16 @@ impl Recognizer {
             })
             .collect::<Result<Vec<_>, _>>()
             .map_err(|e| e.to_string())?;
-        Ok(Recognizer { onset, samples: vec![], trackers, folded_at: None, decided: None, posterior: vec![], refused: vec![] })
+        Ok(Recognizer {
+            onset,
+            samples: vec![],
+            trackers,
+            folded_at: None,
+            decided: None,
+            posterior: vec![],
+            refused: vec![],
+            placing: false,
+        })
     }
 
     /// Takes the sample `p` at `t`: folds it into every interaction's tracker (every sample
@@ -149,6 +161,19 @@ impl Recognizer {
     /// Every interaction refused: [`Recognizer::switch`] has nothing left.
     pub fn exhausted(&self) -> bool {
         (0..self.trackers.len()).all(|i| self.refused.contains(&i))
+    }
+
+    /// Every interaction refused on its primitive's handover: a second round of offers, each
+    /// placed at the observed hand, starts with the decided interaction (its part is in the
+    /// robot's hand) and switches on as before. `false` when that round has already been had:
+    /// nothing is left to offer for this reach.
+    pub fn place(&mut self) -> bool {
+        if self.placing {
+            return false;
+        }
+        self.placing = true;
+        self.refused.clear();
+        true
     }
 }
 
@@ -243,5 +268,10 @@ mod tests {
         // refusals do not pile up
         assert_eq!(r.switch(), None);
         assert_eq!(r.refused, vec![0, 1]);
+        // a second round, placed at the hand: the decided one first, then the switches again
+        assert!(r.place() && r.placing && r.refused.is_empty() && !r.exhausted());
+        assert_eq!(r.switch(), Some(0), "the placed part refused too: the other");
+        assert_eq!(r.switch(), None);
+        assert!(r.exhausted() && !r.place(), "no third round");
     }
 }

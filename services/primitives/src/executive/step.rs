@@ -57,6 +57,9 @@ pub struct Offer {
     pub revised_at: f64,
     /// The latest revision the arm accepted: what it follows if a newer one is rejected.
     pub base: Arc<RobotCommand>,
+    /// Placed at the observed hand by inverse kinematics, not on a primitive (the fallback
+    /// once every primitive's handover was refused): not revised.
+    pub placed: bool,
 }
 
 impl Phase {
@@ -89,8 +92,11 @@ pub struct Step {
     pub confirmed: Option<Part>,
     /// The label pre-triggered, if one was.
     pub pretriggered: Option<String>,
-    /// The reach onset, once the human has asked.
+    /// The reach onset being served, once the human has asked.
     pub requested_at: Option<f64>,
+    /// The first reach onset of the step: a reach given up on (every part refused) and asked
+    /// again keeps it, so that the step's wait counts from the first ask.
+    pub first_requested_at: Option<f64>,
     /// When the approach to the human's hand started.
     pub offer_start: Option<f64>,
 }
@@ -98,7 +104,7 @@ pub struct Step {
 impl Step {
     /// A step with nothing seen yet.
     pub fn new(step: u32) -> Self {
-        Step { step, confirmed: None, pretriggered: None, requested_at: None, offer_start: None }
+        Step { step, confirmed: None, pretriggered: None, requested_at: None, first_requested_at: None, offer_start: None }
     }
 }
 
