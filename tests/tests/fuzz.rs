@@ -253,8 +253,11 @@ fn message_seeds() -> Vec<(String, serde_json::Value)> {
             duration_s: Some(1.0),
             duration_std_s: Some(0.1),
             phase: Some(0.3),
+            onset_s: Some(1.72),
+            onset_std_s: Some(0.01),
         }],
         phase: Some(0.3),
+        onset: Some(1.7),
     };
     let v = |m: &dyn erased::Json| m.json();
     vec![

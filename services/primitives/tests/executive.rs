@@ -190,6 +190,16 @@ fn a_right_pre_grasp_goes_on_to_grasp_lift_and_offer_and_the_handover_is_reporte
     for w in reach("plate", 12.0) {
         out.extend(exec.on_wrist(&w));
     }
+    // every recognition names the dated onset; one candidate onset (the default): each
+    // interaction's estimate is that onset, with no spread
+    let recs: Vec<&aip_msgs::Recognition> =
+        out.iter().filter_map(|o| if let Output::Recognition(r) = o { Some(r) } else { None }).collect();
+    assert!(!recs.is_empty());
+    for r in &recs {
+        let onset = r.onset.expect("an onset");
+        assert!((onset - 12.0).abs() < 0.3, "onset {onset}");
+        assert!(r.scores.iter().all(|s| s.onset_s == Some(onset) && s.onset_std_s == Some(0.0)), "{:?}", r.scores);
+    }
     let grasp = commands(&out).into_iter().find(|c| c.grasp == Some(true)).expect("grasp at once: the plate was pre-grasped").clone();
     assert_eq!((grasp.purpose, grasp.part.as_str()), (Purpose::Handover, "FP"));
     exec.on_joints(&grasp.trajectory.points.last().unwrap().q);
@@ -586,4 +596,24 @@ fn a_hand_out_of_the_arm_s_reach_is_not_offered_at_and_the_step_is_given_up_at_o
     let c = commands(&out);
     assert_eq!((c.len(), c[0].purpose), (1, Purpose::Return), "{c:?}");
     assert!(exec.history().is_empty());
+}
+
+#[test]
+fn with_candidate_onsets_each_recognition_carries_the_onset_estimated_in_the_detector_s_window() {
+    let (c, h, n) = aip_core::phase::DETECTOR_ONSETS;
+    let cfg = ExecConfig { onset_centre: c, onset_window: h, onset_candidates: n, ..ExecConfig::default() };
+    let mut exec = Executive::new(cfg, CellLayout::default_cell(), model(), table()).unwrap();
+    let mut recs = vec![];
+    for w in reach("plate", 12.0) {
+        recs.extend(exec.on_wrist(&w).into_iter().filter_map(|o| if let Output::Recognition(r) = o { Some(r) } else { None }));
+    }
+    let last = recs.last().expect("recognitions");
+    let onset = last.onset.unwrap();
+    for s in &last.scores {
+        let (o, sd) = (s.onset_s.unwrap(), s.onset_std_s.unwrap());
+        assert!(o >= onset + c - h - 1e-9 && o <= onset + c + h + 1e-9, "{}: onset {o} for the dated {onset}", s.name);
+        assert!((0.0..=h + 1e-9).contains(&sd), "{}: spread {sd}", s.name);
+    }
+    // the estimates are cell times, not offsets from the dated onset
+    assert!(recs.iter().all(|r| r.scores.iter().all(|s| s.onset_s.unwrap() > 11.0)));
 }

@@ -330,6 +330,8 @@ mod tests {
                 duration_s: Some(1.7),
                 duration_std_s: Some(0.1),
                 phase: Some(0.3),
+                onset_s: Some(20.0),
+                onset_std_s: Some(0.0),
             },
             InteractionScore {
                 name: "screw".into(),
@@ -338,9 +340,19 @@ mod tests {
                 duration_s: Some(1.2),
                 duration_std_s: Some(0.1),
                 phase: Some(0.4),
+                onset_s: Some(20.0),
+                onset_std_s: Some(0.0),
             },
         ];
-        r.recognition(&Recognition { stamp: 20.4, step: 0, observed_fraction: 0.3, samples: 30, scores, phase: Some(0.3) });
+        r.recognition(&Recognition {
+            stamp: 20.4,
+            step: 0,
+            observed_fraction: 0.3,
+            samples: 30,
+            scores,
+            phase: Some(0.3),
+            onset: Some(20.0),
+        });
         // a history sent again to a returning sequencer does not overwrite the recognised type;
         // a correction after a refusal (it names what was predicted) does
         r.action(&action(0, "plate", None));

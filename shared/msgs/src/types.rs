@@ -330,6 +330,14 @@ pub struct InteractionScore {
     /// Version 2: the estimated phase (0..1) of the latest sample under this interaction.
     #[serde(default)]
     pub phase: Option<f64>,
+    /// Version 3: the movement's onset estimated under this interaction (cell s): the reach
+    /// detector's dated onset plus the posterior mean over the candidate onsets, or the dated
+    /// onset itself when the onset is not estimated; `None` from an earlier sender.
+    #[serde(default)]
+    pub onset_s: Option<f64>,
+    /// Version 3: its posterior standard deviation (s; 0 when the onset is not estimated).
+    #[serde(default)]
+    pub onset_std_s: Option<f64>,
 }
 
 /// `primitives/recognition`: eq. (4)–(6) as samples arrive.
@@ -349,13 +357,18 @@ pub struct Recognition {
     /// interaction; `None` from a version 1 sender.
     #[serde(default)]
     pub phase: Option<f64>,
+    /// Version 3: the reach's onset as the reach detector dated it (cell s), where the phase
+    /// of every sample counts from; `None` from an earlier sender.
+    #[serde(default)]
+    pub onset: Option<f64>,
 }
 
 impl Message for Recognition {
     const SCHEMA: &'static str = "aip.Recognition";
-    const VERSION: u32 = 2;
+    const VERSION: u32 = 3;
 
-    /// Version 1 (no phase estimation) is read, its new fields `None`.
+    /// Version 1 (no phase estimation) and version 2 (no onsets) are read, the fields they
+    /// lack `None`.
     fn decode_version(version: u32, bytes: &[u8], codec: crate::Codec) -> Option<Result<Self, String>> {
         #[derive(Deserialize)]
         struct ScoreV1 {
@@ -371,8 +384,49 @@ impl Message for Recognition {
             samples: u32,
             scores: Vec<ScoreV1>,
         }
-        (version == 1).then(|| {
-            crate::codec::decode_bytes::<V1>(bytes, codec).map(|v| Recognition {
+        #[derive(Deserialize)]
+        struct ScoreV2 {
+            name: String,
+            posterior: f64,
+            log_likelihood: f64,
+            duration_s: Option<f64>,
+            duration_std_s: Option<f64>,
+            phase: Option<f64>,
+        }
+        #[derive(Deserialize)]
+        struct V2 {
+            stamp: f64,
+            step: u32,
+            observed_fraction: f64,
+            samples: u32,
+            scores: Vec<ScoreV2>,
+            phase: Option<f64>,
+        }
+        let v2 = match version {
+            1 => crate::codec::decode_bytes::<V1>(bytes, codec).map(|v| V2 {
+                stamp: v.stamp,
+                step: v.step,
+                observed_fraction: v.observed_fraction,
+                samples: v.samples,
+                scores: v
+                    .scores
+                    .into_iter()
+                    .map(|s| ScoreV2 {
+                        name: s.name,
+                        posterior: s.posterior,
+                        log_likelihood: s.log_likelihood,
+                        duration_s: None,
+                        duration_std_s: None,
+                        phase: None,
+                    })
+                    .collect(),
+                phase: None,
+            }),
+            2 => crate::codec::decode_bytes::<V2>(bytes, codec),
+            _ => return None,
+        };
+        Some(v2.map(|v| {
+            Recognition {
                 stamp: v.stamp,
                 step: v.step,
                 observed_fraction: v.observed_fraction,
@@ -384,14 +438,17 @@ impl Message for Recognition {
                         name: s.name,
                         posterior: s.posterior,
                         log_likelihood: s.log_likelihood,
-                        duration_s: None,
-                        duration_std_s: None,
-                        phase: None,
+                        duration_s: s.duration_s,
+                        duration_std_s: s.duration_std_s,
+                        phase: s.phase,
+                        onset_s: None,
+                        onset_std_s: None,
                     })
                     .collect(),
-                phase: None,
-            })
-        })
+                phase: v.phase,
+                onset: None,
+            }
+        }))
     }
 }
 

@@ -53,8 +53,11 @@ fn samples() -> (Prediction, RobotCommand, Handover, Recognition) {
             duration_s: Some(1.6),
             duration_std_s: Some(0.1),
             phase: Some(0.31),
+            onset_s: Some(0.52),
+            onset_std_s: Some(0.01),
         }],
         phase: Some(0.31),
+        onset: Some(0.5),
     };
     (p, c, h, r)
 }
@@ -235,7 +238,11 @@ fn every_topic_has_a_json_schema_and_a_known_version() {
         }
         assert_eq!(v["$schema"], "https://json-schema.org/draft/2020-12/schema", "{}", t.schema());
         assert!(v["properties"].is_object() || v["oneOf"].is_array(), "{}: {v}", t.schema());
-        let want = if ["aip.Recognition", "aip.Prediction", "aip.RobotCommand"].contains(&t.schema()) { 2 } else { 1 };
+        let want = match t.schema() {
+            "aip.Recognition" => 3,
+            "aip.Prediction" | "aip.RobotCommand" => 2,
+            _ => 1,
+        };
         assert_eq!(aip_msgs::schema_version(t.schema()), Some(want), "{}", t.schema());
     }
     assert_eq!(aip_msgs::json_schema("aip.Nothing"), None);
@@ -246,10 +253,11 @@ fn every_topic_has_a_json_schema_and_a_known_version() {
     }
 }
 
-/// A version 1 recognition (before phase estimation), as an old sender puts it, is still read
-/// in both codecs, its new fields `None`; version 3 is not.
+/// A version 1 recognition (before phase estimation) and a version 2 one (before onsets), as
+/// old senders put them, are still read in both codecs, the fields they lack `None`; version 4
+/// is not.
 #[test]
-fn a_version_1_recognition_is_still_read() {
+fn versions_1_and_2_of_a_recognition_are_still_read() {
     #[derive(serde::Serialize)]
     struct ScoreV1 {
         name: String,
@@ -277,11 +285,55 @@ fn a_version_1_recognition_is_still_read() {
         assert_eq!((r.stamp, r.step, r.samples, r.phase), (2.0, 1, 12, None));
         assert_eq!(r.scores[0].name, "screw");
         assert_eq!((r.scores[0].duration_s, r.scores[0].phase), (None, None));
-        let e = decode::<Recognition>(&format!("{mime};aip.Recognition/3"), &bytes).unwrap_err();
-        assert!(e.to_string().contains('3'), "{e}");
+        let e = decode::<Recognition>(&format!("{mime};aip.Recognition/4"), &bytes).unwrap_err();
+        assert!(e.to_string().contains('4'), "{e}");
         // a version 1 encoding with garbage is a clear error naming version 1
         let e = decode::<Recognition>(&format!("{mime};aip.Recognition/1"), b"\xff\xff").unwrap_err();
         assert!(matches!(e, aip_msgs::DecodeError::Malformed { version: 1, .. }), "{e:?}");
+    }
+    #[derive(serde::Serialize)]
+    struct ScoreV2 {
+        name: String,
+        posterior: f64,
+        log_likelihood: f64,
+        duration_s: Option<f64>,
+        duration_std_s: Option<f64>,
+        phase: Option<f64>,
+    }
+    #[derive(serde::Serialize)]
+    struct V2 {
+        stamp: f64,
+        step: u32,
+        observed_fraction: f64,
+        samples: u32,
+        scores: Vec<ScoreV2>,
+        phase: Option<f64>,
+    }
+    let score = ScoreV2 {
+        name: "plate".into(),
+        posterior: 0.6,
+        log_likelihood: -4.0,
+        duration_s: Some(1.5),
+        duration_std_s: Some(0.2),
+        phase: Some(0.35),
+    };
+    let v2 = V2 { stamp: 3.0, step: 4, observed_fraction: 0.35, samples: 20, scores: vec![score], phase: Some(0.35) };
+    for (codec, mime) in [(Codec::Postcard, "application/octet-stream"), (Codec::Json, "application/json")] {
+        let bytes = aip_msgs::codec::encode_bytes(&v2, codec);
+        let r: Recognition = decode(&format!("{mime};aip.Recognition/2"), &bytes).unwrap();
+        assert_eq!((r.stamp, r.step, r.samples, r.phase, r.onset), (3.0, 4, 20, Some(0.35), None));
+        let s = &r.scores[0];
+        assert_eq!((s.name.as_str(), s.duration_s, s.duration_std_s, s.phase), ("plate", Some(1.5), Some(0.2), Some(0.35)));
+        assert_eq!((s.onset_s, s.onset_std_s), (None, None));
+        let e = decode::<Recognition>(&format!("{mime};aip.Recognition/2"), b"\xff\xff").unwrap_err();
+        assert!(matches!(e, aip_msgs::DecodeError::Malformed { version: 2, .. }), "{e:?}");
+    }
+    // version 3 as this build writes it: every field back
+    let (_, _, _, r) = samples();
+    for codec in [Codec::Postcard, Codec::Json] {
+        let (b, e) = aip_msgs::encode(&r, codec);
+        assert!(e.ends_with("aip.Recognition/3"), "{e}");
+        assert_eq!(decode::<Recognition>(&e, &b).unwrap(), r);
     }
 }
 

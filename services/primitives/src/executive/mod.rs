@@ -920,9 +920,12 @@ impl Executive {
                     duration_s: Some(e.duration),
                     duration_std_s: Some(e.duration_std),
                     phase: Some(e.phase),
+                    onset_s: Some(r.onset + e.onset),
+                    onset_std_s: Some(e.onset_std),
                 })
                 .collect(),
             phase: Some(u.fraction),
+            onset: Some(r.onset),
         };
         let mut out = vec![Output::Recognition(rec)];
         if should_decide(&self.cfg, r.samples.len(), &u, t - r.onset, longest) {
