@@ -324,23 +324,23 @@ impl LowRankGaussian {
         // nalgebra's gemm (matrixmultiply, which picks AVX2 / FMA kernels at run time)
         let phit = DMatrix::from_vec(k, s, phis);
         let phi = phit.transpose();
-        let mut gtg = DMatrix::zeros(r, r);
-        let mut gtr = DVector::zeros(r);
-        let mut rr = 0.0;
-        let mut g = DMatrix::zeros(s, r);
+        let nd = obs.dofs.len();
+        let mut g = DMatrix::zeros(s * nd, r);
+        let mut res = DVector::zeros(s * nd);
         for (j, &d) in obs.dofs.iter().enumerate() {
             let mu = self.mean.rows(d * k, k);
             // r_d = y_d - Φ μ_d
-            let mut res = obs.values.column(j).into_owned();
-            res.gemv(-1.0, &phi, &mu, 1.0);
-            rr += res.norm_squared();
-            // G_d = Φ F_d (samples × r): DoF d's rows of G; GᵀG += G_dᵀ G_d, Gᵀr += G_dᵀ r_d
-            g.gemm(1.0, &phi, &self.factor.rows(d * k, k), 0.0);
-            let gt = g.transpose();
-            gtg.gemm(1.0, &gt, &g, 1.0);
-            gtr.gemv(1.0, &gt, &res, 1.0);
+            let mut rd = res.rows_mut(j * s, s);
+            rd.copy_from(&obs.values.column(j));
+            rd.gemv(-1.0, &phi, &mu, 1.0);
+            // G_d = Φ F_d (samples × r): DoF d's rows of G
+            g.rows_mut(j * s, s).gemm(1.0, &phi, &self.factor.rows(d * k, k), 0.0);
         }
-        ObservedStatistics { gtg, gtr, rr, n: s * obs.dofs.len() }
+        // GᵀG and Gᵀr over every DoF's rows at once: one product each
+        let gt = g.transpose();
+        let gtg = &gt * &g;
+        let gtr = &gt * &res;
+        ObservedStatistics { gtg, gtr, rr: res.norm_squared(), n: s * nd }
     }
 
     /// Eq. (5) and (7) together; they share all the expensive work.
