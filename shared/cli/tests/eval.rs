@@ -283,23 +283,30 @@ fn eval_recognition_only_prints_the_recognition_section_for_given_demonstrations
     assert!(String::from_utf8_lossy(&o.stderr).contains("nope"), "the missing demos folder is named");
 }
 
+/// `aip eval --recognition-only --fractions FRACTIONS EXTRA...`: its report (it must succeed).
+fn recognition_only(fractions: &str, extra: &[&str]) -> String {
+    let o = aip().args(["eval", "--recognition-only", "--fractions", fractions]).args(extra).output().unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(o.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&o.stderr));
+    stdout
+}
+
+/// The phase-estimation table's row for `fraction` % observed (the second of the report's two
+/// tables with that row), its cells trimmed (cell 0 is the fraction).
+fn phase_row<'a>(out: &'a str, fraction: &str) -> Vec<&'a str> {
+    let rows: Vec<&str> = out.lines().filter(|l| l.starts_with(&format!("| {fraction} % |"))).collect();
+    assert_eq!(rows.len(), 2, "{out}");
+    rows[1].trim_matches('|').split('|').map(str::trim).collect()
+}
+
 /// `aip eval --recognition-only --observation-noise F` evaluates with the noise floor the cell's
 /// executive uses: the shipped demonstrations' early recognition is worse with the cell's 1e-4
 /// m² than with the models' own cross-validated `σ²`, and the report says which floor it used.
 #[test]
 fn eval_recognition_takes_the_cells_observation_noise_floor() {
-    let run = |extra: &[&str]| -> String {
-        let o = aip().args(["eval", "--recognition-only", "--fractions", "0.1"]).args(extra).output().unwrap();
-        let stdout = String::from_utf8_lossy(&o.stdout).to_string();
-        assert!(o.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&o.stderr));
-        stdout
-    };
-    // the phase table's 10 % row (the second table's), accuracy in column 2
-    let accuracy = |out: &str| -> f64 {
-        let rows: Vec<&str> = out.lines().filter(|l| l.starts_with("| 10 % |")).collect();
-        assert_eq!(rows.len(), 2, "{out}");
-        rows[1].trim_matches('|').split('|').nth(1).unwrap().trim().parse().unwrap()
-    };
+    let run = |extra: &[&str]| recognition_only("0.1", extra);
+    // the phase table's 10 % row, accuracy in column 2
+    let accuracy = |out: &str| phase_row(out, "10")[1].parse::<f64>().unwrap();
     let (own, floored) = (run(&[]), run(&["--observation-noise", "1e-4"]));
     assert!(!own.contains("Observation noise of this section"), "{own}");
     assert!(floored.contains("raised to at least 1e-4 m²"), "{floored}");
@@ -313,17 +320,10 @@ fn eval_recognition_takes_the_cells_observation_noise_floor() {
 /// early the detector dates.
 #[test]
 fn eval_recognition_dates_onsets_as_the_detector_and_estimates_them() {
-    let run = |extra: &[&str]| -> String {
-        let o = aip().args(["eval", "--recognition-only", "--fractions", "0.1,0.5"]).args(extra).output().unwrap();
-        let stdout = String::from_utf8_lossy(&o.stdout).to_string();
-        assert!(o.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&o.stderr));
-        stdout
-    };
+    let run = |extra: &[&str]| recognition_only("0.1,0.5", extra);
     // the phase table's row for a fraction: accuracy (column 2), ratio to the prior (column 6)
     let row = |out: &str, fr: &str| -> (f64, f64) {
-        let rows: Vec<&str> = out.lines().filter(|l| l.starts_with(&format!("| {fr} % |"))).collect();
-        assert_eq!(rows.len(), 2, "{out}");
-        let c: Vec<&str> = rows[1].trim_matches('|').split('|').map(str::trim).collect();
+        let c = phase_row(out, fr);
         (c[1].parse().unwrap(), c[5].parse().unwrap())
     };
     let exact = run(&[]);
