@@ -126,9 +126,14 @@ pub struct EvalArgs {
     pub table_users: Option<f64>,
     /// Run only the cross-validated recognition and coordination (eq. 4-7) on the
     /// demonstrations (`--demos`, `--folds`, `--fractions`) and print its section of the report
-    /// (Markdown): what to run on demonstrations of your own. Writes nothing.
+    /// (Markdown): what to run on demonstrations of your own. Writes nothing but `--cases`.
     #[arg(long)]
     pub recognition_only: bool,
+    /// Also write every held-out case of the recognition and coordination cross-validation to
+    /// this CSV file (one row per demonstration and observed fraction, `docs/formats.md`): which
+    /// demonstrations are misrecognised, at what fraction, and how far their handover ends.
+    #[arg(long)]
+    pub cases: Option<PathBuf>,
 }
 
 /// The forecast over `rest` with `rows` learned, a returning user having the prior `prior` (as
@@ -182,6 +187,10 @@ fn recognition_stage(a: &EvalArgs, sets: &[InteractionDemos], layout: &CellLayou
     let held =
         cross_validate(sets, &human, &robot, &train_options(a), online(a)?, a.folds, fr, |d, n| progress("recognition", d, n, "folds"))
             .map_err(|e| anyhow!(e))?;
+    if let Some(path) = &a.cases {
+        std::fs::write(path, aip_eval::results::cases_csv(&held, layout)).with_context(|| format!("writing {}", path.display()))?;
+        eprintln!("[recognition] {} held-out cases written to {}", held.len(), path.display());
+    }
     Ok((fraction_scores(&held, fr, layout), decision(&held)))
 }
 

@@ -248,11 +248,14 @@ fn eval_recognition_only_prints_the_recognition_section_for_given_demonstrations
     let o = aip().args(["data", "demos", "--per-interaction", "8", "--seed", "3", "--out"]).arg(&demos).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let out = dir.path().join("o");
+    let cases = dir.path().join("cases.csv");
     let o = aip()
         .args(["eval", "--recognition-only", "--folds", "2", "--fractions", "0.5,1.0", "--demos"])
         .arg(&demos)
         .arg("--out")
         .arg(&out)
+        .arg("--cases")
+        .arg(&cases)
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&o.stdout);
@@ -277,7 +280,28 @@ fn eval_recognition_only_prints_the_recognition_section_for_given_demonstrations
     // the phase table's "ratio to the prior" (column 6): the whole reach seen beats the prior
     let ratio = |r: &Vec<String>| -> f64 { r[5].parse().unwrap() };
     assert!(ratio(&whole[1]) < 1.0 && ratio(&whole[1]) < ratio(&half[1]), "{:?} / {:?}", half[1], whole[1]);
-    assert!(!out.exists(), "--recognition-only writes nothing");
+    assert!(!out.exists(), "--recognition-only writes nothing but the cases");
+    // --cases: every held-out case, agreeing with the tables it is summarised in
+    let csv = std::fs::read_to_string(&cases).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("# aip-eval-cases/1"), "{csv}");
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no column {name}: {header:?}"));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 2 * 16, "16 held-out demonstrations at 2 fractions: {csv}");
+    assert!(rows.iter().all(|r| r.len() == header.len()), "{csv}");
+    for (pct, fr, table) in [("50", "0.5", &half), ("100", "1", &whole)] {
+        let at: Vec<&Vec<&str>> = rows.iter().filter(|r| r[col("fraction")] == fr).collect();
+        assert_eq!(at.len(), 16, "{pct} %: {csv}");
+        let right = at.iter().filter(|r| r[col("recognised_phase")] == r[col("interaction")]).count();
+        let acc: f64 = table[1][1].parse().unwrap();
+        assert!((right as f64 / 16.0 - acc).abs() < 0.006, "{pct} %: {right} of 16 right, the table says {acc}");
+        let mut ratios: Vec<f64> =
+            at.iter().map(|r| r[col("error_phase_m")].parse::<f64>().unwrap() / r[col("error_prior_m")].parse::<f64>().unwrap()).collect();
+        ratios.sort_by(f64::total_cmp);
+        let median = (ratios[7] + ratios[8]) / 2.0;
+        assert!((median - ratio(&table[1])).abs() < 0.006, "{pct} %: median ratio {median} vs the table's {:?}", table[1]);
+    }
     let o = aip().args(["eval", "--recognition-only", "--demos"]).arg(dir.path().join("nope")).output().unwrap();
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("nope"), "the missing demos folder is named");

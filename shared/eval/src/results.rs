@@ -486,6 +486,56 @@ pub fn handover_error(layout: &CellLayout, interaction: &str, q_final: &[f64], w
     (p - target).norm()
 }
 
+/// The first line of [`cases_csv`]: its format and version (`docs/formats.md`).
+pub const CASES_FORMAT: &str = "# aip-eval-cases/1";
+
+/// Every held-out case of the recognition and coordination cross-validation as CSV
+/// (`aip eval --cases`, `docs/formats.md`): one row per demonstration and observed fraction,
+/// the handover errors in metres as [`handover_error`] measures them.
+pub fn cases_csv(held: &[HeldOut], layout: &CellLayout) -> String {
+    let mut o = format!("{CASES_FORMAT}\n");
+    o.push_str(
+        "interaction,demo,fraction,observed_s,recognised,posterior_true,recognised_phase,posterior_true_phase,\
+         duration_true_s,duration_estimated_s,duration_std_s,duration_peak_s,phase_true,phase_estimated,\
+         error_prior_m,error_posterior_m,error_latest_m,error_phase_m,error_mixture_m\n",
+    );
+    for h in held {
+        let err = |q: &[f64]| handover_error(layout, &h.interaction, q, &h.human_final);
+        let v = [
+            h.duration_true,
+            h.duration_estimated,
+            h.duration_std,
+            h.duration_peak,
+            h.phase_true,
+            h.phase_estimated,
+            err(&h.robot_final_prior),
+            err(&h.robot_final_posterior),
+            err(&h.robot_final_latest),
+            err(&h.robot_final_phase),
+            err(&h.robot_final_mixture),
+        ];
+        let v: Vec<String> = v.iter().map(|x| format!("{x:.6}")).collect();
+        o.push_str(&format!(
+            "{},{},{},{:.4},{},{:.6},{},{:.6},{}\n",
+            csv_field(&h.interaction),
+            h.demo,
+            h.fraction,
+            h.observed_s,
+            csv_field(&h.recognised),
+            h.posterior_true,
+            csv_field(&h.recognised_phase),
+            h.posterior_true_phase,
+            v.join(",")
+        ));
+    }
+    o
+}
+
+/// A CSV field: quoted (RFC 4180) when it holds a comma, a quote or a line break.
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n', '\r']) { format!("\"{}\"", s.replace('"', "\"\"")) } else { s.to_string() }
+}
+
 /// The share of held-out cases whose recognised interaction (`said`) is the true one.
 fn accuracy(at: &[&HeldOut], said: fn(&HeldOut) -> &String) -> f64 {
     at.iter().filter(|h| *said(h) == h.interaction).count() as f64 / at.len().max(1) as f64
