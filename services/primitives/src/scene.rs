@@ -22,6 +22,7 @@ pub async fn run(node: &Node, layout: &CellLayout, opts: SceneOptions, mut stop:
     let action = node.subscriber(topics::TASK_ACTION).await?;
     let event = node.subscriber(topics::SIM_EVENT).await?;
     let command = node.subscriber(topics::ROBOT_COMMAND).await?;
+    let executive = node.subscriber(topics::PRIMITIVES_EVENT).await?;
     let tf = node.publisher(topics::VIZ_TRANSFORMS).await?;
     let scene = node.publisher(topics::VIZ_SCENE).await?;
     let path = node.publisher(topics::VIZ_HANDOVER_PATH).await?;
@@ -39,6 +40,7 @@ pub async fn run(node: &Node, layout: &CellLayout, opts: SceneOptions, mut stop:
             m = action.recv() => match m { Some(m) => b.input(SceneIn::Action(&m)), None => break },
             m = event.recv() => match m { Some(m) => b.input(SceneIn::Event(&m)), None => break },
             m = command.recv() => match m { Some(m) => b.input(SceneIn::Command(&m)), None => break },
+            m = executive.recv() => match m { Some(m) => b.input(SceneIn::Executive(&m)), None => break },
         };
         for o in out {
             match o {

@@ -142,6 +142,7 @@ struct Outputs {
     handover: TypedPublisher<Handover>,
     point: TypedPublisher<aip_msgs::HandoverPoint>,
     decision: TypedPublisher<aip_msgs::Decision>,
+    event: TypedPublisher<aip_msgs::ExecutiveEvent>,
 }
 
 impl Outputs {
@@ -163,6 +164,10 @@ impl Outputs {
                 Output::Decision(d) => {
                     tracing::info!(step = d.step, rule = %d.rule, motion = %d.motion, part = ?d.part, gain = d.expected_gain_s, "decision");
                     self.decision.put(&d).await?
+                }
+                Output::Event(e) => {
+                    tracing::info!(step = e.step, event = ?e.event, "executive event");
+                    self.event.put(&e).await?
                 }
                 Output::Handover(h) => {
                     tracing::info!(step = h.step, label = %h.label, wait = h.wait_s, pretriggered = h.pretriggered, correct = h.correct, "handover");
@@ -232,6 +237,7 @@ async fn executive_loop(node: &Node, exec: Executive, mut stop: tokio::sync::wat
         handover: node.publisher(topics::TASK_HANDOVER).await?,
         point: node.publisher(topics::PRIMITIVES_HANDOVER_POINT).await?,
         decision: node.publisher(topics::PRIMITIVES_DECISION).await?,
+        event: node.publisher(topics::PRIMITIVES_EVENT).await?,
     };
     let caught_up = node.publisher(topics::PRIMITIVES_CAUGHT_UP).await?;
     let mut handled = Handled::default();

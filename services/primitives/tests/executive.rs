@@ -41,6 +41,10 @@ fn commands(out: &[Output]) -> Vec<&RobotCommand> {
     out.iter().filter_map(|o| if let Output::Command(c) = o { Some(c) } else { None }).collect()
 }
 
+fn executive_events(out: &[Output]) -> Vec<aip_msgs::ExecutiveEvent> {
+    out.iter().filter_map(|o| if let Output::Event(e) = o { Some(e.clone()) } else { None }).collect()
+}
+
 fn node() -> (ExecutiveNode, CellLayout) {
     let layout = CellLayout::default_cell();
     let exec = Executive::new(ExecConfig::default(), layout.clone(), model(), table()).unwrap();
@@ -489,8 +493,20 @@ fn still(at: [f64; 3], t0: f64, t1: f64, seq0: u64) -> Vec<aip_msgs::WristSample
 /// Follows the executive's motions to the next offer (each motion done as it ends, the arm
 /// where it ended), feeding the still hand at `hand` meanwhile; returns the offer and the
 /// cell time it ends.
-fn to_offer(exec: &mut Executive, mut out: Vec<Output>, mut now: f64, hand: [f64; 3]) -> (RobotCommand, f64) {
+fn to_offer(exec: &mut Executive, out: Vec<Output>, now: f64, hand: [f64; 3]) -> (RobotCommand, f64) {
+    to_offer_seeing(exec, out, now, hand, &mut vec![])
+}
+
+/// [`to_offer`], keeping the executive's events (`primitives/event`) of every output on the way.
+fn to_offer_seeing(
+    exec: &mut Executive,
+    mut out: Vec<Output>,
+    mut now: f64,
+    hand: [f64; 3],
+    events: &mut Vec<aip_msgs::ExecutiveEvent>,
+) -> (RobotCommand, f64) {
     for _ in 0..8 {
+        events.extend(executive_events(&out));
         let c = commands(&out).into_iter().last().expect("a motion").clone();
         let end = c.start + c.trajectory.points.last().unwrap().t;
         if c.purpose == Purpose::Handover && c.grasp == Some(false) {
@@ -531,8 +547,9 @@ fn every_refused_primitive_handover_is_offered_again_at_the_hand_and_then_the_st
     // then each at the hand, each refused once its offer has run out
     let mut now = t_reach;
     let mut offers = vec![];
+    let mut events = vec![];
     for round in 0..4 {
-        let (offer, end) = to_offer(&mut exec, out, now, hand);
+        let (offer, end) = to_offer_seeing(&mut exec, out, now, hand, &mut events);
         offers.push(offer.clone());
         exec.on_joints(&offer.trajectory.points.last().unwrap().q);
         let mut next = vec![];
@@ -553,6 +570,7 @@ fn every_refused_primitive_handover_is_offered_again_at_the_hand_and_then_the_st
         assert!((g - want).norm() < 2e-3, "{ty}: grasp frame {g:?} for {want:?}");
     }
     // the fourth refusal: back off with the plate, the step's action withdrawn, nothing fetched
+    events.extend(executive_events(&out));
     let back = commands(&out)[0].clone();
     assert_eq!((commands(&out).len(), back.purpose, back.part.as_str()), (1, Purpose::Return, "FP"));
     assert!(exec.history().is_empty(), "the step's confirmed action is withdrawn: {:?}", exec.history());
@@ -571,6 +589,34 @@ fn every_refused_primitive_handover_is_offered_again_at_the_hand_and_then_the_st
     let out = exec.on_status(&done(&offer, t_end + 0.5));
     let report = out.iter().find_map(|o| if let Output::Handover(h) = o { Some(h.clone()) } else { None }).expect("a report");
     assert!((report.requested_at - 12.0).abs() < 0.3, "the first reach's onset, not {}", report.requested_at);
+    // primitives/event said each of it as it happened: four refusals (two on the primitives,
+    // two at the hand), two placed offers where the grasp frame went, then the reach given up
+    use aip_msgs::{ExecutiveEventKind as K, RefusalCause};
+    let said: Vec<String> = events
+        .iter()
+        .map(|e| match &e.event {
+            K::Refused { part, placed, cause, .. } => {
+                assert_eq!(*cause, RefusalCause::NotTaken);
+                format!("refused {part}{}", if *placed { " at the hand" } else { "" })
+            }
+            K::Placed { part, interaction, target } => {
+                let want = nalgebra::Vector3::from(hand) + layout.handover_offset(interaction).unwrap();
+                assert!((nalgebra::Vector3::from(*target) - want).norm() < 1e-9, "{target:?} for {want:?}");
+                format!("placed {part}")
+            }
+            K::GaveUp { part, requested_at } => {
+                assert!(requested_at.is_some_and(|t| (t - 12.0).abs() < 0.3), "{requested_at:?}");
+                format!("gave up {part}")
+            }
+        })
+        .collect();
+    assert_eq!(
+        said,
+        ["refused FP", "refused SC", "placed SC", "refused SC at the hand", "placed FP", "refused FP at the hand", "gave up FP"],
+        "{events:?}"
+    );
+    assert!(events.iter().all(|e| e.step == 0), "{events:?}");
+    assert!(events.windows(2).all(|w| w[0].stamp <= w[1].stamp), "in time order: {events:?}");
 }
 
 #[test]
@@ -596,6 +642,12 @@ fn a_hand_out_of_the_arm_s_reach_is_not_offered_at_and_the_step_is_given_up_at_o
     let c = commands(&out);
     assert_eq!((c.len(), c[0].purpose), (1, Purpose::Return), "{c:?}");
     assert!(exec.history().is_empty());
+    // said: the second refusal, then the reach given up with the part in the hand; nothing placed
+    let e: Vec<_> = executive_events(&out).into_iter().map(|e| e.event).collect();
+    assert!(
+        matches!(&e[..], [aip_msgs::ExecutiveEventKind::Refused { placed: false, .. }, aip_msgs::ExecutiveEventKind::GaveUp { part, .. }] if part == &c[0].part),
+        "{e:?}"
+    );
 }
 
 #[test]

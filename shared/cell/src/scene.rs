@@ -24,8 +24,8 @@ use aip_msgs::foxglove::{
     log_level,
 };
 use aip_msgs::{
-    HandoverPoint, JointState, PartPlace, Prediction, Purpose, Recognition, RobotCommand, SimEvent, SimEventKind, SimScene, TaskAction,
-    WristSample,
+    ExecutiveEvent, ExecutiveEventKind, HandoverPoint, JointState, PartPlace, Prediction, Purpose, Recognition, RefusalCause, RobotCommand,
+    SimEvent, SimEventKind, SimScene, TaskAction, WristSample,
 };
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
@@ -418,6 +418,8 @@ pub enum SceneIn<'a> {
     Event(&'a SimEvent),
     /// `robot/command`.
     Command(&'a RobotCommand),
+    /// `primitives/event`: a refused offer, the fallback to the observed hand, a reach given up.
+    Executive(&'a ExecutiveEvent),
 }
 
 /// What the builder gives out, each for its `viz/*` key.
@@ -577,6 +579,29 @@ impl SceneBuilder {
                     SimEventKind::Finished => (log_level::INFO, "the human has every part".to_string()),
                 };
                 out.push(self.log(e.stamp, level, text));
+            }
+            SceneIn::Executive(e) => {
+                let n = e.step + 1;
+                let text = match &e.event {
+                    ExecutiveEventKind::Refused { part, interaction, placed, cause } => {
+                        let at = if *placed { " at the hand" } else { "" };
+                        let why = match cause {
+                            RefusalCause::NotTaken => "not taken",
+                            RefusalCause::GraspAborted => "the grasp was aborted",
+                        };
+                        format!("step {n}: {part} ({interaction}) offered{at} was refused: {why}")
+                    }
+                    ExecutiveEventKind::Placed { part, .. } => {
+                        format!("step {n}: every primitive's handover was refused: offering {part} at the observed hand")
+                    }
+                    ExecutiveEventKind::GaveUp { part, .. } if part.is_empty() => {
+                        format!("step {n}: every offer was refused: waiting for the next reach")
+                    }
+                    ExecutiveEventKind::GaveUp { part, .. } => {
+                        format!("step {n}: every offer was refused: {part} goes back, waiting for the next reach")
+                    }
+                };
+                out.push(self.log(e.stamp, log_level::WARNING, text));
             }
             SceneIn::Command(c) => {
                 let what = match c.purpose {
@@ -802,5 +827,60 @@ mod tests {
         let out = b.input(SceneIn::Joints(&js(&layout, &crate::HOME, 1.1)));
         let SceneOut::Scene(s) = out.iter().find(|o| matches!(o, SceneOut::Scene(_))).unwrap() else { unreachable!() };
         assert!(!s.entities.iter().any(|e| e.id == "table"));
+    }
+
+    #[test]
+    fn the_executive_s_events_are_warnings_in_the_log_naming_the_step_and_the_part() {
+        let layout = CellLayout::default_cell();
+        let mut b = SceneBuilder::new(&layout, SceneOptions::default()).unwrap();
+        let ev = |event| ExecutiveEvent { stamp: 40.0, step: 4, event };
+        let cases = [
+            (
+                ev(ExecutiveEventKind::Refused {
+                    part: "SC".into(),
+                    interaction: "screw".into(),
+                    placed: false,
+                    cause: RefusalCause::NotTaken,
+                }),
+                "step 5: SC (screw) offered was refused: not taken",
+            ),
+            (
+                ev(ExecutiveEventKind::Refused {
+                    part: "FP".into(),
+                    interaction: "plate".into(),
+                    placed: true,
+                    cause: RefusalCause::NotTaken,
+                }),
+                "step 5: FP (plate) offered at the hand was refused: not taken",
+            ),
+            (
+                ev(ExecutiveEventKind::Refused {
+                    part: "FP".into(),
+                    interaction: "plate".into(),
+                    placed: false,
+                    cause: RefusalCause::GraspAborted,
+                }),
+                "step 5: FP (plate) offered was refused: the grasp was aborted",
+            ),
+            (
+                ev(ExecutiveEventKind::Placed { part: "FP".into(), interaction: "plate".into(), target: [0.9, 0.1, 0.4] }),
+                "step 5: every primitive's handover was refused: offering FP at the observed hand",
+            ),
+            (
+                ev(ExecutiveEventKind::GaveUp { part: "FP".into(), requested_at: Some(30.0) }),
+                "step 5: every offer was refused: FP goes back, waiting for the next reach",
+            ),
+            (
+                ev(ExecutiveEventKind::GaveUp { part: String::new(), requested_at: None }),
+                "step 5: every offer was refused: waiting for the next reach",
+            ),
+        ];
+        for (e, want) in cases {
+            let out = b.input(SceneIn::Executive(&e));
+            assert!(
+                matches!(&out[..], [SceneOut::Log(l)] if l.message == want && l.level == log_level::WARNING && l.timestamp == Time::from_secs(40.0)),
+                "{out:?}"
+            );
+        }
     }
 }

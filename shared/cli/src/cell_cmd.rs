@@ -172,6 +172,7 @@ async fn one_run(mode: Mode, inp: &Inputs<'_>, monitor: &Node, record: Option<Pa
     let statuses = monitor.subscriber(topics::ROBOT_STATUS).await?;
     let clock = monitor.subscriber(topics::CLOCK).await?;
     let decisions = monitor.subscriber(topics::PRIMITIVES_DECISION).await?;
+    let executive = monitor.subscriber(topics::PRIMITIVES_EVENT).await?;
 
     let (tx, rx) = tokio::sync::watch::channel(false);
     let mut tasks: Vec<(&str, JoinHandle<Result<()>>)> = vec![];
@@ -282,6 +283,7 @@ async fn one_run(mode: Mode, inp: &Inputs<'_>, monitor: &Node, record: Option<Pa
             r = recognitions.recv() => if let Some(r) = r { rec.recognition(&r) },
             x = actions.recv() => if let Some(x) = x { rec.action(&x) },
             d = decisions.recv() => if let Some(d) = d { rec.decision(&d) },
+            e = executive.recv() => if let Some(e) = e { rec.executive(&e) },
             e = events.recv() => if let Some(e) = e {
                 if e.event == SimEventKind::Finished {
                     finished_at = Some(Instant::now());

@@ -175,6 +175,10 @@ pub fn run_tapped(
                         put!(Topic::TaskHandover, &h);
                         rec.handover(&h)
                     }
+                    Output::Event(e) => {
+                        put!(Topic::PrimitivesEvent, &e);
+                        rec.executive(&e)
+                    }
                 }
             }
         }

@@ -6,7 +6,8 @@
 use std::collections::{BTreeMap, BTreeSet};
 
 use aip_msgs::{
-    CommandState, Decision, Handover, Prediction, Purpose, Recognition, RobotCommand, RobotStatus, SimEvent, SimEventKind, TaskAction,
+    CommandState, Decision, ExecutiveEvent, ExecutiveEventKind, Handover, Prediction, Purpose, Recognition, RefusalCause, RobotCommand,
+    RobotStatus, SimEvent, SimEventKind, TaskAction,
 };
 use aip_primitives::executive::Mode;
 use serde::Serialize;
@@ -49,6 +50,18 @@ pub struct StepRecord {
     pub decision: Option<String>,
     /// The decision's expected wait minus staying at rest's (s).
     pub expected_gain_s: Option<f64>,
+    /// Offers of this step the human did not take (`primitives/event`), on the primitives and
+    /// at the hand.
+    pub refused: u32,
+    /// Grasps of this step aborted at the station (no such part there), which the executive
+    /// takes as a refusal of the recognised type.
+    pub grasps_aborted: u32,
+    /// Offers of this step at the observed hand (the fallback once every primitive's handover
+    /// was refused).
+    pub placed: u32,
+    /// Times this step's reach was given up (every offer refused; the next reach recognised
+    /// afresh).
+    pub given_up: u32,
 }
 
 /// What one run measured.
@@ -235,6 +248,17 @@ impl RunRecorder {
         let s = self.step(d.step);
         s.decision = Some(d.motion.clone());
         s.expected_gain_s = Some(d.expected_gain_s);
+    }
+
+    /// `primitives/event`: the refusals, placed offers and given-up reaches per step.
+    pub fn executive(&mut self, e: &ExecutiveEvent) {
+        let s = self.step(e.step);
+        match e.event {
+            ExecutiveEventKind::Refused { cause: RefusalCause::NotTaken, .. } => s.refused += 1,
+            ExecutiveEventKind::Refused { cause: RefusalCause::GraspAborted, .. } => s.grasps_aborted += 1,
+            ExecutiveEventKind::Placed { .. } => s.placed += 1,
+            ExecutiveEventKind::GaveUp { .. } => s.given_up += 1,
+        }
     }
 
     /// `robot/command`.

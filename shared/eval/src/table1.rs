@@ -46,6 +46,14 @@ pub struct Summary {
     pub per_type: BTreeMap<String, TypeSummary>,
     /// Handovers where the human got another part than the one wanted.
     pub wrong_parts: usize,
+    /// Offers the human did not take, over every step (`primitives/event`).
+    pub refused_offers: u32,
+    /// Grasps aborted at a station (no such part there), taken as refusals of the type.
+    pub grasps_aborted: u32,
+    /// Offers at the observed hand: the fallback once every primitive's handover was refused.
+    pub placed_offers: u32,
+    /// Reaches given up (every offer refused; the next reach recognised afresh).
+    pub given_up: u32,
     pub sequence: Vec<String>,
     pub time_scale: f64,
     pub fidelity: String,
@@ -116,6 +124,10 @@ pub fn summarize(main: &RunOut, baseline: Option<&RunOut>, labels: &[String], la
         net_reduction,
         per_type,
         wrong_parts: main.steps.values().filter(|s| s.delivered.is_some() && s.delivered != s.wanted).count(),
+        refused_offers: main.steps.values().map(|s| s.refused).sum(),
+        grasps_aborted: main.steps.values().map(|s| s.grasps_aborted).sum(),
+        placed_offers: main.steps.values().map(|s| s.placed).sum(),
+        given_up: main.steps.values().map(|s| s.given_up).sum(),
         sequence: labels.to_vec(),
         time_scale: 0.0,
         fidelity: String::new(),

@@ -49,6 +49,7 @@ pub fn scene_of(messages: &[Recorded], layout: &CellLayout, opts: SceneOptions) 
             Topic::TaskAction => feed!(Action),
             Topic::SimEvent => feed!(Event),
             Topic::RobotCommand => feed!(Command),
+            Topic::PrimitivesEvent => feed!(Executive),
             _ => vec![],
         };
         for o in produced {

@@ -45,6 +45,8 @@ pub enum Topic {
     PrimitivesCaughtUp,
     /// `primitives/decision`: what the robot does while the human works (rest, hedge, pre-grasp) and the expected waits it weighed, primitives → recorder, anyone. Payload [`crate::Decision`].
     PrimitivesDecision,
+    /// `primitives/event`: what the executive concluded (an offer refused, the fallback to an offer at the observed hand, a reach given up), primitives → recorder, anyone. Payload [`crate::ExecutiveEvent`].
+    PrimitivesEvent,
     /// `viz/tf`: every link's transform, one message per joint-state sample taken, robot-state publisher → Foxglove. Payload `foxglove.FrameTransforms`.
     VizTransforms,
     /// `viz/scene`: the cell as 3D entities (robot links, table, stations, parts, human, handover point, label). Payload `foxglove.SceneUpdate`.
@@ -72,7 +74,7 @@ pub const VIZ_PREFIX: &str = "viz/";
 
 impl Topic {
     /// Every topic.
-    pub const ALL: [Topic; 19] = [
+    pub const ALL: [Topic; 20] = [
         Topic::Clock,
         Topic::HumanWrist,
         Topic::RobotJointState,
@@ -88,6 +90,7 @@ impl Topic {
         Topic::PrimitivesHandoverPoint,
         Topic::PrimitivesCaughtUp,
         Topic::PrimitivesDecision,
+        Topic::PrimitivesEvent,
         Topic::VizTransforms,
         Topic::VizScene,
         Topic::VizHandoverPath,
@@ -112,6 +115,7 @@ impl Topic {
             Topic::PrimitivesHandoverPoint => "primitives/handover_point",
             Topic::PrimitivesCaughtUp => "primitives/caught_up",
             Topic::PrimitivesDecision => "primitives/decision",
+            Topic::PrimitivesEvent => "primitives/event",
             Topic::VizTransforms => "viz/tf",
             Topic::VizScene => "viz/scene",
             Topic::VizHandoverPath => "viz/handover_path",
@@ -157,6 +161,7 @@ impl Topic {
                 | Topic::RobotStatus
                 | Topic::SequencePrediction
                 | Topic::PrimitivesDecision
+                | Topic::PrimitivesEvent
                 | Topic::SimEvent
         )
     }
@@ -190,6 +195,7 @@ impl Topic {
             Topic::PrimitivesHandoverPoint => crate::HandoverPoint::SCHEMA,
             Topic::PrimitivesCaughtUp => crate::Clock::SCHEMA,
             Topic::PrimitivesDecision => crate::Decision::SCHEMA,
+            Topic::PrimitivesEvent => crate::ExecutiveEvent::SCHEMA,
             Topic::VizTransforms => crate::foxglove::FrameTransforms::SCHEMA,
             Topic::VizScene => crate::foxglove::SceneUpdate::SCHEMA,
             Topic::VizHandoverPath => crate::foxglove::PosesInFrame::SCHEMA,
@@ -276,6 +282,8 @@ pub mod topics {
     pub const PRIMITIVES_CAUGHT_UP: TypedTopic<Clock> = TypedTopic::new(Topic::PrimitivesCaughtUp);
     /// `primitives/decision`: what the robot does while the human works and why, primitives → recorder, anyone.
     pub const PRIMITIVES_DECISION: TypedTopic<Decision> = TypedTopic::new(Topic::PrimitivesDecision);
+    /// `primitives/event`: what the executive concluded (refused offers, the fallback, a reach given up), primitives → recorder, anyone.
+    pub const PRIMITIVES_EVENT: TypedTopic<ExecutiveEvent> = TypedTopic::new(Topic::PrimitivesEvent);
     /// `viz/tf`
     pub const VIZ_TRANSFORMS: TypedTopic<foxglove::FrameTransforms> = TypedTopic::new(Topic::VizTransforms);
     /// `viz/scene`
@@ -444,6 +452,7 @@ mod tests {
             check(topics::PRIMITIVES_HANDOVER_POINT),
             check(topics::PRIMITIVES_CAUGHT_UP),
             check(topics::PRIMITIVES_DECISION),
+            check(topics::PRIMITIVES_EVENT),
             check(topics::VIZ_TRANSFORMS),
             check(topics::VIZ_SCENE),
             check(topics::VIZ_HANDOVER_PATH),

@@ -60,6 +60,7 @@ macro_rules! for_each_message {
             $crate::SimScene,
             $crate::HandoverPoint,
             $crate::Decision,
+            $crate::ExecutiveEvent,
             $crate::foxglove::FrameTransforms,
             $crate::foxglove::SceneUpdate,
             $crate::foxglove::PosesInFrame,
@@ -86,7 +87,8 @@ macro_rules! for_each_aip_message {
             SimEvent,
             SimScene,
             HandoverPoint,
-            Decision
+            Decision,
+            ExecutiveEvent
         )
     };
 }

@@ -292,6 +292,70 @@ pub struct Decision {
 }
 message!(Decision, "aip.Decision", 1);
 
+/// Why an offer did not end in the human's hand, in [`ExecutiveEventKind::Refused`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum RefusalCause {
+    /// The handover motion ended and the human did not take the part within the executive's
+    /// offer timeout: the recognised type, or the place, was not what the human wanted.
+    NotTaken,
+    /// The grasp at the station was aborted (no such part there): what was recognised cannot
+    /// be what is wanted.
+    GraspAborted,
+}
+
+/// What the executive concluded, in [`ExecutiveEvent`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum ExecutiveEventKind {
+    /// An offer was refused; the robot backs off with the part and switches (or places, or
+    /// gives up: the events that follow say which).
+    Refused {
+        /// The part offered.
+        part: String,
+        /// Its interaction type.
+        interaction: String,
+        /// The offer was at the observed hand (the fallback), not on the type's primitive.
+        placed: bool,
+        /// Why.
+        cause: RefusalCause,
+    },
+    /// Every interaction's primitive handover was refused, so the part is offered at the
+    /// observed hand (inverse kinematics to the latest wrist position plus the type's handover
+    /// offset), not on a primitive.
+    Placed {
+        /// The part offered.
+        part: String,
+        /// Its interaction type.
+        interaction: String,
+        /// Where its grasp frame goes (cell frame, m).
+        target: [f64; 3],
+    },
+    /// Every part was refused, on the primitives and at the hand (or the hand was out of the
+    /// arm's reach): the part goes back, the step's confirmed action is withdrawn, and the
+    /// next reach is recognised afresh.
+    GaveUp {
+        /// The part in the robot's hand, put back (empty: none).
+        part: String,
+        /// The step's first reach onset (cell s): its wait still counts from there.
+        requested_at: Option<f64>,
+    },
+}
+
+/// `primitives/event`: what the executive concluded from the cell, beyond its commands: a
+/// refused offer, the fallback to an offer at the observed hand, a reach given up. Durable
+/// (never dropped); a real cell's operator interface can show it, the recorder keeps it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
+pub struct ExecutiveEvent {
+    /// Cell time.
+    pub stamp: f64,
+    /// Task step (0-based).
+    pub step: u32,
+    /// What happened.
+    pub event: ExecutiveEventKind,
+}
+message!(ExecutiveEvent, "aip.ExecutiveEvent", 1);
+
 /// `sequence/predict` request.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct PredictRequest {

@@ -411,3 +411,48 @@ fn a_version_1_robot_command_is_still_read_and_a_decision_round_trips() {
         assert_eq!(j["options"][1]["expected_wait_s"], 19.5);
     }
 }
+
+/// The executive's events (`primitives/event`) round-trip in both codecs with their version,
+/// read as JSON with the event's kind as its key; another version and a payload of another type
+/// are refused by name.
+#[test]
+fn an_executive_event_round_trips_and_another_version_is_refused() {
+    let events = [
+        ExecutiveEvent {
+            stamp: 81.25,
+            step: 2,
+            event: ExecutiveEventKind::Refused {
+                part: "SC".into(),
+                interaction: "screw".into(),
+                placed: false,
+                cause: RefusalCause::NotTaken,
+            },
+        },
+        ExecutiveEvent {
+            stamp: 82.0,
+            step: 2,
+            event: ExecutiveEventKind::Placed { part: "FP".into(), interaction: "plate".into(), target: [0.9, 0.1, 0.4] },
+        },
+        ExecutiveEvent { stamp: 95.5, step: 2, event: ExecutiveEventKind::GaveUp { part: "FP".into(), requested_at: Some(70.5) } },
+        ExecutiveEvent { stamp: 96.0, step: 3, event: ExecutiveEventKind::GaveUp { part: String::new(), requested_at: None } },
+    ];
+    for (codec, mime) in [(Codec::Postcard, "application/octet-stream"), (Codec::Json, "application/json")] {
+        for e in &events {
+            let (b, enc) = encode(e, codec);
+            assert!(enc.ends_with("aip.ExecutiveEvent/1"), "{enc}");
+            assert_eq!(&decode::<ExecutiveEvent>(&enc, &b).unwrap(), e);
+            let err = decode::<ExecutiveEvent>(&format!("{mime};aip.ExecutiveEvent/2"), &b).unwrap_err();
+            assert!(err.to_string().contains('2'), "{err}");
+            let err = decode::<Decision>(&enc, &b).unwrap_err();
+            assert!(err.to_string().contains("aip.ExecutiveEvent"), "{err}");
+        }
+        let (b, enc) = encode(&events[0], codec);
+        let j = decode_to_json(&enc, &b).unwrap();
+        assert_eq!(j["event"]["refused"]["cause"], "not_taken", "{j}");
+        let (b, enc) = encode(&events[1], codec);
+        assert_eq!(decode_to_json(&enc, &b).unwrap()["event"]["placed"]["target"][2], 0.4);
+    }
+    assert_eq!(topics::PRIMITIVES_EVENT.topic.suffix(), "primitives/event");
+    assert!(Topic::PrimitivesEvent.is_durable() && !Topic::PrimitivesEvent.is_stream());
+    assert!(json_schema("aip.ExecutiveEvent").is_some_and(|s| s.contains("gave_up")));
+}

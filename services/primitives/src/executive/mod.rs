@@ -270,6 +270,9 @@ pub enum Output {
     HandoverPoint(aip_msgs::HandoverPoint),
     /// What the robot does while the human works, and the expected waits it weighed.
     Decision(aip_msgs::Decision),
+    /// What the executive concluded: an offer refused, an offer placed at the observed hand
+    /// (the fallback), a reach given up (`primitives/event`).
+    Event(aip_msgs::ExecutiveEvent),
     /// Ask the sequencer for the prediction after this confirmed history (`sequence/predict`;
     /// the reply goes back in as a prediction). Only the [`crate::node::ExecutiveNode`] asks.
     AskPrediction(Vec<String>),
@@ -773,6 +776,22 @@ impl Executive {
             tracing::warn!(now, "refused outside a step: nothing to switch");
             return vec![];
         };
+        let (part, placed, cause) = match &self.phase {
+            Phase::Offer(o) => (Some(&o.part), o.placed, aip_msgs::RefusalCause::NotTaken),
+            Phase::Grasp { part, .. } => (Some(part), false, aip_msgs::RefusalCause::GraspAborted),
+            _ => (None, false, aip_msgs::RefusalCause::NotTaken),
+        };
+        let event = part.map(|p| {
+            let event = aip_msgs::ExecutiveEventKind::Refused { part: p.label.clone(), interaction: p.ty.clone(), placed, cause };
+            Output::Event(aip_msgs::ExecutiveEvent { stamp: now, step, event })
+        });
+        let mut out: Vec<Output> = event.into_iter().collect();
+        out.extend(self.switch_or_place(step, now));
+        out
+    }
+
+    /// After a refusal at `step`: see [`Executive::refused`].
+    fn switch_or_place(&mut self, step: u32, now: f64) -> Vec<Output> {
         let Some(next) = self.recog.as_mut().and_then(|r| r.switch()) else {
             // every primitive's handover refused: the part may be right and the place wrong
             // (a model trained in another cell, a hand where no demonstration went), so each
@@ -835,8 +854,11 @@ impl Executive {
         }
         let until = now + d + self.cfg.offer_timeout;
         let sent = Arc::new(cmd.clone());
+        let step = self.current.as_ref().map_or(self.history.len() as u32, |c| c.step);
+        let target = self.layout.handover_offset(&part.ty).map(|off| hand + off).unwrap_or(hand);
+        let event = aip_msgs::ExecutiveEventKind::Placed { part: part.label.clone(), interaction: part.ty.clone(), target: target.into() };
         self.phase = Phase::Offer(Box::new(Offer { id, part, until, cmd: sent.clone(), revised_at: now, base: sent, placed: true }));
-        vec![Output::Command(cmd)]
+        vec![Output::Event(aip_msgs::ExecutiveEvent { stamp: now, step, event }), Output::Command(cmd)]
     }
 
     /// Every part refused, on the primitives and at the hand: the part goes back to its
@@ -852,10 +874,13 @@ impl Executive {
         );
         self.recog = None;
         self.history.truncate(step as usize);
+        let mut requested_at = None;
         if let Some(c) = self.current.as_mut() {
+            requested_at = c.first_requested_at.or(c.requested_at);
             (c.confirmed, c.requested_at, c.offer_start) = (None, None, None);
         }
-        vec![self.back_off(held, now)]
+        let event = aip_msgs::ExecutiveEventKind::GaveUp { part: held.to_string(), requested_at };
+        vec![Output::Event(aip_msgs::ExecutiveEvent { stamp: now, step, event }), self.back_off(held, now)]
     }
 
     /// A wrist sample: detect the reach's onset, then recognise it.
