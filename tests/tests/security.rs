@@ -327,3 +327,93 @@ fn the_whole_cell_runs_over_quic_with_the_access_control_and_its_links_hold() {
         router.close().await.unwrap();
     });
 }
+
+/// Who publishes each key (`docs/formats.md`'s table, "from"): the certificate name's subject
+/// in deploy/zenoh/router.json5. A new key must be added here, and so to the access control.
+fn publisher_of(t: aip_msgs::Topic) -> &'static str {
+    use aip_msgs::Topic::*;
+    match t {
+        Clock | HumanWrist | RobotJointState | RobotStatus | SimEvent | SimScene => "arm_sim",
+        RobotCommand
+        | TaskAction
+        | PrimitivesRecognition
+        | TaskHandover
+        | PrimitivesHandoverPoint
+        | PrimitivesCaughtUp
+        | PrimitivesDecision
+        | PrimitivesEvent
+        | VizTransforms
+        | VizScene
+        | VizHandoverPath
+        | VizLog => "primitives",
+        SequencePrediction | SequencePredict => "sequencer",
+    }
+}
+
+/// The shipped access control lets each key's publisher put it (or, for `sequence/predict`,
+/// answer it), lets a durable key's publisher announce and serve its cache, and lets the
+/// recorder read every key and ask for every durable cache. Read from the config itself (no
+/// network), so a key added to `aip_msgs::Topic` without its rules fails here, not in a cell.
+#[test]
+fn the_shipped_access_control_allows_every_key_to_its_publisher_and_the_recorder() {
+    let path = repo().join("deploy/zenoh/router.json5");
+    let cfg = zenoh::Config::from_file(&path).expect("the shipped router config parses");
+    let acl: serde_json::Value = serde_json::from_str(&cfg.get_json("access_control").unwrap()).unwrap();
+    assert_eq!(acl["enabled"], true, "{acl}");
+    assert_eq!(acl["default_permission"], "deny", "{acl}");
+    let strings = |v: &serde_json::Value| -> Vec<String> {
+        v.as_array().unwrap_or(&vec![]).iter().filter_map(|s| s.as_str().map(String::from)).collect()
+    };
+    // every key expression the subject may send as `message` into the router
+    let allowed = |subject: &str, message: &str| -> Vec<String> {
+        let rules: Vec<String> = acl["policies"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|p| strings(&p["subjects"]).iter().any(|s| s == subject))
+            .flat_map(|p| strings(&p["rules"]))
+            .collect();
+        acl["rules"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|r| rules.iter().any(|id| r["id"] == id.as_str()))
+            .filter(|r| r["permission"] == "allow" && strings(&r["flows"]).iter().any(|f| f == "ingress"))
+            .filter(|r| strings(&r["messages"]).iter().any(|m| m == message))
+            .flat_map(|r| strings(&r["key_exprs"]))
+            .collect()
+    };
+    let covers = |subject: &str, message: &str, key: &str| -> bool {
+        let k = zenoh::key_expr::KeyExpr::try_from(key.to_string()).unwrap();
+        allowed(subject, message).iter().any(|e| zenoh::key_expr::KeyExpr::try_from(e.clone()).unwrap().includes(&k))
+    };
+    let keys = aip_msgs::Keys::new(CELL).unwrap();
+    let mut missing = vec![];
+    for t in aip_msgs::Topic::ALL {
+        let (key, by) = (keys.key(t), publisher_of(t));
+        let adv = format!("{key}/@adv/pub/1a2b/3/_");
+        let mut need = vec![];
+        if t == aip_msgs::Topic::SequencePredict {
+            need.extend([(by, "declare_queryable", key.clone()), (by, "reply", key.clone()), ("primitives", "query", key.clone())]);
+        } else {
+            need.extend([(by, "put", key.clone()), ("recorder", "declare_subscriber", key.clone())]);
+        }
+        if t.is_durable() {
+            need.extend([
+                (by, "liveliness_token", adv.clone()),
+                (by, "declare_queryable", adv.clone()),
+                ("recorder", "declare_subscriber", adv.clone()),
+                ("recorder", "query", adv.clone()),
+            ]);
+        }
+        for (who, what, k) in need {
+            if !covers(who, what, &k) {
+                missing.push(format!("{who} may not {what} {k}"));
+            }
+        }
+    }
+    assert!(missing.is_empty(), "deploy/zenoh/router.json5 lacks:\n{}", missing.join("\n"));
+    // and it is not allow-all: the recorder may not put, nor the arm command itself
+    assert!(!covers("recorder", "put", &keys.key(aip_msgs::Topic::TaskHandover)));
+    assert!(!covers("arm_sim", "put", &keys.key(aip_msgs::Topic::RobotCommand)));
+}
