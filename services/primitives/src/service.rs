@@ -50,6 +50,10 @@ pub struct Config {
     /// from the one the arm follows; 0 = every revision.
     #[arg(long, default_value_t = 1e-3)]
     pub revision_tolerance: f64,
+    /// An offer on a primitive that ends farther than this (m) from the resting hand's
+    /// handover point is placed at the hand at once (`inf`: never).
+    #[arg(long, default_value_t = crate::executive::PLACE_DISTANCE)]
+    pub place_distance: f64,
     /// Floor of the observation noise variance of recognition and coordination (m²): each
     /// interaction uses the larger of this and its model's cross-validated `σ²`.
     #[arg(long, default_value_t = ExecConfig::default().observation_noise, allow_hyphen_values = true)]
@@ -103,6 +107,9 @@ pub fn executive(cfg: &Config) -> Result<Executive> {
     if !(cfg.revision_tolerance >= 0.0 && cfg.revision_tolerance.is_finite()) {
         return Err(anyhow!("--revision-tolerance {}: must be a number of rad >= 0", cfg.revision_tolerance));
     }
+    if cfg.place_distance.is_nan() || cfg.place_distance <= 0.0 {
+        return Err(anyhow!("--place-distance {}: must be a distance in m > 0 (inf: never)", cfg.place_distance));
+    }
     if !(cfg.observation_noise >= 0.0 && cfg.observation_noise.is_finite()) {
         return Err(anyhow!("--observation-noise {}: must be a variance in m², finite and >= 0", cfg.observation_noise));
     }
@@ -130,6 +137,7 @@ pub fn executive(cfg: &Config) -> Result<Executive> {
         confidence: cfg.confidence,
         revision_period: cfg.revision_period,
         revision_tolerance: cfg.revision_tolerance,
+        place_distance: cfg.place_distance,
         ..ExecConfig::default()
     };
     Executive::new(ec, layout, model, table).map_err(anyhow::Error::msg)
@@ -398,6 +406,8 @@ mod tests {
             (&["--onset-window", "2"][..], "--onset-window 2"),
             (&["--onset-centre", "nan"][..], "--onset-centre NaN"),
             (&["--observation-noise", "-1"][..], "--observation-noise -1"),
+            (&["--place-distance", "0"][..], "--place-distance 0"),
+            (&["--place-distance", "nan"][..], "--place-distance NaN"),
         ] {
             let e = executive(&parse(args)).err().expect("rejected").to_string();
             assert!(e.contains(needle), "{args:?}: {e}");
@@ -409,5 +419,7 @@ mod tests {
             (d.observation_noise, d.phase_candidates, d.onset_candidates, d.onset_window, d.onset_centre)
         );
         assert!(executive(&parse(&["--onset-candidates", "5", "--onset-window", "0.04", "--onset-centre", "-0.01"])).is_ok());
+        assert_eq!(c.place_distance, d.place_distance);
+        assert!(executive(&parse(&["--place-distance", "inf"])).is_ok(), "inf: never placed early");
     }
 }

@@ -669,3 +669,59 @@ fn with_candidate_onsets_each_recognition_carries_the_onset_estimated_in_the_det
     // the estimates are cell times, not offsets from the dated onset
     assert!(recs.iter().all(|r| r.scores.iter().all(|s| s.onset_s.unwrap() > 11.0)));
 }
+
+/// An offer on the primitive that ends out of the resting hand's reach (the hand settled 15 cm
+/// from where the primitive went; revisions off, so the offer does not follow it) is placed at
+/// the hand as soon as the hand is seen at rest after the approach, the same part, without
+/// waiting out the offer timeout and without a refusal; with the hand where the primitive went,
+/// nothing happens until the timeout.
+#[test]
+fn an_offer_ending_out_of_the_resting_hand_s_reach_is_placed_at_the_hand_at_once() {
+    let layout = CellLayout::default_cell();
+    let cfg = ExecConfig { revision_period: f64::INFINITY, ..ExecConfig::default() };
+    for moved in [true, false] {
+        let mut exec = Executive::new(cfg.clone(), layout.clone(), model(), table()).unwrap();
+        let pre = commands(&exec.on_prediction(&prediction(0, "FP"), 0.0))[0].clone();
+        exec.on_joints(&pre.trajectory.points.last().unwrap().q);
+        exec.on_status(&done(&pre, 10.0));
+        let samples = reach("plate", 12.0);
+        let mut out = vec![];
+        for w in &samples {
+            out.extend(exec.on_wrist(w));
+        }
+        let hand = samples.last().unwrap().position;
+        let (offer, end) = to_offer(&mut exec, out, samples.last().unwrap().stamp, hand);
+        assert_eq!(offer.part, "FP");
+        exec.on_status(&RobotStatus { stamp: offer.start, id: offer.id, revision: offer.revision, state: CommandState::Accepted });
+        exec.on_joints(&offer.trajectory.points.last().unwrap().q);
+        let rest = if moved { [hand[0], hand[1] - 0.15, hand[2]] } else { hand };
+        let mut seen = vec![];
+        for w in still(rest, offer.start, end + cfg.offer_timeout - 0.1, 5000) {
+            let o = exec.on_wrist(&w);
+            if !o.is_empty() {
+                seen.push((w.stamp, o));
+            }
+        }
+        if !moved {
+            assert!(seen.iter().all(|(_, o)| commands(o).is_empty()), "within reach: nothing before the timeout: {seen:?}");
+            continue;
+        }
+        let (t, o) = seen.iter().find(|(_, o)| !commands(o).is_empty()).expect("placed before the timeout");
+        assert!(*t >= end && *t <= end + 0.3, "placed once the approach ended and the hand was seen at rest: {t} (end {end})");
+        let placed = commands(o)[0];
+        assert_eq!((placed.purpose, placed.part.as_str(), placed.grasp), (Purpose::Handover, "FP", Some(false)), "{placed:?}");
+        let g = layout.arm.forward(&placed.trajectory.points.last().unwrap().q).translation.vector;
+        let want = nalgebra::Vector3::from(rest) + layout.handover_offset("plate").unwrap();
+        assert!((g - want).norm() < 2e-3, "grasp frame {g:?} for {want:?}");
+        let events: Vec<_> = seen.iter().flat_map(|(_, o)| executive_events(o)).map(|e| e.event).collect();
+        assert!(
+            matches!(&events[..], [aip_msgs::ExecutiveEventKind::Placed { part, .. }] if part == "FP"),
+            "one placed offer, no refusal: {events:?}"
+        );
+        // the human takes it: reported, the wait from the reach's onset
+        let out = exec.on_status(&done(placed, *t + 2.0));
+        let report = out.iter().find_map(|o| if let Output::Handover(h) = o { Some(h.clone()) } else { None }).expect("a report");
+        assert_eq!(report.label, "FP");
+        assert!((report.requested_at - 12.0).abs() < 0.3, "{}", report.requested_at);
+    }
+}

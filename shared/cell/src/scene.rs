@@ -592,7 +592,7 @@ impl SceneBuilder {
                         format!("step {n}: {part} ({interaction}) offered{at} was refused: {why}")
                     }
                     ExecutiveEventKind::Placed { part, .. } => {
-                        format!("step {n}: every primitive's handover was refused: offering {part} at the observed hand")
+                        format!("step {n}: offering {part} at the observed hand, not on its primitive")
                     }
                     ExecutiveEventKind::GaveUp { part, .. } if part.is_empty() => {
                         format!("step {n}: every offer was refused: waiting for the next reach")
@@ -864,7 +864,7 @@ mod tests {
             ),
             (
                 ev(ExecutiveEventKind::Placed { part: "FP".into(), interaction: "plate".into(), target: [0.9, 0.1, 0.4] }),
-                "step 5: every primitive's handover was refused: offering FP at the observed hand",
+                "step 5: offering FP at the observed hand, not on its primitive",
             ),
             (
                 ev(ExecutiveEventKind::GaveUp { part: "FP".into(), requested_at: Some(30.0) }),

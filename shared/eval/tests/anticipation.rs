@@ -144,14 +144,25 @@ fn primitives_that_cannot_reach_the_hand_fall_back_to_a_handover_at_the_observed
     }
     let most = offers.values().copied().max().unwrap_or(0);
     assert!(most >= 3, "no step needed a third offer: {offers:?}");
-    // primitives/event counted them: every offer but the one taken refused, the placed ones
-    // among the offers, and no step given up (each ended with the right type in the hand)
+    // primitives/event counted them: every offer but the one taken was refused or, ending out
+    // of the resting hand's reach, replaced at once by one placed at the hand; the placed ones
+    // are among the offers (every step with a third offer has one), some steps placed early (the wrong type's primitive ends 6-14 cm
+    // from the hand), and no step was given up (each ended with the right type in the hand)
+    let mut early = 0;
     for s in steps(&r) {
         let n = offers.get(&s.step).copied().unwrap_or(0) as u32;
-        assert_eq!(s.refused + 1, n.max(1), "step {}: {} refused of {n} offers", s.step, s.refused);
-        assert!(s.placed <= n && (s.placed > 0) == (n >= 3), "step {}: {} placed of {n} offers", s.step, s.placed);
+        assert!(
+            s.refused < n.max(1) && n <= s.refused + 1 + s.placed,
+            "step {}: {} refused, {} placed of {n} offers",
+            s.step,
+            s.refused,
+            s.placed
+        );
+        assert!(s.placed <= n && (n < 3 || s.placed > 0), "step {}: {} placed of {n} offers", s.step, s.placed);
         assert_eq!(s.given_up, 0, "step {}", s.step);
+        early += n.saturating_sub(s.refused + 1);
     }
+    assert!(early > 0, "no offer was placed early");
     // the step's wait counts from the reach, as the world saw it
     for s in steps(&r) {
         let off = s.report_requested_at.unwrap() - s.requested_at.unwrap();

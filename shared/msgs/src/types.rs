@@ -320,9 +320,10 @@ pub enum ExecutiveEventKind {
         /// Why.
         cause: RefusalCause,
     },
-    /// Every interaction's primitive handover was refused, so the part is offered at the
-    /// observed hand (inverse kinematics to the latest wrist position plus the type's handover
-    /// offset), not on a primitive.
+    /// The part is offered at the observed hand (inverse kinematics to the latest wrist
+    /// position plus the type's handover offset), not on a primitive: its primitive's offer
+    /// ended out of the resting hand's reach, or every interaction's primitive handover was
+    /// refused.
     Placed {
         /// The part offered.
         part: String,

@@ -224,6 +224,12 @@ pub struct ExecConfig {
     pub revision_tolerance: f64,
     /// When to pre-trigger: always (the paper) or when the expected wait says it pays.
     pub pretrigger: Pretrigger,
+    /// An offer on a primitive whose approach has ended with the grasp frame farther than this
+    /// (m) from where the resting hand takes the part (the latest wrist position plus the
+    /// type's handover offset) is placed at the hand at once, the same part (item 8 of
+    /// docs/executive.md), instead of waiting out `offer_timeout` where the human cannot take
+    /// it. Infinite: never.
+    pub place_distance: f64,
 }
 
 impl ExecConfig {
@@ -251,9 +257,24 @@ impl Default for ExecConfig {
             revision_period: 0.05,
             revision_tolerance: 1e-3,
             pretrigger: Pretrigger::Always,
+            place_distance: PLACE_DISTANCE,
         }
     }
 }
+
+/// [`ExecConfig::place_distance`]'s default (m). In the simulated cell the shipped primitives'
+/// offers end 0.5-1.4 cm from the resting hand's handover point (`aip sim`, users 0, 7, 19);
+/// with the primitives trained under each other's names, the offers on the wrong type's
+/// primitive end 6-14 cm from it, 12-18 cm from the wrist, where the simulated human (12 cm)
+/// does not take them (docs/executive.md item 8).
+pub const PLACE_DISTANCE: f64 = 0.08;
+
+/// The hand counts as at rest when its wrist samples of the latest [`REST_WINDOW_S`] seconds
+/// stay within this distance of their mean (m).
+const REST_SPREAD_M: f64 = 0.015;
+
+/// See [`REST_SPREAD_M`] (s).
+const REST_WINDOW_S: f64 = 0.2;
 
 /// What the executive asks for.
 #[derive(Debug, Clone, PartialEq)]
@@ -762,10 +783,41 @@ impl Executive {
             out = self.refused(w.stamp);
         }
         out.extend(self.watch(w));
+        if out.is_empty() {
+            out = self.place_if_out_of_reach(w.stamp);
+        }
         if let Some(c) = self.revise_offer(w.stamp) {
             out.push(Output::Command(c));
         }
         out
+    }
+
+    /// An offer on a primitive whose approach has ended farther than
+    /// [`ExecConfig::place_distance`] from a resting hand: the same part is placed at the hand
+    /// now ([`Executive::place_offer`]), since the place is wrong whatever the type. Nothing
+    /// while the approach runs, the hand moves, or the hand cannot be reached (the offer then
+    /// runs out and is refused as before).
+    fn place_if_out_of_reach(&mut self, now: f64) -> Vec<Output> {
+        let Phase::Offer(o) = &self.phase else { return vec![] };
+        if o.placed || !self.cfg.place_distance.is_finite() || self.following.as_ref().is_none_or(|f| f.id != o.id) {
+            return vec![];
+        }
+        let dof = self.layout.dof();
+        let Some(end) = o.cmd.trajectory.points.last().filter(|p| p.q.len() >= dof) else { return vec![] };
+        if now < o.cmd.start + end.t {
+            return vec![];
+        }
+        let Some(hand) = offer::resting_hand(&self.buffer, now, REST_WINDOW_S, REST_SPREAD_M) else { return vec![] };
+        let Ok(off) = self.layout.handover_offset(&o.part.ty) else { return vec![] };
+        let g = self.layout.arm.forward(&end.q[..dof]).translation.vector;
+        let distance = (g - (hand + off)).norm();
+        if distance <= self.cfg.place_distance {
+            tracing::trace!(now, distance, wrist_distance = (g - hand).norm(), "the offer ended within reach of the resting hand");
+            return vec![];
+        }
+        let part = o.part.clone();
+        tracing::warn!(now, part = %part.label, distance, "the offer ended out of the resting hand's reach: placing it at the hand");
+        self.place_offer(part, now)
     }
 
     /// The human did not take the offered part: recognition was wrong. Back off with it (it goes
@@ -804,14 +856,27 @@ impl Executive {
             if let Some(part) = held
                 && self.recog.as_mut().is_some_and(|r| r.place())
             {
-                tracing::warn!(now, step, part = %part.label, "every primitive's handover was refused: offering at the observed hand");
-                let out = self.place_offer(part, now);
-                if !out.is_empty() {
-                    return out;
+                // a type already offered at the hand this reach (its offer ended out of reach)
+                // is not offered there again: the next type not yet placed is fetched instead
+                let was_placed = self.recog.as_ref().is_some_and(|r| r.decided.is_some_and(|d| r.placed.contains(&d)));
+                if !was_placed {
+                    tracing::warn!(now, step, part = %part.label, "every primitive's handover was refused: offering at the observed hand");
+                    let out = self.place_offer(part, now);
+                    if !out.is_empty() {
+                        return out;
+                    }
+                } else if let Some(next) = self.recog.as_mut().and_then(|r| r.switch()) {
+                    return self.switch_to(step, next, now);
                 }
             }
             return self.give_up(&label, now);
         };
+        self.switch_to(step, next, now)
+    }
+
+    /// Switch the step's confirmed action to interaction `next`: back off with the part in the
+    /// hand, correct the confirmed action, bring a part of `next` (see [`Executive::refused`]).
+    fn switch_to(&mut self, step: u32, next: usize, now: f64) -> Vec<Output> {
         tracing::debug!(now, step, to = %self.model.interactions[next].name, "refused: switching");
         let ty = self.model.interactions[next].name.clone();
         let previous = self.current.as_ref().and_then(|c| c.confirmed.as_ref()).map(|p| p.label.clone());
@@ -855,6 +920,12 @@ impl Executive {
         let until = now + d + self.cfg.offer_timeout;
         let sent = Arc::new(cmd.clone());
         let step = self.current.as_ref().map_or(self.history.len() as u32, |c| c.step);
+        if let Some(i) = self.model.interactions.iter().position(|m| m.name == part.ty)
+            && let Some(r) = self.recog.as_mut()
+            && !r.placed.contains(&i)
+        {
+            r.placed.push(i);
+        }
         let target = self.layout.handover_offset(&part.ty).map(|off| hand + off).unwrap_or(hand);
         let event = aip_msgs::ExecutiveEventKind::Placed { part: part.label.clone(), interaction: part.ty.clone(), target: target.into() };
         self.phase = Phase::Offer(Box::new(Offer { id, part, until, cmd: sent.clone(), revised_at: now, base: sent, placed: true }));

@@ -28,6 +28,22 @@ pub fn hand_position(buffer: &[(f64, Vector3<f64>)]) -> Option<Vector3<f64>> {
     (!last.is_empty()).then(|| last.iter().copied().sum::<Vector3<f64>>() / last.len() as f64)
 }
 
+/// The hand's position when it is at rest: the mean of the wrist samples of the latest
+/// `window` seconds before `now` when each is within `spread` (m) of it, and the buffer spans
+/// the window; `None` while the hand moves (or too little is seen).
+pub fn resting_hand(buffer: &[(f64, Vector3<f64>)], now: f64, window: f64, spread: f64) -> Option<Vector3<f64>> {
+    let first = buffer.first()?.0;
+    if first > now - window {
+        return None;
+    }
+    let recent: Vec<&Vector3<f64>> = buffer.iter().filter(|(t, _)| *t >= now - window && *t <= now).map(|(_, w)| w).collect();
+    if recent.is_empty() {
+        return None;
+    }
+    let mean = recent.iter().copied().sum::<Vector3<f64>>() / recent.len() as f64;
+    recent.iter().all(|w| (*w - mean).norm() <= spread).then_some(mean)
+}
+
 /// Splices the rest of a trajectory onto the arm's motion. `mean` holds `k + 1` postures at
 /// evenly spaced phases of a motion lasting `duration` s, of which `elapsed` s are over; the
 /// arm is at `from` now. Returns times (from now, starting at 0) and postures: the first is
@@ -162,5 +178,25 @@ mod tests {
         assert!((max_departure(&current, 0.5, &ts, &moved) - 0.3).abs() < 1e-12);
         // past its end the running one holds its last point
         assert!((max_departure(&current, 0.5, &[3.0], &[vec![2.1, -2.0]]) - 0.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_hand_is_at_rest_when_the_window_s_samples_stay_close_to_their_mean() {
+        // 100 Hz: still at (1, 0, 0) with 1 mm jitter from 1 s on, moving before
+        let buf: Vec<(f64, Vector3<f64>)> = (0..150)
+            .map(|i| {
+                let t = i as f64 * 0.01;
+                let x = if t < 1.0 { t } else { 1.0 + if i % 2 == 0 { 0.001 } else { -0.001 } };
+                (t, Vector3::new(x, 0.0, 0.0))
+            })
+            .collect();
+        let at = |now: f64| resting_hand(&buf[..=(now * 100.0).round() as usize], now, 0.2, 0.015);
+        // moving: the window reaches back into the motion (10 cm in 0.1 s)
+        assert_eq!(at(1.1), None);
+        let h = at(1.4).expect("at rest");
+        assert!((h - Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-3, "{h:?}");
+        // too little seen to tell
+        assert_eq!(resting_hand(&buf[140..], 1.45, 0.2, 0.015), None);
+        assert_eq!(resting_hand(&[], 1.0, 0.2, 0.015), None);
     }
 }

@@ -43,6 +43,10 @@ pub struct Recognizer {
     /// Every interaction's offer on its primitive was refused: this reach's offers now go to
     /// the observed hand by inverse kinematics ([`Recognizer::place`]).
     pub placing: bool,
+    /// The interactions whose part was offered at the observed hand this reach (by the
+    /// fallback, or because its primitive's offer ended out of the resting hand's reach): the
+    /// fallback's round does not offer them there again.
+    pub placed: Vec<usize>,
 }
 
 /// What one sample told.
@@ -85,6 +89,7 @@ impl Recognizer {
             posterior: vec![],
             refused: vec![],
             placing: false,
+            placed: vec![],
         })
     }
 
@@ -165,14 +170,18 @@ impl Recognizer {
 
     /// Every interaction refused on its primitive's handover: a second round of offers, each
     /// placed at the observed hand, starts with the decided interaction (its part is in the
-    /// robot's hand) and switches on as before. `false` when that round has already been had:
-    /// nothing is left to offer for this reach.
+    /// robot's hand) and switches on as before, leaving out the interactions already offered at
+    /// the hand ([`Recognizer::placed`]). `false` when that round has already been had, or every
+    /// interaction was offered at the hand: nothing is left to offer for this reach.
     pub fn place(&mut self) -> bool {
         if self.placing {
             return false;
         }
+        if (0..self.trackers.len()).all(|i| self.placed.contains(&i)) {
+            return false;
+        }
         self.placing = true;
-        self.refused.clear();
+        self.refused = self.placed.clone();
         true
     }
 }
@@ -273,5 +282,29 @@ mod tests {
         assert_eq!(r.switch(), Some(0), "the placed part refused too: the other");
         assert_eq!(r.switch(), None);
         assert!(r.exhausted() && !r.place(), "no third round");
+    }
+
+    #[test]
+    fn the_round_at_the_hand_leaves_out_what_was_already_offered_there() {
+        let model = aip_cell::shipped::default_model(&CellLayout::default_cell()).unwrap();
+        let fresh = || {
+            let mut r = Recognizer::new(&model, 1, (0.0, 0.0, 1), 0.0).unwrap();
+            r.posterior = vec![0.7, 0.3];
+            r.decided = Some(0);
+            r
+        };
+        // interaction 1's offer was placed at the hand early (out of reach) and refused there
+        let mut r = fresh();
+        r.placed = vec![1];
+        assert_eq!(r.switch(), Some(1));
+        assert_eq!(r.switch(), None);
+        assert!(r.place() && r.refused == vec![1], "only 0 is left for the hand: {:?}", r.refused);
+        assert_eq!(r.switch(), Some(0));
+        assert_eq!(r.switch(), None);
+        // both were offered at the hand already: no round at all
+        let mut r = fresh();
+        r.placed = vec![0, 1];
+        assert_eq!((r.switch(), r.switch()), (Some(1), None));
+        assert!(!r.place() && !r.placing);
     }
 }
