@@ -674,12 +674,13 @@ fn with_candidate_onsets_each_recognition_carries_the_onset_estimated_in_the_det
 /// from where the primitive went; revisions off, so the offer does not follow it) is placed at
 /// the hand as soon as the hand is seen at rest after the approach, the same part, without
 /// waiting out the offer timeout and without a refusal; with the hand where the primitive went,
-/// nothing happens until the timeout.
+/// or out of the arm's reach (3 m away: no inverse kinematics), nothing happens until the
+/// timeout.
 #[test]
 fn an_offer_ending_out_of_the_resting_hand_s_reach_is_placed_at_the_hand_at_once() {
     let layout = CellLayout::default_cell();
     let cfg = ExecConfig { revision_period: f64::INFINITY, ..ExecConfig::default() };
-    for moved in [true, false] {
+    for case in ["moved", "still", "unreachable"] {
         let mut exec = Executive::new(cfg.clone(), layout.clone(), model(), table()).unwrap();
         let pre = commands(&exec.on_prediction(&prediction(0, "FP"), 0.0))[0].clone();
         exec.on_joints(&pre.trajectory.points.last().unwrap().q);
@@ -694,7 +695,11 @@ fn an_offer_ending_out_of_the_resting_hand_s_reach_is_placed_at_the_hand_at_once
         assert_eq!(offer.part, "FP");
         exec.on_status(&RobotStatus { stamp: offer.start, id: offer.id, revision: offer.revision, state: CommandState::Accepted });
         exec.on_joints(&offer.trajectory.points.last().unwrap().q);
-        let rest = if moved { [hand[0], hand[1] - 0.15, hand[2]] } else { hand };
+        let rest = match case {
+            "moved" => [hand[0], hand[1] - 0.15, hand[2]],
+            "still" => hand,
+            _ => [hand[0] + 3.0, hand[1], hand[2]],
+        };
         let mut seen = vec![];
         for w in still(rest, offer.start, end + cfg.offer_timeout - 0.1, 5000) {
             let o = exec.on_wrist(&w);
@@ -702,8 +707,8 @@ fn an_offer_ending_out_of_the_resting_hand_s_reach_is_placed_at_the_hand_at_once
                 seen.push((w.stamp, o));
             }
         }
-        if !moved {
-            assert!(seen.iter().all(|(_, o)| commands(o).is_empty()), "within reach: nothing before the timeout: {seen:?}");
+        if case != "moved" {
+            assert!(seen.iter().all(|(_, o)| commands(o).is_empty()), "{case}: nothing before the timeout: {seen:?}");
             continue;
         }
         let (t, o) = seen.iter().find(|(_, o)| !commands(o).is_empty()).expect("placed before the timeout");

@@ -325,6 +325,9 @@ pub struct Executive {
     /// The motion the arm follows (the newest version it accepted; it holds at its end when
     /// done): where the arm will be, even before the joint states of the last moments come.
     following: Option<Arc<RobotCommand>>,
+    /// The offer (command id) found out of the resting hand's reach whose part could not be
+    /// placed at the hand (no inverse kinematics there): not tried again on every sample.
+    unplaceable: Option<u64>,
     /// The newest motion commanded.
     active: Option<Sent>,
     /// How late the arm's verdicts come.
@@ -424,6 +427,7 @@ impl Executive {
             current: None,
             q,
             following: None,
+            unplaceable: None,
             active: None,
             lateness: Lateness::default(),
             point: None,
@@ -799,7 +803,11 @@ impl Executive {
     /// runs out and is refused as before).
     fn place_if_out_of_reach(&mut self, now: f64) -> Vec<Output> {
         let Phase::Offer(o) = &self.phase else { return vec![] };
-        if o.placed || !self.cfg.place_distance.is_finite() || self.following.as_ref().is_none_or(|f| f.id != o.id) {
+        if o.placed
+            || !self.cfg.place_distance.is_finite()
+            || self.unplaceable == Some(o.id)
+            || self.following.as_ref().is_none_or(|f| f.id != o.id)
+        {
             return vec![];
         }
         let dof = self.layout.dof();
@@ -815,9 +823,13 @@ impl Executive {
             tracing::trace!(now, distance, wrist_distance = (g - hand).norm(), "the offer ended within reach of the resting hand");
             return vec![];
         }
-        let part = o.part.clone();
+        let (id, part) = (o.id, o.part.clone());
         tracing::warn!(now, part = %part.label, distance, "the offer ended out of the resting hand's reach: placing it at the hand");
-        self.place_offer(part, now)
+        let out = self.place_offer(part, now);
+        if out.is_empty() {
+            self.unplaceable = Some(id);
+        }
+        out
     }
 
     /// The human did not take the offered part: recognition was wrong. Back off with it (it goes
