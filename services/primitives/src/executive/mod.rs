@@ -299,6 +299,13 @@ pub enum Output {
     AskPrediction(Vec<String>),
 }
 
+impl Output {
+    /// `primitives/event`: what the executive concluded at `stamp` about `step`.
+    fn event(stamp: f64, step: u32, event: aip_msgs::ExecutiveEventKind) -> Self {
+        Output::Event(aip_msgs::ExecutiveEvent { stamp, step, event })
+    }
+}
+
 /// The executive.
 pub struct Executive {
     cfg: ExecConfig,
@@ -847,7 +854,7 @@ impl Executive {
         };
         let event = part.map(|p| {
             let event = aip_msgs::ExecutiveEventKind::Refused { part: p.label.clone(), interaction: p.ty.clone(), placed, cause };
-            Output::Event(aip_msgs::ExecutiveEvent { stamp: now, step, event })
+            Output::event(now, step, event)
         });
         let mut out: Vec<Output> = event.into_iter().collect();
         out.extend(self.switch_or_place(step, now));
@@ -941,7 +948,7 @@ impl Executive {
         let target = self.layout.handover_offset(&part.ty).map(|off| hand + off).unwrap_or(hand);
         let event = aip_msgs::ExecutiveEventKind::Placed { part: part.label.clone(), interaction: part.ty.clone(), target: target.into() };
         self.phase = Phase::Offer(Box::new(Offer { id, part, until, cmd: sent.clone(), revised_at: now, base: sent, placed: true }));
-        vec![Output::Event(aip_msgs::ExecutiveEvent { stamp: now, step, event }), Output::Command(cmd)]
+        vec![Output::event(now, step, event), Output::Command(cmd)]
     }
 
     /// Every part refused, on the primitives and at the hand: the part goes back to its
@@ -963,7 +970,7 @@ impl Executive {
             (c.confirmed, c.requested_at, c.offer_start) = (None, None, None);
         }
         let event = aip_msgs::ExecutiveEventKind::GaveUp { part: held.to_string(), requested_at };
-        vec![Output::Event(aip_msgs::ExecutiveEvent { stamp: now, step, event }), self.back_off(held, now)]
+        vec![Output::event(now, step, event), self.back_off(held, now)]
     }
 
     /// A wrist sample: detect the reach's onset, then recognise it.
