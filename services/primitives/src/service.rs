@@ -54,6 +54,10 @@ pub struct Config {
     /// handover point is placed at the hand at once (`inf`: never).
     #[arg(long, default_value_t = crate::executive::PLACE_DISTANCE)]
     pub place_distance: f64,
+    /// End the handover trajectory on eq. (7)'s own posture instead of IK of the handover point
+    /// its posterior predicts (docs/executive.md, item 4).
+    #[arg(long)]
+    pub no_handover_ik: bool,
     /// Floor of the observation noise variance of recognition and coordination (m²): each
     /// interaction uses the larger of this and its model's cross-validated `σ²`.
     #[arg(long, default_value_t = ExecConfig::default().observation_noise, allow_hyphen_values = true)]
@@ -138,6 +142,7 @@ pub fn executive(cfg: &Config) -> Result<Executive> {
         revision_period: cfg.revision_period,
         revision_tolerance: cfg.revision_tolerance,
         place_distance: cfg.place_distance,
+        handover_ik: !cfg.no_handover_ik,
         ..ExecConfig::default()
     };
     Executive::new(ec, layout, model, table).map_err(anyhow::Error::msg)
@@ -421,5 +426,7 @@ mod tests {
         assert!(executive(&parse(&["--onset-candidates", "5", "--onset-window", "0.04", "--onset-centre", "-0.01"])).is_ok());
         assert_eq!(c.place_distance, d.place_distance);
         assert!(executive(&parse(&["--place-distance", "inf"])).is_ok(), "inf: never placed early");
+        assert!(executive(&parse(&[])).unwrap().config().handover_ik, "on by default");
+        assert!(!executive(&parse(&["--no-handover-ik"])).unwrap().config().handover_ik);
     }
 }

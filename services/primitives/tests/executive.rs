@@ -730,3 +730,52 @@ fn an_offer_ending_out_of_the_resting_hand_s_reach_is_placed_at_the_hand_at_once
         assert!((report.requested_at - 12.0).abs() < 0.3, "{}", report.requested_at);
     }
 }
+
+/// The handover trajectory's end posture puts the grasp frame on the handover point the same
+/// offer publishes (`primitives/handover_point`'s `grasp_target`, the posterior's wrist at
+/// phase 1 plus the type's offset), in the handover orientation, and the trajectory still
+/// starts where the lift ended. With `handover_ik` off it ends on eq. (7)'s own posture, an
+/// affine map of the observations, which misses the point by millimetres.
+#[test]
+fn the_handover_ends_on_ik_of_the_handover_point_it_publishes_unless_turned_off() {
+    let layout = CellLayout::default_cell();
+    let offer_end = |handover_ik: bool| -> (f64, f64, f64) {
+        let cfg = ExecConfig { handover_ik, ..ExecConfig::default() };
+        let mut exec = Executive::new(cfg, layout.clone(), model(), table()).unwrap();
+        let pre = commands(&exec.on_prediction(&prediction(0, "FP"), 0.0))[0].clone();
+        exec.on_joints(&pre.trajectory.points.last().unwrap().q);
+        exec.on_status(&done(&pre, 10.0));
+        let mut out = vec![];
+        // a demonstrated reach, 6 cm further left and 2 cm higher: a hand the demonstrations
+        // did not go to
+        for mut w in reach("plate", 12.0) {
+            (w.position[1], w.position[2]) = (w.position[1] + 0.06, w.position[2] + 0.02);
+            out.extend(exec.on_wrist(&w));
+        }
+        let grasp = commands(&out).into_iter().find(|c| c.grasp == Some(true)).unwrap().clone();
+        exec.on_joints(&grasp.trajectory.points.last().unwrap().q);
+        let lift = commands(&exec.on_status(&done(&grasp, 20.0)))[0].clone();
+        exec.on_joints(&lift.trajectory.points.last().unwrap().q);
+        let out = exec.on_status(&done(&lift, 27.0));
+        let offer = commands(&out)[0].clone();
+        assert_eq!((offer.purpose, offer.grasp), (Purpose::Handover, Some(false)));
+        assert_eq!(offer.trajectory.points[0].q, lift.trajectory.points.last().unwrap().q, "the offer starts where the lift ended");
+        let point = out
+            .iter()
+            .find_map(|o| if let Output::HandoverPoint(p) = o { Some(p.clone()) } else { None })
+            .expect("the offer publishes its handover point");
+        assert!(point.samples > 0, "conditioned on the reach: {point:?}");
+        let pose = layout.arm.forward(&offer.trajectory.points.last().unwrap().q);
+        let miss = (pose.translation.vector - nalgebra::Vector3::from(point.grasp_target)).norm();
+        let turn = (aip_cell::layout::handover_rotation() * pose.rotation.inverse()).angle();
+        // the largest joint step between consecutive points: no jump where the correction ends
+        let qs: Vec<&Vec<f64>> = offer.trajectory.points.iter().map(|p| &p.q).collect();
+        let step = qs.windows(2).map(|w| w[0].iter().zip(w[1]).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max)).fold(0.0, f64::max);
+        (miss, turn, step)
+    };
+    let (on, on_turn, on_step) = offer_end(true);
+    let (off, _, off_step) = offer_end(false);
+    assert!(on < 1e-3 && on_turn < 6e-3, "with IK the grasp frame ends {on} m, {on_turn} rad from the handover point");
+    assert!(off > 2.0 * on && off > 1e-3, "eq. (7)'s posture alone misses it by {off} m (with IK {on} m)");
+    assert!(on_step < off_step * 1.5 + 1e-3, "the correction adds no jump: largest step {on_step} rad against {off_step} without");
+}

@@ -220,6 +220,18 @@ impl CellLayout {
         Ok(s.q.iter().copied().collect())
     }
 
+    /// The arm posture that meets the human's wrist at `wrist` for an interaction, found by IK
+    /// from `q_seed` alone (damped least squares, no restarts): the solution next to the seed,
+    /// or `None` when it does not converge from there (out of reach, or a joint limit in the
+    /// way). The executive ends eq. (7)'s handover trajectory on it, seeded with that
+    /// trajectory's own end posture (docs/executive.md, item 6); cheap when the seed is close.
+    pub fn handover_posture_near(&self, interaction: &str, wrist: &Vector3<f64>, q_seed: &[f64]) -> Option<Vec<f64>> {
+        let target = wrist + self.handover_offset(interaction).ok()?;
+        let opts = IkOptions { max_iter: 100, tol_position: 5e-4, tol_rotation: 5e-3, ..IkOptions::default() };
+        let s = self.arm.inverse(&target, Some(&handover_rotation()), q_seed, &opts);
+        s.converged.then(|| s.q.iter().copied().collect())
+    }
+
     /// The reach model of the (simulated) human for an interaction type: `[types.<type>.reach]`
     /// of the toolbox.
     pub fn reach_model(&self, interaction: &str) -> Result<ReachModel, String> {
@@ -251,5 +263,24 @@ mod tests {
         assert_eq!((shipped.dof(), shipped.home()), (7, &HOME[..]));
         let e = CellLayout::from_urdf("<robot name=\"r\"><link name=\"base\"/></robot>", "r.urdf", Toolbox::default_toolbox()).unwrap_err();
         assert!(e.starts_with("r.urdf") && e.contains(GRASP_LINK), "{e}");
+    }
+
+    #[test]
+    fn the_handover_posture_near_a_seed_is_the_ik_solution_next_to_it_or_none() {
+        let c = CellLayout::default_cell();
+        // where the plate's reach ends on average, 3 cm off sideways
+        let wrist = Vector3::from(c.reach_model("plate").unwrap().end) + Vector3::new(0.0, 0.03, 0.0);
+        let q = c.handover_posture("plate", &wrist, c.home()).unwrap();
+        // seeded 0.05 rad off the solution: back to a posture meeting the same point
+        let seed: Vec<f64> = q.iter().enumerate().map(|(i, v)| v + if i % 2 == 0 { 0.05 } else { -0.05 }).collect();
+        let near = c.handover_posture_near("plate", &wrist, &seed).expect("converges from next to a solution");
+        let pose = c.arm.forward(&near);
+        let target = wrist + c.handover_offset("plate").unwrap();
+        assert!((pose.translation.vector - target).norm() <= 5e-4, "{:?}", pose.translation);
+        assert!((handover_rotation() * pose.rotation.inverse()).angle() <= 5e-3);
+        assert!(near.iter().zip(&seed).all(|(a, b)| (a - b).abs() < 0.3), "next to the seed: {near:?} from {seed:?}");
+        // out of reach, or an unknown type: none
+        assert!(c.handover_posture_near("plate", &Vector3::new(3.0, 0.0, 0.3), &seed).is_none());
+        assert!(c.handover_posture_near("handle", &wrist, &seed).is_none());
     }
 }

@@ -53,6 +53,10 @@ pub struct SimArgs {
     /// pre-grasp, hedge or rest), as `aip cell --pretrigger`.
     #[arg(long, default_value = "always")]
     pretrigger: Pretrigger,
+    /// End the handover trajectory on eq. (7)'s own posture instead of IK of the handover point
+    /// its posterior predicts, as `aip-primitives --no-handover-ik`.
+    #[arg(long)]
+    no_handover_ik: bool,
 }
 
 /// The model of `path`, or the cell's default (trained from the shipped demonstrations).
@@ -83,6 +87,8 @@ pub struct SimRun<'a> {
     pub predictor: PredictorKind,
     /// When the executive pre-triggers.
     pub pretrigger: Pretrigger,
+    /// [`ExecConfig::handover_ik`].
+    pub handover_ik: bool,
 }
 
 impl SimRun<'_> {
@@ -91,7 +97,7 @@ impl SimRun<'_> {
         let cfg = WorldConfig { fidelity: self.fidelity, seed: self.seed, ..WorldConfig::default() };
         let mut world = World::with_layout(self.layout.clone(), cfg, self.labels.to_vec()).map_err(anyhow::Error::msg)?;
         let exec = Executive::new(
-            ExecConfig { mode, pretrigger: self.pretrigger, ..ExecConfig::default() },
+            ExecConfig { mode, pretrigger: self.pretrigger, handover_ik: self.handover_ik, ..ExecConfig::default() },
             self.layout.clone(),
             self.model.clone(),
             self.table.clone(),
@@ -144,6 +150,7 @@ pub fn run(a: SimArgs) -> Result<()> {
         time_scale: a.time_scale.unwrap_or(f64::INFINITY),
         predictor: a.predictor,
         pretrigger: a.pretrigger,
+        handover_ik: !a.no_handover_ik,
     };
     let baseline = match baseline_mode {
         Some(b) => {

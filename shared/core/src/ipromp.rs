@@ -372,6 +372,36 @@ impl InteractionPrimitive {
     }
 }
 
+/// Moves the end of a mean trajectory onto `goal`, keeping its start and its shape: row `i` of
+/// `mean` (`n` rows at evenly spaced phases `z_i = i / (n - 1)`, one column per DoF) gains
+/// `s(z_i) (goal - mean_end)`, with `s` the minimum-jerk profile ([`crate::human::min_jerk`]:
+/// 0 at phase 0 and 1 at phase 1, with zero slope and curvature at both), so the first row is
+/// unchanged, the last is `goal` exactly, and no velocity is added at either end.
+///
+/// Not an equation of the paper. Eq. (7)'s mean is affine in what it observes, while the
+/// demonstrated robot posture is IK of where the hand goes, a curved function of it; the
+/// executive uses this to end the conditioned trajectory (eq. 3 under eq. 7's posterior) on IK
+/// of the handover point the same posterior predicts (docs/executive.md, item 6). `goal` must
+/// hold one value per column; with fewer than two rows nothing changes.
+pub fn retarget_end(mean: &mut DMatrix<f64>, goal: &[f64]) {
+    let (n, dof) = mean.shape();
+    assert_eq!(goal.len(), dof, "retarget_end: one goal value per DoF");
+    if n < 2 {
+        return;
+    }
+    let delta: Vec<f64> = (0..dof).map(|j| goal[j] - mean[(n - 1, j)]).collect();
+    for i in 1..n {
+        let s = crate::human::min_jerk(i as f64 / (n - 1) as f64);
+        for (j, d) in delta.iter().enumerate() {
+            mean[(i, j)] += s * d;
+        }
+    }
+    // exactly the goal, whatever the rounding of s(1) * delta
+    for (j, g) in goal.iter().enumerate() {
+        mean[(n - 1, j)] = *g;
+    }
+}
+
 /// A robot trajectory from eq. (3) under the conditioned weights.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ConditionedTrajectory {

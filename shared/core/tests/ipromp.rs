@@ -270,3 +270,37 @@ fn identical_durations_train() {
     let opts = TrainOptions { basis: 6, ..Default::default() };
     InteractionPrimitive::train("plate", &names(&HUMAN), &names(&ROBOT), &[demo0.clone(), demo0.clone(), demo0], &opts).unwrap();
 }
+
+/// `retarget_end` against its closed form: row i gains s(z_i) (goal - end) with s the
+/// minimum-jerk profile, so the start stays, the end is the goal, and half-way it has moved
+/// half the correction (s(0.5) = 0.5); the slope of the correction is zero at both ends.
+#[test]
+fn retargeting_the_end_keeps_the_start_and_ends_on_the_goal() {
+    let n = 41;
+    let mean = DMatrix::from_fn(n, 2, |i, j| (i as f64 / (n - 1) as f64) * (1.0 + j as f64) + 0.1 * j as f64);
+    let goal = [1.3, 1.7];
+    let mut m = mean.clone();
+    ipromp::retarget_end(&mut m, &goal);
+    let delta = [goal[0] - mean[(n - 1, 0)], goal[1] - mean[(n - 1, 1)]];
+    for i in 0..n {
+        let z = i as f64 / (n - 1) as f64;
+        let s = 10.0 * z.powi(3) - 15.0 * z.powi(4) + 6.0 * z.powi(5);
+        for j in 0..2 {
+            assert!((m[(i, j)] - (mean[(i, j)] + s * delta[j])).abs() < 1e-12, "row {i} dof {j}");
+        }
+    }
+    assert_eq!(m.row(0), mean.row(0));
+    assert_eq!((m[(n - 1, 0)], m[(n - 1, 1)]), (goal[0], goal[1]));
+    assert!((m[(20, 0)] - (mean[(20, 0)] + 0.5 * delta[0])).abs() < 1e-12);
+    // no velocity added at the ends: the first and last steps change by O(1/n^3) of the correction
+    let step = |a: &DMatrix<f64>, i: usize| a[(i + 1, 0)] - a[(i, 0)];
+    assert!((step(&m, 0) - step(&mean, 0)).abs() < 1e-3 * delta[0].abs());
+    assert!((step(&m, n - 2) - step(&mean, n - 2)).abs() < 1e-3 * delta[0].abs());
+    // one row, or a goal equal to the end: unchanged
+    let mut one = DMatrix::from_element(1, 2, 0.4);
+    ipromp::retarget_end(&mut one, &goal);
+    assert_eq!(one, DMatrix::from_element(1, 2, 0.4));
+    let mut same = mean.clone();
+    ipromp::retarget_end(&mut same, &[mean[(n - 1, 0)], mean[(n - 1, 1)]]);
+    assert!((same - &mean).abs().max() < 1e-15);
+}

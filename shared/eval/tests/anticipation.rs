@@ -123,13 +123,13 @@ fn primitives_that_cannot_reach_the_hand_fall_back_to_a_handover_at_the_observed
     // the plate's primitive named screw and the screw's named plate (as a model trained on
     // demonstrations filed in each other's folders would be): every reach is recognised as the
     // other type, whose part is refused, and the switched part's primitive ends far from the
-    // hand, so it is refused too. Before the fallback the robot held that part for ever.
+    // hand, so it is refused too. Before the fallback the robot held that part for ever. (With
+    // the end on IK of the predicted handover point, the default, the switched part's
+    // primitive ends at the hand and is taken: the next test. Here eq. (7)'s own posture.)
     let t = table();
-    let mut m = model();
-    let (a, b) = (m.interactions[0].name.clone(), m.interactions[1].name.clone());
-    (m.interactions[0].name, m.interactions[1].name) = (b, a);
+    let m = swapped_model();
     let scenario = t.row(0).unwrap();
-    let cfg = ExecConfig { mode: Mode::Reactive, ..ExecConfig::default() };
+    let cfg = ExecConfig { mode: Mode::Reactive, handover_ik: false, ..ExecConfig::default() };
     let (r, _) = go_with(cfg, WorldConfig::default(), scenario, &t, &m);
     assert!(r.rejected.is_empty(), "{:?}", r.rejected);
     assert_eq!(r.out.steps.len(), 17);
@@ -168,4 +168,44 @@ fn primitives_that_cannot_reach_the_hand_fall_back_to_a_handover_at_the_observed
         let off = s.report_requested_at.unwrap() - s.requested_at.unwrap();
         assert!(off.abs() < 0.25, "step {}: onset reported {off:.2} s off", s.step);
     }
+}
+
+/// The shipped primitives with their names swapped (as a model trained on demonstrations filed
+/// in each other's folders would be).
+fn swapped_model() -> aip_core::model::Model {
+    let mut m = model();
+    let (a, b) = (m.interactions[0].name.clone(), m.interactions[1].name.clone());
+    (m.interactions[0].name, m.interactions[1].name) = (b, a);
+    m
+}
+
+#[test]
+fn with_the_end_on_ik_of_the_predicted_handover_point_the_switched_part_reaches_the_hand() {
+    // the swapped primitives again, now with the handover ending on IK of the handover point
+    // the posterior predicts (the default): after the wrong type's refusal the right part,
+    // though carried on the other type's primitive, ends where the observed reach says the
+    // hand is, and is taken; no step needs a third offer, and the human waits less than with
+    // eq. (7)'s posture
+    let t = table();
+    let m = swapped_model();
+    let scenario = t.row(0).unwrap();
+    let run = |handover_ik: bool| {
+        let cfg = ExecConfig { mode: Mode::Reactive, handover_ik, ..ExecConfig::default() };
+        go_with(cfg, WorldConfig::default(), scenario.clone(), &t, &m).0
+    };
+    let (ik, eq7) = (run(true), run(false));
+    assert!(ik.rejected.is_empty(), "{:?}", ik.rejected);
+    assert_eq!(ik.out.steps.len(), 17);
+    let mut offers = std::collections::BTreeMap::<u32, usize>::new();
+    for c in ik.commands.values().filter(|c| c.purpose == aip_msgs::Purpose::Handover && c.grasp == Some(false)) {
+        *offers.entry(c.step).or_default() += 1;
+    }
+    for s in steps(&ik) {
+        assert_eq!(world_type(s_(&s.wanted)), world_type(s_(&s.delivered)), "step {}: the right type in the end", s.step);
+        let n = offers.get(&s.step).copied().unwrap_or(0);
+        assert!(n <= 2, "step {}: {n} offers ({} refused, {} placed)", s.step, s.refused, s.placed);
+        assert_eq!((s.given_up, s.placed), (0, 0), "step {}", s.step);
+    }
+    let total = |r: &RunResult| steps(r).iter().map(|s| s.wait_s.unwrap()).sum::<f64>();
+    assert!(total(&ik) < total(&eq7), "waits with IK {:.1} s, without {:.1} s", total(&ik), total(&eq7));
 }

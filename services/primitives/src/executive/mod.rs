@@ -230,6 +230,13 @@ pub struct ExecConfig {
     /// docs/executive.md), instead of waiting out `offer_timeout` where the human cannot take
     /// it. Infinite: never.
     pub place_distance: f64,
+    /// The handover trajectory ends on IK of the handover point that eq. (7)'s posterior
+    /// predicts (the human's wrist at phase 1 plus the type's offset), from eq. (7)'s own end
+    /// posture, blended in over the motion (`aip_core::ipromp::retarget_end`; item 6 of
+    /// docs/executive.md): the grasp frame arrives where the published handover point says.
+    /// Off: eq. (7)'s posture, an affine map of the observations (off by 0.5-1 cm late in the
+    /// reach on the shipped data, more over a wider range).
+    pub handover_ik: bool,
 }
 
 impl ExecConfig {
@@ -258,6 +265,7 @@ impl Default for ExecConfig {
             revision_tolerance: 1e-3,
             pretrigger: Pretrigger::Always,
             place_distance: PLACE_DISTANCE,
+            handover_ik: true,
         }
     }
 }
@@ -507,6 +515,11 @@ impl Executive {
             }
         }
         out
+    }
+
+    /// Its parameters.
+    pub fn config(&self) -> &ExecConfig {
+        &self.cfg
     }
 
     /// The cell it serves.
@@ -1101,7 +1114,7 @@ impl Executive {
         let conditioned = self.recog.as_ref().and_then(|r| r.conditioned(idx));
         let samples = self.recog.as_ref().and_then(|r| r.samples(idx)).unwrap_or(0);
         let hand = offer::hand_position(&self.buffer);
-        let (mean, end) = match conditioned {
+        let (mut mean, end) = match conditioned {
             Some(post) => (p.robot_mean(&post, k + 1), Some(p.human_at(&post, 1.0))),
             None => (offer::conditioned_mean(p, &hand?, k)?, None),
         };
@@ -1121,6 +1134,9 @@ impl Executive {
             grasp_target: std::array::from_fn(|i| position[i] + offset[i]),
             samples: samples as u32,
         });
+        if self.cfg.handover_ik {
+            offer::end_at_handover_point(&self.layout, ty, &Vector3::from(position), &mut mean);
+        }
         let (ts, mut qs) = offer::splice(&mean, duration, elapsed, from)?;
         let moved = offer::clamp_to_limits(&mut qs, &self.layout.arm.limits());
         if moved > 0 {

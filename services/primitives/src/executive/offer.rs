@@ -22,6 +22,25 @@ pub fn conditioned_mean(p: &InteractionPrimitive, hand: &Vector3<f64>, k: usize)
     Some(p.robot_mean(&post, k + 1))
 }
 
+/// Ends `mean` (eq. 7's handover trajectory, one row per phase) on IK of the handover point
+/// for the hand at `hand` (`aip_cell::CellLayout::handover_posture_near`, seeded with the
+/// mean's own end), blended in over the motion (`aip_core::ipromp::retarget_end`). Returns
+/// whether it did: where IK does not converge from there, `mean` stays eq. (7)'s.
+pub fn end_at_handover_point(layout: &aip_cell::CellLayout, ty: &str, hand: &Vector3<f64>, mean: &mut DMatrix<f64>) -> bool {
+    let Some(last) = mean.nrows().checked_sub(1) else { return false };
+    let end: Vec<f64> = mean.row(last).iter().copied().collect();
+    match layout.handover_posture_near(ty, hand, &end) {
+        Some(q) => {
+            aip_core::ipromp::retarget_end(mean, &q);
+            true
+        }
+        None => {
+            tracing::debug!(%ty, hand = ?hand.as_slice(), "no IK of the handover point from eq. (7)'s end posture: eq. (7)'s kept");
+            false
+        }
+    }
+}
+
 /// The mean of the latest [`HAND_SAMPLES`] wrist samples (`None` without samples).
 pub fn hand_position(buffer: &[(f64, Vector3<f64>)]) -> Option<Vector3<f64>> {
     let last: Vec<&Vector3<f64>> = buffer.iter().rev().take(HAND_SAMPLES).map(|(_, w)| w).collect();
