@@ -39,7 +39,7 @@ py_has() { python3 -c "import $1" >/dev/null 2>&1; }
 echo "== building the benchmarks (profile $profile)"
 # each bench is built as it will be run (per package: a workspace-wide build unifies other
 # features, and the run would rebuild them while the machine should be quiet)
-benches=(aip-core:lookup aip-core:ipromp aip-arm-sim:rtf aip-eval:latency aip-eval:record aip-eval:render)
+benches=(aip-core:lookup aip-core:ipromp aip-cell:handover aip-arm-sim:rtf aip-eval:latency aip-eval:record aip-eval:render)
 if [ "$check" = 1 ]; then
   # only whether they build: once, workspace-wide, with the features the test build unified
   # (reusing what `cargo test --workspace` compiled; per package would rebuild zenoh and more)
@@ -99,6 +99,7 @@ step lookup cargo bench --quiet --profile "$profile" -p aip-core --bench lookup 
 py_has numpy && step numpy python3 scripts/anchors/numpy_lookup.py
 step ipromp cargo bench --quiet --profile "$profile" -p aip-core --bench ipromp -- "recognize_2_and_condition_mean_30obs|phase_recognize_2_and_condition_mean_30obs|phase_update_one_sample|robot_mean_161_steps"
 py_has movement_primitives && step mp python3 scripts/anchors/mp_condition.py
+step handover cargo bench --quiet --profile "$profile" -p aip-cell --bench handover -- "handover_ik_end_161_steps"
 step physics cargo bench --quiet --profile "$profile" -p aip-arm-sim --bench rtf
 step latency cargo bench --quiet --profile "$profile" -p aip-eval --bench latency -- --handovers 3
 step record cargo bench --quiet --profile "$profile" -p aip-eval --bench record -- --reps 5
@@ -117,6 +118,7 @@ phase_upd_us=$(us "$(crit phase_update_one_sample_2_interactions_15_candidates)"
 phase_on_us=$(us "$(crit phase_recognize_2_and_condition_mean_30obs_3_onsets)")
 phase_upd_on_us=$(us "$(crit phase_update_one_sample_2_interactions_15_candidates_3_onsets)")
 robot_mean_us=$(us "$(crit robot_mean_161_steps)")
+handover_ik_us=$(us "$(crit handover_ik_end_161_steps)")
 mp_ms=$(awk '/^mp_condition_ms/ {print $2}' "$tmp/mp" 2>/dev/null || true)
 mp_us=$(awk -v m="${mp_ms:-nan}" 'BEGIN { if (m == "nan") print "nan"; else printf "%.1f", m * 1e3 }')
 arm_us=$(awk '/lwr4_hand/ {print $(NF-4)}' "$tmp/physics")
@@ -160,6 +162,7 @@ r_lat99=$(ratio "$lat_p99" "$ping_p99")
   echo "| the same by 3 candidate onsets (\`--onset-candidates 3\`), batch | ${phase_on_us} us | | | (#12: <= 250 us) | $(yes_no "$phase_on_us" 250 le) | ${loads[ipromp]} |"
   echo "| the same by 3 candidate onsets, one wrist sample | ${phase_upd_on_us} us | | | (#12: <= 25 us) | $(yes_no "$phase_upd_on_us" 25 le) | ${loads[ipromp]} |"
   echo "| eq. (3): the robot's posterior-mean trajectory, 161 steps (what the executive computes per handover revision) | ${robot_mean_us} us | | | | | ${loads[ipromp]} |"
+  echo "| its end on IK of the predicted handover point (\`handover_ik\`, per revision: the wrist at phase 1, IK from eq. (7)'s end, the blend over 161 steps) | ${handover_ik_us} us | | | | | ${loads[handover]} |"
   echo "| physics step, 1 kHz, pybullet's kuka_iiwa URDF | ${iiwa_us} us | pybullet 3.2.7, same URDF ${pyb_us:-not measured} us | ${r_phys} | ratio >= 1.0 | $(yes_no "$r_phys" 1.0 ge) | ${loads[physics]} |"
   echo "| physics step, our arm + 5-finger hand | ${arm_us} us | | | <= 20 us | $(yes_no "$arm_us" 20 le) | ${loads[physics]} |"
   echo "| the whole simulated world (arm, hand, table, 17 parts, human), physics | ${world_us} us | | | | | ${loads[physics]} |"
@@ -169,7 +172,7 @@ r_lat99=$(ratio "$lat_p99" "$ping_p99")
   echo "| that assembly's MCAP | ${rec_file} MB | | | <= 8 MB (for \`aip cell\`'s physics run: see README) | $(yes_no "$rec_file" 8 le) | ${loads[record]} |"
   echo
   echo "## What each bench printed"
-  for n in lookup numpy ipromp mp physics latency record; do
+  for n in lookup numpy ipromp mp handover physics latency record; do
     [ -s "$tmp/$n" ] || continue
     echo
     echo "### $n (load ${loads[$n]})"

@@ -301,7 +301,20 @@ fn eval_recognition_only_prints_the_recognition_section_for_given_demonstrations
         ratios.sort_by(f64::total_cmp);
         let median = (ratios[7] + ratios[8]) / 2.0;
         assert!((median - ratio(&table[1])).abs() < 0.006, "{pct} %: median ratio {median} vs the table's {:?}", table[1]);
+        // the end by IK (column 8 of the phase table, its ratio to the prior's error): the
+        // cases' median agrees with the table
+        let mut ik: Vec<f64> = at
+            .iter()
+            .map(|r| r[col("error_phase_ik_m")].parse::<f64>().unwrap() / r[col("error_prior_m")].parse::<f64>().unwrap())
+            .collect();
+        ik.sort_by(f64::total_cmp);
+        let ik_table: f64 = table[1][8].parse().unwrap();
+        assert!(((ik[7] + ik[8]) / 2.0 - ik_table).abs() < 0.006, "{pct} %: IK ratio {:?} vs the table's {:?}", ik, table[1]);
     }
+    // the whole reach seen: IK of the predicted handover point lands closer than eq. (7)'s
+    // affine posture (the demonstrations' postures are IK of the real end point)
+    let ik_ratio: f64 = whole[1][8].parse().unwrap();
+    assert!(ik_ratio < ratio(&whole[1]), "end by IK {ik_ratio} vs eq. (7) {:?}", whole[1]);
     let o = aip().args(["eval", "--recognition-only", "--demos"]).arg(dir.path().join("nope")).output().unwrap();
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("nope"), "the missing demos folder is named");

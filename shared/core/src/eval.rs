@@ -114,6 +114,12 @@ pub struct HeldOut {
     /// The same under the mixture over the candidate durations
     /// ([`crate::phase::PhaseTracker::mixture`], eq. 7 with the duration integrated out).
     pub robot_final_mixture: Vec<f64>,
+    /// With phase estimation: the human DoFs the true interaction's posterior at the most
+    /// probable duration predicts for the movement's end (phase 1; the executive's handover
+    /// point, `primitives/handover_point`, is this plus the type's offset).
+    pub human_final_phase: Vec<f64>,
+    /// The same under the prior (nothing observed).
+    pub human_final_prior: Vec<f64>,
     /// The demonstration's real duration (s).
     pub duration_true: f64,
     /// The true interaction's estimated duration (posterior mean, s) and its spread.
@@ -213,6 +219,7 @@ pub fn cross_validate(
         for (s, f) in sets.iter().zip(&per_set) {
             let prim = model.get(&s.name).ok_or_else(|| format!("no primitive {}", s.name))?;
             let prior_final = final_row(&prim.robot_mean(&prim.prior.prior_latent(), 2));
+            let human_prior: Vec<f64> = prim.human_at(&prim.prior.prior_latent(), 1.0).0.iter().copied().collect();
             for &i in &f[fold] {
                 let demo = &s.demos[i];
                 let onset_error =
@@ -255,6 +262,8 @@ pub fn cross_validate(
                         posterior_true_phase: ph.recognition.posterior[true_idx],
                         robot_final_phase: final_row(&prim.robot_mean(&ph.recognition.conditioned[true_idx], 2)),
                         robot_final_mixture: final_row(&prim.robot_mean(&mixture, 2)),
+                        human_final_phase: prim.human_at(&ph.recognition.conditioned[true_idx], 1.0).0.iter().copied().collect(),
+                        human_final_prior: human_prior.clone(),
                         duration_true: demo.duration(),
                         duration_estimated: est.duration,
                         duration_std: est.duration_std,

@@ -287,7 +287,8 @@ fn draw_recognition<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, rec: &[Fr
     let mut c = chart(&halves[1], "Handover position error (eq. 7), held-out demonstrations", 0.0..1.05, 0.0..top, 55)?;
     c.configure_mesh().x_desc(x_desc).y_desc("median error (cm)").draw().map_err(e)?;
     let curve = |f: fn(&FractionScore) -> f64| rec.iter().map(|r| (r.fraction, f(r) * 100.0)).collect::<Vec<_>>();
-    dotted_line(&mut c, &curve(|r| r.phase_error_m), BLUE_, 3, "eq. 7, phase estimated (the executive)")?;
+    dotted_line(&mut c, &curve(|r| r.ik_error_m), PURPLE_, 3, "eq. 7, phase estimated, end on IK (the executive)")?;
+    dotted_line(&mut c, &curve(|r| r.phase_error_m), BLUE_, 3, "eq. 7, phase estimated")?;
     dotted_line(&mut c, &curve(|r| r.posterior_error_m), ORANGE_, 2, "eq. 7, mean duration (the paper)")?;
     dotted_line(&mut c, &curve(|r| r.prior_error_m), GRAY_, 2, "prior mean (not conditioned)")?;
     dotted_line(&mut c, &curve(|r| r.latest_error_m), GREEN_, 2, "latest wrist as the end")?;
@@ -296,7 +297,7 @@ fn draw_recognition<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, rec: &[Fr
 
 /// Recognition accuracy and handover error versus the observed fraction.
 pub fn recognition_figure(dir: &Path, rec: &[FractionScore]) -> Result<Figure> {
-    let caption = "Left: recognition accuracy of eq. (4)-(6) versus the observed fraction of the human's movement (cross-validated). Right: distance of the robot's grasp frame at the end of the handover from where the human's wrist really ended: eq. 7 on the observed part with the phase estimated (what the executive plans the handover with), eq. 7 with the demonstrated mean duration (the paper), the prior mean, and eq. 7 on the latest wrist sample taken as the end of the movement.";
+    let caption = "Left: recognition accuracy of eq. (4)-(6) versus the observed fraction of the human's movement (cross-validated). Right: distance of the robot's grasp frame at the end of the handover from where the human's wrist really ended: eq. 7 on the observed part with the phase estimated and the end on IK of the handover point it predicts (what the executive plans the handover with), the same with eq. 7's own end posture, eq. 7 with the demonstrated mean duration (the paper), the prior mean, and eq. 7 on the latest wrist sample taken as the end of the movement.";
     render!(dir, "recognition", caption, (1400, 520), draw_recognition(rec))
 }
 

@@ -530,7 +530,10 @@ pub fn recognition_md(o: &mut String, recognition: &[FractionScore], decision: &
          the observation noise and the prior's shrinkage cross-validated by `aip train`. The shipped demonstrations' speeds vary 0.65-1.35x the mean. \
          Ratio: the median over cases of the conditioned end posture's error divided by the prior's (the issue's goal: at most 0.5 at 30 %, 0.3 at 50 %, 0.1 at 80 %); \
          beside it the same ratio for eq. (7) on the mixture over the candidates (the duration integrated out, what the cell used before). \
-         Duration error: of the posterior mean, and of the most probable duration.\n",
+         Duration error: of the posterior mean, and of the most probable duration. \
+         End by IK: what the executive commands by default (`--no-handover-ik` turns it off): the handover trajectory ends on IK of the handover point \
+         the same posterior predicts (its wrist at phase 1 plus the type's offset), from eq. (7)'s end posture; its ratio to the prior's error as above, \
+         and to the prior's handover point by IK (nothing observed, the same correction).\n",
         aip_core::phase::DEFAULT_CANDIDATES
     );
     let mut head = String::from("| observed | accuracy |");
@@ -541,7 +544,7 @@ pub fn recognition_md(o: &mut String, recognition: &[FractionScore], decision: &
     }
     let _ = writeln!(
         o,
-        "{head} error, posterior (cm) | ratio to the prior | ratio, mixture | phase error | duration error | duration error, most probable | cases |\n{sep}---|---|---|---|---|---|---|"
+        "{head} error, posterior (cm) | ratio to the prior | ratio, mixture | error, end by IK (cm) | ratio, end by IK | ratio, end by IK, to the prior by IK | phase error | duration error | duration error, most probable | cases |\n{sep}---|---|---|---|---|---|---|---|---|---|"
     );
     for f in recognition {
         let mut row = format!("| {:.0} % | {:.2} |", f.fraction * 100.0, f.accuracy_phase);
@@ -550,10 +553,13 @@ pub fn recognition_md(o: &mut String, recognition: &[FractionScore], decision: &
         }
         let _ = writeln!(
             o,
-            "{row} {:.1} | {:.2} | {:.2} | {:.3} | {:.1} % | {:.1} % | {} |",
+            "{row} {:.1} | {:.2} | {:.2} | {:.1} | {:.2} | {:.2} | {:.3} | {:.1} % | {:.1} % | {} |",
             f.phase_error_m * 100.0,
             f.phase_error_ratio,
             f.mixture_error_ratio,
+            f.ik_error_m * 100.0,
+            f.ik_error_ratio,
+            f.ik_error_ratio_ik_prior,
             f.phase_abs_error,
             f.duration_rel_error * 100.0,
             f.peak_duration_rel_error * 100.0,

@@ -107,6 +107,16 @@ pub struct FractionScore {
     /// The same ratio for eq. (7) on the mixture over the candidate durations (the duration
     /// integrated out).
     pub mixture_error_ratio: f64,
+    /// With phase estimation and the end on IK (what the executive commands by default,
+    /// `ExecConfig::handover_ik`): median handover error of the posture IK finds for the
+    /// predicted handover point from eq. (7)'s end posture ([`ik_final`]).
+    pub ik_error_m: f64,
+    /// Median ratio of that error to the prior's (the same prior as `phase_error_ratio`).
+    pub ik_error_ratio: f64,
+    /// The prior's handover point by IK (nothing observed), median error.
+    pub prior_ik_error_m: f64,
+    /// Median ratio of `ik_error_m`'s cases to the prior's by IK, per case.
+    pub ik_error_ratio_ik_prior: f64,
     /// Median absolute error of the estimated phase of the latest sample.
     pub phase_abs_error: f64,
     /// Median relative error of the estimated duration (posterior mean), `|d̂ - d| / d`.
@@ -486,6 +496,18 @@ pub fn handover_error(layout: &CellLayout, interaction: &str, q_final: &[f64], w
     (p - target).norm()
 }
 
+/// The end posture the executive commands by default (`ExecConfig::handover_ik`): IK of the
+/// handover point for the predicted wrist `human_pred` (plus the type's offset), from eq. (7)'s
+/// end posture `q_eq7` ([`CellLayout::handover_posture_near`]); eq. (7)'s where IK does not
+/// converge from there, as the executive does.
+pub fn ik_final(layout: &CellLayout, interaction: &str, q_eq7: &[f64], human_pred: &[f64]) -> Vec<f64> {
+    if human_pred.len() != 3 {
+        return q_eq7.to_vec();
+    }
+    let hand = Vector3::new(human_pred[0], human_pred[1], human_pred[2]);
+    layout.handover_posture_near(interaction, &hand, q_eq7).unwrap_or_else(|| q_eq7.to_vec())
+}
+
 /// The first line of [`cases_csv`]: its format and version (`docs/formats.md`).
 pub const CASES_FORMAT: &str = "# aip-eval-cases/1";
 
@@ -497,7 +519,7 @@ pub fn cases_csv(held: &[HeldOut], layout: &CellLayout) -> String {
     o.push_str(
         "interaction,demo,fraction,observed_s,recognised,posterior_true,recognised_phase,posterior_true_phase,\
          duration_true_s,duration_estimated_s,duration_std_s,duration_peak_s,phase_true,phase_estimated,\
-         error_prior_m,error_posterior_m,error_latest_m,error_phase_m,error_mixture_m\n",
+         error_prior_m,error_posterior_m,error_latest_m,error_phase_m,error_mixture_m,error_phase_ik_m,error_prior_ik_m\n",
     );
     for h in held {
         let err = |q: &[f64]| handover_error(layout, &h.interaction, q, &h.human_final);
@@ -513,6 +535,8 @@ pub fn cases_csv(held: &[HeldOut], layout: &CellLayout) -> String {
             err(&h.robot_final_latest),
             err(&h.robot_final_phase),
             err(&h.robot_final_mixture),
+            err(&ik_final(layout, &h.interaction, &h.robot_final_phase, &h.human_final_phase)),
+            err(&ik_final(layout, &h.interaction, &h.robot_final_prior, &h.human_final_prior)),
         ];
         let v: Vec<String> = v.iter().map(|x| format!("{x:.6}")).collect();
         o.push_str(&format!(
@@ -568,6 +592,30 @@ pub fn fraction_scores(held: &[HeldOut], fractions: &[f64], layout: &CellLayout)
                 .zip(&prior)
                 .map(|(h, b)| handover_error(layout, &h.interaction, &h.robot_final_mixture, &h.human_final) / b.max(1e-9))
                 .collect();
+            let ik: Vec<f64> = at
+                .iter()
+                .map(|h| {
+                    handover_error(
+                        layout,
+                        &h.interaction,
+                        &ik_final(layout, &h.interaction, &h.robot_final_phase, &h.human_final_phase),
+                        &h.human_final,
+                    )
+                })
+                .collect();
+            let prior_ik: Vec<f64> = at
+                .iter()
+                .map(|h| {
+                    handover_error(
+                        layout,
+                        &h.interaction,
+                        &ik_final(layout, &h.interaction, &h.robot_final_prior, &h.human_final_prior),
+                        &h.human_final,
+                    )
+                })
+                .collect();
+            let ik_ratio: Vec<f64> = ik.iter().zip(&prior).map(|(a, b)| a / b.max(1e-9)).collect();
+            let ik_ratio_ik: Vec<f64> = ik.iter().zip(&prior_ik).map(|(a, b)| a / b.max(1e-9)).collect();
             let rel =
                 |d: fn(&HeldOut) -> f64| median(&at.iter().map(|h| (d(h) - h.duration_true).abs() / h.duration_true).collect::<Vec<_>>());
             FractionScore {
@@ -582,6 +630,10 @@ pub fn fraction_scores(held: &[HeldOut], fractions: &[f64], layout: &CellLayout)
                 phase_error_m: median(&with_phase).unwrap_or(f64::NAN),
                 phase_error_ratio: median(&ratio).unwrap_or(f64::NAN),
                 mixture_error_ratio: median(&mixture_ratio).unwrap_or(f64::NAN),
+                ik_error_m: median(&ik).unwrap_or(f64::NAN),
+                ik_error_ratio: median(&ik_ratio).unwrap_or(f64::NAN),
+                prior_ik_error_m: median(&prior_ik).unwrap_or(f64::NAN),
+                ik_error_ratio_ik_prior: median(&ik_ratio_ik).unwrap_or(f64::NAN),
                 phase_abs_error: median(&at.iter().map(|h| (h.phase_estimated - h.phase_true).abs()).collect::<Vec<_>>())
                     .unwrap_or(f64::NAN),
                 duration_rel_error: rel(|h| h.duration_estimated).unwrap_or(f64::NAN),
