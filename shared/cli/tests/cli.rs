@@ -287,6 +287,16 @@ fn sim_compares_reactive_and_anticipative_on_the_embedded_data() {
     assert!((reduction("screw") - 35.0).abs() <= 2.0, "{out}");
     let plate = out.lines().find(|l| l.starts_with("plate ")).expect("a plate row in the table");
     assert!(plate.contains("37 %"), "the paper's figure beside ours: {plate}");
+    // eq. (7)'s own end posture (--no-handover-ik): the same handovers, the same waits here
+    // (the grasp frame ends a few mm from the IK end, well inside the human's reach)
+    let eq7 = d.path().join("eq7.json");
+    ok(&["sim", "--user", "19", "--fidelity", "kinematic", "--no-handover-ik", "--summary", eq7.to_str().unwrap()]);
+    let t: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&eq7).unwrap()).unwrap();
+    assert_eq!(t["delivered"].as_u64(), Some(17), "{t}");
+    for ty in ["plate", "screw"] {
+        let (a, b) = (s["per_type"][ty]["wait_s"].as_f64().unwrap(), t["per_type"][ty]["wait_s"].as_f64().unwrap());
+        assert!((a - b).abs() < 0.1, "{ty}: {a} s with IK, {b} s without");
+    }
     let e = fails(&["sim", "--sequence", "SC FP"]);
     assert!(e.contains("scenario: step 1"), "{e}");
     let e = fails(&["sim", "--user", "99"]);
