@@ -55,7 +55,7 @@ pub struct Config {
     #[arg(long, default_value_t = crate::executive::PLACE_DISTANCE)]
     pub place_distance: f64,
     /// End the handover trajectory on eq. (7)'s own posture instead of IK of the handover point
-    /// its posterior predicts (docs/executive.md, item 4).
+    /// its posterior predicts (docs/executive.md, item 6).
     #[arg(long)]
     pub no_handover_ik: bool,
     /// Floor of the observation noise variance of recognition and coordination (m²): each

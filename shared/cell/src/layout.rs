@@ -223,9 +223,12 @@ impl CellLayout {
     /// The arm posture that meets the human's wrist at `wrist` for an interaction, found by IK
     /// from `q_seed` alone (damped least squares, no restarts): the solution next to the seed,
     /// or `None` when it does not converge from there (out of reach, or a joint limit in the
-    /// way). The executive ends eq. (7)'s handover trajectory on it, seeded with that
+    /// way), or when `q_seed` is not one value per arm joint. The executive ends eq. (7)'s handover trajectory on it, seeded with that
     /// trajectory's own end posture (docs/executive.md, item 6); cheap when the seed is close.
     pub fn handover_posture_near(&self, interaction: &str, wrist: &Vector3<f64>, q_seed: &[f64]) -> Option<Vec<f64>> {
+        if q_seed.len() != self.dof() {
+            return None;
+        }
         let target = wrist + self.handover_offset(interaction).ok()?;
         let opts = IkOptions { max_iter: 100, tol_position: 5e-4, tol_rotation: 5e-3, ..IkOptions::default() };
         let s = self.arm.inverse(&target, Some(&handover_rotation()), q_seed, &opts);
@@ -282,5 +285,6 @@ mod tests {
         // out of reach, or an unknown type: none
         assert!(c.handover_posture_near("plate", &Vector3::new(3.0, 0.0, 0.3), &seed).is_none());
         assert!(c.handover_posture_near("handle", &wrist, &seed).is_none());
+        assert!(c.handover_posture_near("plate", &wrist, &seed[..6]).is_none(), "6 values for 7 joints");
     }
 }
