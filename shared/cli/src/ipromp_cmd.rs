@@ -267,6 +267,16 @@ pub struct ConditionArgs {
     /// CSV to write: t,<robot dofs>.
     #[arg(long)]
     out: PathBuf,
+    /// End the trajectory on IK of the handover point the posterior predicts (the wrist at
+    /// phase 1 plus the interaction type's `handover_offset`), from eq. (7)'s end posture, as
+    /// the cell's executive does (docs/executive.md, item 6). Needs a cell (`--urdf`,
+    /// `--toolbox`) whose arm's joints are the model's robot DoFs, a toolbox type named as the
+    /// interaction, and the wrist's x, y, z as the human DoFs. The `_std` columns stay eq. (7)'s.
+    #[arg(long)]
+    handover_ik: bool,
+    /// The robot and the task (for `--handover-ik`).
+    #[command(flatten)]
+    cell: aip_cell::CellFiles,
 }
 
 pub fn condition(a: ConditionArgs) -> Result<()> {
@@ -289,7 +299,10 @@ pub fn condition(a: ConditionArgs) -> Result<()> {
     let est = tracker.estimate();
     // the posterior is conditioned at the most probable duration: the trajectory lasts that long
     let dur = a.duration.unwrap_or(est.peak_duration);
-    let traj = p.robot_trajectory(&post, dur, a.samples);
+    let mut traj = p.robot_trajectory(&post, dur, a.samples);
+    if a.handover_ik {
+        end_on_handover_point(&a, p, &post, &mut traj)?;
+    }
     if let Some((i, j)) = (0..traj.t.len()).flat_map(|i| (0..traj.dofs.len()).map(move |j| (i, j))).find(|&(i, j)| {
         let v = traj.mean[(i, j)];
         !v.is_finite() || v.abs() > 1e6
@@ -332,6 +345,45 @@ pub fn condition(a: ConditionArgs) -> Result<()> {
     }
     write_atomic(&a.out, &out)?;
     eprintln!("wrote {} ({} samples over {:.3} s, conditioned on {} human samples)", a.out.display(), traj.t.len(), dur, obs.t.len());
+    Ok(())
+}
+
+/// `aip condition --handover-ik`: the trajectory's end moved onto IK of the handover point the
+/// posterior predicts, as the executive does (`aip_core::ipromp::retarget_end`).
+fn end_on_handover_point(
+    a: &ConditionArgs,
+    p: &aip_core::ipromp::InteractionPrimitive,
+    post: &aip_core::promp::LatentPosterior,
+    traj: &mut aip_core::ipromp::ConditionedTrajectory,
+) -> Result<()> {
+    let layout = a.cell.layout()?;
+    let arm = layout.arm_joints();
+    if traj.dofs != arm {
+        bail!("--handover-ik: the model's robot DoFs {:?} are not the arm's joints {:?} (pass the robot with --urdf)", traj.dofs, arm);
+    }
+    let offset = layout.handover_offset(&a.interaction).map_err(|e| anyhow::anyhow!("--handover-ik: {e}"))?;
+    let (m, _) = p.human_at(post, 1.0);
+    if m.len() != 3 {
+        bail!("--handover-ik: the human DoFs {:?} must be the wrist's x, y, z (m)", p.human_dofs);
+    }
+    let wrist = nalgebra::Vector3::new(m[0], m[1], m[2]);
+    let target = wrist + offset;
+    let last = traj.mean.nrows() - 1;
+    let end: Vec<f64> = traj.mean.row(last).iter().copied().collect();
+    match layout.handover_posture_near(&a.interaction, &wrist, &end) {
+        Some(q) => {
+            let moved = q.iter().zip(&end).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            aip_core::ipromp::retarget_end(&mut traj.mean, &q);
+            eprintln!(
+                "end on IK of the handover point [{:.4}, {:.4}, {:.4}] (the predicted wrist plus the offset): eq. (7)'s end moved by at most {moved:.4} rad",
+                target.x, target.y, target.z
+            );
+        }
+        None => eprintln!(
+            "IK of the handover point [{:.4}, {:.4}, {:.4}] does not converge from eq. (7)'s end posture: eq. (7)'s trajectory written",
+            target.x, target.y, target.z
+        ),
+    }
     Ok(())
 }
 

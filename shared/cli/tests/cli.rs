@@ -314,3 +314,85 @@ fn an_empty_scenario_is_a_clear_error() {
         assert!(e.contains("the sequence has no labels") && !e.contains("panicked"), "aip {cmd}: {e}");
     }
 }
+
+/// `aip condition --handover-ik` on primitives trained on the cell's own demonstrations: the
+/// written trajectory ends with the grasp frame on the handover point it reports (checked with
+/// `aip robot fk`), eq. (7)'s own end does not, the start is eq. (7)'s; a model whose robot
+/// DoFs are not the arm's joints, or a type the toolbox lacks, is a clear error.
+#[test]
+fn condition_with_handover_ik_ends_on_the_predicted_handover_point() {
+    let d = tempfile::tempdir().unwrap();
+    let p = |n: &str| d.path().join(n).to_str().unwrap().to_string();
+    ok(&["data", "demos", "--per-interaction", "8", "--seed", "3", "--out", &p("demos")]);
+    ok(&["train", "--demos", &p("demos"), "--human-dofs", "wrist_x,wrist_y,wrist_z", "--out", &p("m.json")]);
+    // 60 % of a plate demonstration, its wrist columns
+    let demo = aip_core::demos::Trajectory::read_csv(&d.path().join("demos/plate/demo_000.csv")).unwrap();
+    let n = demo.t.len() * 6 / 10;
+    write_csv(&d.path().join("obs.csv"), &demo, 3, n);
+    let cond = |extra: &[&str], out: &str| {
+        let o = aip(&[
+            &["condition", "--model", &p("m.json"), "--interaction", "plate", "--observation", &p("obs.csv"), "--out", &p(out)][..],
+            extra,
+        ]
+        .concat());
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stderr).to_string()
+    };
+    let said = cond(&["--handover-ik"], "ik.csv");
+    cond(&[], "eq7.csv");
+    // "end on IK of the handover point [x, y, z] ..."
+    let inside = said.split("handover point [").nth(1).and_then(|r| r.split(']').next()).unwrap_or_else(|| panic!("{said}"));
+    let target: Vec<f64> = inside.split(',').map(|v| v.trim().parse().unwrap()).collect();
+    let urdf = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../robots/lwr4_hand.urdf");
+    let grasp = |file: &str| -> (Vec<f64>, Vec<f64>, f64) {
+        let t = aip_core::demos::Trajectory::read_csv(&d.path().join(file)).unwrap();
+        let last: Vec<String> = t.values.row(t.t.len() - 1).iter().map(|v| v.to_string()).collect();
+        let fk: serde_json::Value = serde_json::from_str(&ok(&[
+            "robot",
+            "fk",
+            "--urdf",
+            urdf.to_str().unwrap(),
+            "--link",
+            "grasp_frame",
+            "--q",
+            &last.join(" "),
+            "--json",
+        ]))
+        .unwrap();
+        let pos: Vec<f64> = fk["position"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        let miss = pos.iter().zip(&target).map(|(a, b)| (a - b).powi(2)).sum::<f64>().sqrt();
+        (t.values.row(0).iter().copied().collect(), pos, miss)
+    };
+    let ((ik_start, _, ik_miss), (eq7_start, _, eq7_miss)) = (grasp("ik.csv"), grasp("eq7.csv"));
+    // the reported point is rounded to 0.1 mm; IK stops within 0.5 mm of it
+    assert!(ik_miss < 7e-4, "with IK the grasp frame ends {ik_miss} m from the handover point ({said})");
+    assert!(eq7_miss > 2.0 * ik_miss && eq7_miss > 1e-3, "eq. (7)'s end is {eq7_miss} m from it, IK's {ik_miss} m");
+    assert_eq!(ik_start, eq7_start, "the start is eq. (7)'s");
+    // another robot: its joints are not the model's robot DoFs
+    let two = d.path().join("two.urdf");
+    std::fs::write(
+        &two,
+        r#"<robot name="two"><link name="base"/><link name="l1"/><link name="grasp_frame"/>
+        <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>
+          <limit lower="-1" upper="2" effort="1" velocity="1"/></joint>
+        <joint name="j2" type="revolute"><parent link="l1"/><child link="grasp_frame"/><origin xyz="0.3 0 0"/><axis xyz="0 1 0"/>
+          <limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>"#,
+    )
+    .unwrap();
+    let e = fails(&[
+        "condition",
+        "--model",
+        &p("m.json"),
+        "--interaction",
+        "plate",
+        "--observation",
+        &p("obs.csv"),
+        "--out",
+        &p("x.csv"),
+        "--handover-ik",
+        "--urdf",
+        two.to_str().unwrap(),
+    ]);
+    assert!(e.contains("--handover-ik") && e.contains("lwr_a1") && e.contains("j1"), "{e}");
+    assert!(!d.path().join("x.csv").exists());
+}
