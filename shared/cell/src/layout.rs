@@ -5,7 +5,7 @@
 use aip_core::human::ReachModel;
 use aip_core::kinematics::{Chain, IkOptions, IkSolution, RobotModel};
 use aip_core::task::Toolbox;
-use nalgebra::{UnitQuaternion, Vector3};
+use nalgebra::{DMatrix, UnitQuaternion, Vector3};
 
 use crate::shipped::DEFAULT_URDF;
 
@@ -233,6 +233,20 @@ impl CellLayout {
         let opts = IkOptions { max_iter: 100, tol_position: 5e-4, tol_rotation: 5e-3, ..IkOptions::default() };
         let s = self.arm.inverse(&target, Some(&handover_rotation()), q_seed, &opts);
         s.converged.then(|| s.q.iter().copied().collect())
+    }
+
+    /// Ends `mean` (a trajectory of the arm, one row per evenly spaced phase, one column per arm
+    /// joint) on [`CellLayout::handover_posture_near`] of `wrist`, seeded with its own last row,
+    /// blended in over the motion (`aip_core::ipromp::retarget_end`). Returns how far its end
+    /// moved (rad, the largest joint), or `None` where IK does not converge from there, `mean`
+    /// unchanged. What the executive's handover and `aip condition --handover-ik` end on.
+    pub fn end_on_handover_point(&self, interaction: &str, wrist: &Vector3<f64>, mean: &mut DMatrix<f64>) -> Option<f64> {
+        let last = mean.nrows().checked_sub(1)?;
+        let end: Vec<f64> = mean.row(last).iter().copied().collect();
+        let q = self.handover_posture_near(interaction, wrist, &end)?;
+        let moved = q.iter().zip(&end).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        aip_core::ipromp::retarget_end(mean, &q);
+        Some(moved)
     }
 
     /// The reach model of the (simulated) human for an interaction type: `[types.<type>.reach]`

@@ -368,12 +368,8 @@ fn end_on_handover_point(
     }
     let wrist = nalgebra::Vector3::new(m[0], m[1], m[2]);
     let target = wrist + offset;
-    let last = traj.mean.nrows() - 1;
-    let end: Vec<f64> = traj.mean.row(last).iter().copied().collect();
-    match layout.handover_posture_near(&a.interaction, &wrist, &end) {
-        Some(q) => {
-            let moved = q.iter().zip(&end).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-            aip_core::ipromp::retarget_end(&mut traj.mean, &q);
+    match layout.end_on_handover_point(&a.interaction, &wrist, &mut traj.mean) {
+        Some(moved) => {
             eprintln!(
                 "end on IK of the handover point [{:.4}, {:.4}, {:.4}] (the predicted wrist plus the offset): eq. (7)'s end moved by at most {moved:.4} rad",
                 target.x, target.y, target.z

@@ -23,22 +23,14 @@ pub fn conditioned_mean(p: &InteractionPrimitive, hand: &Vector3<f64>, k: usize)
 }
 
 /// Ends `mean` (eq. 7's handover trajectory, one row per phase) on IK of the handover point
-/// for the hand at `hand` (`aip_cell::CellLayout::handover_posture_near`, seeded with the
-/// mean's own end), blended in over the motion (`aip_core::ipromp::retarget_end`). Returns
-/// whether it did: where IK does not converge from there, `mean` stays eq. (7)'s.
+/// for the hand at `hand` ([`aip_cell::CellLayout::end_on_handover_point`]). Returns whether
+/// it did: where IK does not converge from eq. (7)'s end posture, `mean` stays eq. (7)'s.
 pub fn end_at_handover_point(layout: &aip_cell::CellLayout, ty: &str, hand: &Vector3<f64>, mean: &mut DMatrix<f64>) -> bool {
-    let Some(last) = mean.nrows().checked_sub(1) else { return false };
-    let end: Vec<f64> = mean.row(last).iter().copied().collect();
-    match layout.handover_posture_near(ty, hand, &end) {
-        Some(q) => {
-            aip_core::ipromp::retarget_end(mean, &q);
-            true
-        }
-        None => {
-            tracing::debug!(%ty, hand = ?hand.as_slice(), "no IK of the handover point from eq. (7)'s end posture: eq. (7)'s kept");
-            false
-        }
+    let done = layout.end_on_handover_point(ty, hand, mean).is_some();
+    if !done {
+        tracing::debug!(%ty, hand = ?hand.as_slice(), "no IK of the handover point from eq. (7)'s end posture: eq. (7)'s kept");
     }
+    done
 }
 
 /// The mean of the latest [`HAND_SAMPLES`] wrist samples (`None` without samples).
