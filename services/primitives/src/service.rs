@@ -58,6 +58,11 @@ pub struct Config {
     /// its posterior predicts (docs/executive.md, item 6).
     #[arg(long)]
     pub no_handover_ik: bool,
+    /// Eq. (4)'s prior over the interactions is the sequence forecast's type probabilities
+    /// mixed with the uniform prior by this weight, in [0, 1]; 1 is the paper's uniform prior
+    /// (docs/executive.md, item 10). Eq. (1)'s predictions carry no probabilities: uniform.
+    #[arg(long, default_value_t = crate::executive::TASK_PRIOR_FLOOR, allow_hyphen_values = true)]
+    pub task_prior_floor: f64,
     /// Floor of the observation noise variance of recognition and coordination (m²): each
     /// interaction uses the larger of this and its model's cross-validated `σ²`.
     #[arg(long, default_value_t = ExecConfig::default().observation_noise, allow_hyphen_values = true)]
@@ -130,6 +135,9 @@ pub fn executive(cfg: &Config) -> Result<Executive> {
             cfg.onset_centre
         ));
     }
+    if !(0.0..=1.0).contains(&cfg.task_prior_floor) {
+        return Err(anyhow!("--task-prior-floor {}: must be a weight in [0, 1] (1: the uniform prior)", cfg.task_prior_floor));
+    }
     let ec = ExecConfig {
         mode: cfg.exec_mode,
         observation_noise: cfg.observation_noise,
@@ -143,6 +151,7 @@ pub fn executive(cfg: &Config) -> Result<Executive> {
         revision_tolerance: cfg.revision_tolerance,
         place_distance: cfg.place_distance,
         handover_ik: !cfg.no_handover_ik,
+        task_prior_floor: Some(cfg.task_prior_floor),
         ..ExecConfig::default()
     };
     Executive::new(ec, layout, model, table).map_err(anyhow::Error::msg)
@@ -428,5 +437,11 @@ mod tests {
         assert!(executive(&parse(&["--place-distance", "inf"])).is_ok(), "inf: never placed early");
         assert!(executive(&parse(&[])).unwrap().config().handover_ik, "on by default");
         assert!(!executive(&parse(&["--no-handover-ik"])).unwrap().config().handover_ik);
+        assert_eq!(executive(&parse(&[])).unwrap().config().task_prior_floor, d.task_prior_floor);
+        assert_eq!(executive(&parse(&["--task-prior-floor", "1"])).unwrap().config().task_prior_floor, Some(1.0));
+        for bad in ["1.5", "-0.1", "NaN"] {
+            let e = executive(&parse(&["--task-prior-floor", bad])).err().expect("refused").to_string();
+            assert!(e.contains("--task-prior-floor"), "{e}");
+        }
     }
 }

@@ -779,3 +779,47 @@ fn the_handover_ends_on_ik_of_the_handover_point_it_publishes_unless_turned_off(
     assert!(off > 2.0 * on && off > 1e-3, "eq. (7)'s posture alone misses it by {off} m (with IK {on} m)");
     assert!(on_step < off_step * 1.5 + 1e-3, "the correction adds no jump: largest step {on_step} rad against {off_step} without");
 }
+
+/// Every recognition published while `interaction`'s reach is watched, after the forecast
+/// `P(FP) = p_plate`, by an executive with `cfg`.
+fn recognitions_after(cfg: ExecConfig, p_plate: f64, interaction: &str) -> (Vec<aip_msgs::Recognition>, Vec<aip_msgs::TaskAction>) {
+    let mut exec = Executive::new(cfg, CellLayout::default_cell(), model(), table()).unwrap();
+    let pre = commands(&exec.on_prediction(&forecast(0, p_plate), 0.0))[0].clone();
+    assert!(exec.on_status(&done(&pre, 10.0)).is_empty());
+    let out: Vec<Output> = reach(interaction, 12.0).iter().flat_map(|w| exec.on_wrist(w)).collect();
+    let recs = out.iter().filter_map(|o| if let Output::Recognition(r) = o { Some(r.clone()) } else { None }).collect();
+    let actions = out.iter().filter_map(|o| if let Output::Action(a) = o { Some(a.clone()) } else { None }).collect();
+    (recs, actions)
+}
+
+#[test]
+fn recognition_takes_the_forecast_s_type_probabilities_as_eq_4_s_prior_and_the_movement_still_overrules_it() {
+    let uniform = ExecConfig { task_prior_floor: None, ..ExecConfig::default() };
+    let floor = aip_primitives::executive::TASK_PRIOR_FLOOR;
+    assert_eq!(ExecConfig::default().task_prior_floor, Some(floor), "on by default");
+    // the forecast says screw with 0.9; the human reaches for a screw
+    let (with, _) = recognitions_after(ExecConfig::default(), 0.1, "screw");
+    let (without, _) = recognitions_after(uniform.clone(), 0.1, "screw");
+    assert!(!with.is_empty() && with.len() == without.len());
+    // the same samples, the same likelihoods (eq. 5); the posterior odds are the likelihood
+    // odds times the prior odds: ((1 - λ) 0.9 + λ/2) / ((1 - λ) 0.1 + λ/2)
+    let prior_odds = ((1.0 - floor) * 0.9 + floor / 2.0) / ((1.0 - floor) * 0.1 + floor / 2.0);
+    let score = |r: &aip_msgs::Recognition, n: &str| r.scores.iter().find(|s| s.name == n).unwrap().clone();
+    for (a, b) in with.iter().zip(&without).take(5) {
+        let (sa, pa, sb, pb) = (score(a, "screw"), score(a, "plate"), score(b, "screw"), score(b, "plate"));
+        assert_eq!((sa.log_likelihood, pa.log_likelihood), (sb.log_likelihood, pb.log_likelihood));
+        let odds = (sa.posterior / pa.posterior) / (sb.posterior / pb.posterior);
+        assert!((odds / prior_odds - 1.0).abs() < 1e-6, "odds ratio {odds} vs the prior's {prior_odds}");
+    }
+    assert!(score(&with[0], "screw").posterior > score(&without[0], "screw").posterior);
+    // the same forecast, and the human reaches for a plate: recognised as a plate all the same
+    let (recs, actions) = recognitions_after(ExecConfig::default(), 0.1, "plate");
+    assert!(!recs.is_empty());
+    assert_eq!(actions.len(), 1);
+    assert_eq!(actions[0].interaction, "plate", "the movement overrules the prior");
+    // a floor of 1 is the paper's uniform prior
+    let (one, _) = recognitions_after(ExecConfig { task_prior_floor: Some(1.0), ..ExecConfig::default() }, 0.1, "screw");
+    for (a, b) in one.iter().zip(&without) {
+        assert!((score(a, "screw").posterior - score(b, "screw").posterior).abs() < 1e-12);
+    }
+}

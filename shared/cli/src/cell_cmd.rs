@@ -81,6 +81,11 @@ pub struct CellArgs {
     /// between the stations, or rest; each decision is published on primitives/decision).
     #[arg(long, default_value = "always")]
     pretrigger: Pretrigger,
+    /// Recognition's eq. (4) prior: the forecast's type probabilities mixed with the uniform
+    /// prior by this weight in [0, 1] (1: the paper's uniform prior), as
+    /// `aip-primitives --task-prior-floor`.
+    #[arg(long, default_value_t = aip_primitives::executive::TASK_PRIOR_FLOOR, value_parser = crate::sim_cmd::weight, allow_hyphen_values = true)]
+    task_prior_floor: f64,
     /// The sequencer learns: every finished assembly is appended to this table file and
     /// predicted from (as `aip-sequencer --learn`); run the cell twice for a returning user.
     #[arg(long)]
@@ -217,7 +222,7 @@ async fn one_run(mode: Mode, inp: &Inputs<'_>, monitor: &Node, record: Option<Pa
         }),
     ));
     let exec = Executive::new(
-        ExecConfig { mode, pretrigger: a.pretrigger, ..ExecConfig::default() },
+        ExecConfig { mode, pretrigger: a.pretrigger, task_prior_floor: Some(a.task_prior_floor), ..ExecConfig::default() },
         layout.clone(),
         inp.model.clone(),
         inp.table.clone(),

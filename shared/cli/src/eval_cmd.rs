@@ -187,11 +187,16 @@ fn recognition_stage(a: &EvalArgs, sets: &[InteractionDemos], layout: &CellLayou
     let held =
         cross_validate(sets, &human, &robot, &train_options(a), online(a)?, a.folds, fr, |d, n| progress("recognition", d, n, "folds"))
             .map_err(|e| anyhow!(e))?;
+    // the forecast's type probabilities at every step of the table's users (each left out),
+    // for recognition with eq. (4)'s prior the task's, as the executive recognises
+    let table = LookupTable::from_path_or_shipped(a.table.as_deref())?;
+    let steps =
+        aip_eval::results::step_forecasts(&table, &layout.toolbox).map_err(|e| anyhow!("the forecast of {}: {e}", table.source()))?;
     if let Some(path) = &a.cases {
-        std::fs::write(path, aip_eval::results::cases_csv(&held, layout)).with_context(|| format!("writing {}", path.display()))?;
+        std::fs::write(path, aip_eval::results::cases_csv(&held, layout, &steps)).with_context(|| format!("writing {}", path.display()))?;
         eprintln!("[recognition] {} held-out cases written to {}", held.len(), path.display());
     }
-    Ok((fraction_scores(&held, fr, layout), decision(&held)))
+    Ok((fraction_scores(&held, fr, layout, &steps), decision(&held)))
 }
 
 /// How the cross-validation observes (`--observation-noise`, `--onset-*`).

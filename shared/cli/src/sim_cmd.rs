@@ -57,6 +57,19 @@ pub struct SimArgs {
     /// its posterior predicts, as `aip-primitives --no-handover-ik`.
     #[arg(long)]
     no_handover_ik: bool,
+    /// Recognition's eq. (4) prior: the forecast's type probabilities mixed with the uniform
+    /// prior by this weight in [0, 1] (1: the paper's uniform prior), as
+    /// `aip-primitives --task-prior-floor`.
+    #[arg(long, default_value_t = aip_primitives::executive::TASK_PRIOR_FLOOR, value_parser = weight, allow_hyphen_values = true)]
+    task_prior_floor: f64,
+}
+
+/// A weight in [0, 1] (`--task-prior-floor`).
+pub fn weight(s: &str) -> Result<f64, String> {
+    s.parse::<f64>()
+        .ok()
+        .filter(|w| (0.0..=1.0).contains(w))
+        .ok_or_else(|| format!("{s:?} is not a weight in [0, 1] (1: the uniform prior)"))
 }
 
 /// The model of `path`, or the cell's default (trained from the shipped demonstrations).
@@ -89,6 +102,8 @@ pub struct SimRun<'a> {
     pub pretrigger: Pretrigger,
     /// [`ExecConfig::handover_ik`].
     pub handover_ik: bool,
+    /// [`ExecConfig::task_prior_floor`].
+    pub task_prior_floor: Option<f64>,
 }
 
 impl SimRun<'_> {
@@ -97,7 +112,13 @@ impl SimRun<'_> {
         let cfg = WorldConfig { fidelity: self.fidelity, seed: self.seed, ..WorldConfig::default() };
         let mut world = World::with_layout(self.layout.clone(), cfg, self.labels.to_vec()).map_err(anyhow::Error::msg)?;
         let exec = Executive::new(
-            ExecConfig { mode, pretrigger: self.pretrigger, handover_ik: self.handover_ik, ..ExecConfig::default() },
+            ExecConfig {
+                mode,
+                pretrigger: self.pretrigger,
+                handover_ik: self.handover_ik,
+                task_prior_floor: self.task_prior_floor,
+                ..ExecConfig::default()
+            },
             self.layout.clone(),
             self.model.clone(),
             self.table.clone(),
@@ -151,6 +172,7 @@ pub fn run(a: SimArgs) -> Result<()> {
         predictor: a.predictor,
         pretrigger: a.pretrigger,
         handover_ik: !a.no_handover_ik,
+        task_prior_floor: Some(a.task_prior_floor),
     };
     let baseline = match baseline_mode {
         Some(b) => {

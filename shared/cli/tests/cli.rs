@@ -297,6 +297,21 @@ fn sim_compares_reactive_and_anticipative_on_the_embedded_data() {
         let (a, b) = (s["per_type"][ty]["wait_s"].as_f64().unwrap(), t["per_type"][ty]["wait_s"].as_f64().unwrap());
         assert!((a - b).abs() < 0.1, "{ty}: {a} s with IK, {b} s without");
     }
+    // the paper's uniform recognition prior (--task-prior-floor 1): every part delivered, the
+    // waits within a tenth of a second (recognition decides after a quarter of the reach,
+    // where the movement alone is sure)
+    let uniform = d.path().join("uniform.json");
+    ok(&["sim", "--user", "19", "--fidelity", "kinematic", "--task-prior-floor", "1", "--summary", uniform.to_str().unwrap()]);
+    let u: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&uniform).unwrap()).unwrap();
+    assert_eq!(u["delivered"].as_u64(), Some(17), "{u}");
+    for ty in ["plate", "screw"] {
+        let (a, b) = (s["per_type"][ty]["wait_s"].as_f64().unwrap(), u["per_type"][ty]["wait_s"].as_f64().unwrap());
+        assert!((a - b).abs() < 0.1, "{ty}: {a} s with the task prior, {b} s with the uniform one");
+    }
+    for cmd in ["sim", "cell"] {
+        let e = fails(&[cmd, "--user", "19", "--task-prior-floor", "1.5"]);
+        assert!(e.contains("--task-prior-floor") && e.contains("not a weight in [0, 1]"), "aip {cmd}: {e}");
+    }
     let e = fails(&["sim", "--sequence", "SC FP"]);
     assert!(e.contains("scenario: step 1"), "{e}");
     let e = fails(&["sim", "--user", "99"]);

@@ -277,8 +277,23 @@ fn eval_recognition_only_prints_the_recognition_section_for_given_demonstrations
         let acc: f64 = r[1].parse().unwrap();
         assert!((0.0..=1.0).contains(&acc), "{r:?}");
     }
-    // the phase table's "ratio to the prior" (column 6): the whole reach seen beats the prior
-    let ratio = |r: &Vec<String>| -> f64 { r[5].parse().unwrap() };
+    // the phase table's "ratio to the prior": the whole reach seen beats the prior
+    let phase_head: Vec<&str> = stdout
+        .lines()
+        .filter(|l| l.starts_with("| observed |"))
+        .nth(1)
+        .expect("the phase table's header")
+        .trim_matches('|')
+        .split('|')
+        .map(str::trim)
+        .collect();
+    let column = |name: &str| phase_head.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no column {name}: {phase_head:?}"));
+    let ratio_col = column("ratio to the prior");
+    let ratio = |r: &Vec<String>| -> f64 { r[ratio_col].parse().unwrap() };
+    // with the forecast's type probabilities as eq. (4)'s prior: an accuracy, at least the
+    // movement's alone once the whole reach is seen
+    let tasked: f64 = whole[1][column("accuracy, task prior")].parse().unwrap();
+    assert!((0.0..=1.0).contains(&tasked), "{:?}", whole[1]);
     assert!(ratio(&whole[1]) < 1.0 && ratio(&whole[1]) < ratio(&half[1]), "{:?} / {:?}", half[1], whole[1]);
     assert!(!out.exists(), "--recognition-only writes nothing but the cases");
     // --cases: every held-out case, agreeing with the tables it is summarised in
@@ -301,19 +316,23 @@ fn eval_recognition_only_prints_the_recognition_section_for_given_demonstrations
         ratios.sort_by(f64::total_cmp);
         let median = (ratios[7] + ratios[8]) / 2.0;
         assert!((median - ratio(&table[1])).abs() < 0.006, "{pct} %: median ratio {median} vs the table's {:?}", table[1]);
-        // the end by IK (column 8 of the phase table, its ratio to the prior's error): the
+        // the end by IK (the phase table's "ratio, end by IK", to the prior's error): the
         // cases' median agrees with the table
         let mut ik: Vec<f64> = at
             .iter()
             .map(|r| r[col("error_phase_ik_m")].parse::<f64>().unwrap() / r[col("error_prior_m")].parse::<f64>().unwrap())
             .collect();
         ik.sort_by(f64::total_cmp);
-        let ik_table: f64 = table[1][8].parse().unwrap();
+        let ik_table: f64 = table[1][column("ratio, end by IK")].parse().unwrap();
         assert!(((ik[7] + ik[8]) / 2.0 - ik_table).abs() < 0.006, "{pct} %: IK ratio {:?} vs the table's {:?}", ik, table[1]);
+        // with the task's prior: the cases' mean share is the table's accuracy
+        let shares: Vec<f64> = at.iter().map(|r| r[col("recognised_share_task_prior")].parse::<f64>().unwrap()).collect();
+        let tasked: f64 = table[1][column("accuracy, task prior")].parse().unwrap();
+        assert!((shares.iter().sum::<f64>() / 16.0 - tasked).abs() < 6e-4, "{pct} %: {shares:?} vs the table's {tasked}");
     }
     // the whole reach seen: IK of the predicted handover point lands closer than eq. (7)'s
     // affine posture (the demonstrations' postures are IK of the real end point)
-    let ik_ratio: f64 = whole[1][8].parse().unwrap();
+    let ik_ratio: f64 = whole[1][column("ratio, end by IK")].parse().unwrap();
     assert!(ik_ratio < ratio(&whole[1]), "end by IK {ik_ratio} vs eq. (7) {:?}", whole[1]);
     let o = aip().args(["eval", "--recognition-only", "--demos"]).arg(dir.path().join("nope")).output().unwrap();
     assert!(!o.status.success());

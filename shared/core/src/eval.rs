@@ -78,7 +78,7 @@ pub fn observed_prefix(demo: &Trajectory, human: &[String], fraction: f64) -> Re
 }
 
 /// One held-out demonstration observed up to one fraction.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize)]
 pub struct HeldOut {
     /// Its interaction (the truth).
     pub interaction: String,
@@ -107,6 +107,11 @@ pub struct HeldOut {
     pub recognised_phase: String,
     /// With phase estimation: the posterior of the true interaction.
     pub posterior_true_phase: f64,
+    /// With phase estimation: eq. (5), `log p(y | n)` of every interaction, in the order of
+    /// `names`, so that eq. (4) can be taken again under another prior `p(n)`.
+    pub log_likelihood_phase: Vec<f64>,
+    /// The interactions, in the order of `log_likelihood_phase`.
+    pub names: Vec<String>,
     /// With phase estimation: the robot's final posture under the true interaction's posterior
     /// at the most probable duration ([`crate::phase::PhaseTracker::posterior`], what the
     /// executive conditions on).
@@ -260,6 +265,8 @@ pub fn cross_validate(
                         human_final: human_final.clone(),
                         recognised_phase: ph.recognition.names[ph.recognition.best].clone(),
                         posterior_true_phase: ph.recognition.posterior[true_idx],
+                        log_likelihood_phase: ph.recognition.log_likelihood.clone(),
+                        names: ph.recognition.names.clone(),
                         robot_final_phase: final_row(&prim.robot_mean(&ph.recognition.conditioned[true_idx], 2)),
                         robot_final_mixture: final_row(&prim.robot_mean(&mixture, 2)),
                         human_final_phase: prim.human_at(&ph.recognition.conditioned[true_idx], 1.0).0.iter().copied().collect(),

@@ -278,6 +278,10 @@ fn draw_recognition<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, rec: &[Fr
     dotted_line(&mut c, &all, RGBColor(0, 0, 0), 3, "all, mean duration")?;
     let all: Vec<(f64, f64)> = rec.iter().map(|r| (r.fraction, r.accuracy_phase)).collect();
     dotted_line(&mut c, &all, BLUE_, 3, "all, phase estimated")?;
+    let tasked: Vec<(f64, f64)> = rec.iter().filter_map(|r| r.accuracy_task_prior.map(|a| (r.fraction, a))).collect();
+    if !tasked.is_empty() {
+        dotted_line(&mut c, &tasked, RED_, 3, "all, phase estimated, the forecast as prior (the executive)")?;
+    }
     legend(&mut c, SeriesLabelPosition::LowerRight)?;
 
     let top = rec.iter().map(|r| r.prior_error_m.max(r.posterior_error_m).max(r.latest_error_m).max(r.phase_error_m)).fold(0.0, f64::max)
@@ -297,7 +301,7 @@ fn draw_recognition<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, rec: &[Fr
 
 /// Recognition accuracy and handover error versus the observed fraction.
 pub fn recognition_figure(dir: &Path, rec: &[FractionScore]) -> Result<Figure> {
-    let caption = "Left: recognition accuracy of eq. (4)-(6) versus the observed fraction of the human's movement (cross-validated). Right: distance of the robot's grasp frame at the end of the handover from where the human's wrist really ended: eq. 7 on the observed part with the phase estimated and the end on IK of the handover point it predicts (what the executive plans the handover with), the same with eq. 7's own end posture, eq. 7 with the demonstrated mean duration (the paper), the prior mean, and eq. 7 on the latest wrist sample taken as the end of the movement.";
+    let caption = "Left: recognition accuracy of eq. (4)-(6) versus the observed fraction of the human's movement (cross-validated; with the phase estimated, also with eq. (4)'s prior the sequence forecast's type probabilities, as the executive recognises). Right: distance of the robot's grasp frame at the end of the handover from where the human's wrist really ended: eq. 7 on the observed part with the phase estimated and the end on IK of the handover point it predicts (what the executive plans the handover with), the same with eq. 7's own end posture, eq. 7 with the demonstrated mean duration (the paper), the prior mean, and eq. 7 on the latest wrist sample taken as the end of the movement.";
     render!(dir, "recognition", caption, (1400, 520), draw_recognition(rec))
 }
 

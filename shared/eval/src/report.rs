@@ -533,8 +533,12 @@ pub fn recognition_md(o: &mut String, recognition: &[FractionScore], decision: &
          Duration error: of the posterior mean, and of the most probable duration. \
          End by IK: what the executive commands by default (`--no-handover-ik` turns it off): the handover trajectory ends on IK of the handover point \
          the same posterior predicts (its wrist at phase 1 plus the type's offset), from eq. (7)'s end posture; its ratio to the prior's error as above, \
-         and to the prior's handover point by IK (nothing observed, the same correction).\n",
-        aip_core::phase::DEFAULT_CANDIDATES
+         and to the prior's handover point by IK (nothing observed, the same correction). \
+         Accuracy, task prior: eq. (4) with the prior `p(n)` the sequence forecast gives the interaction's type, as the executive recognises \
+         (`--task-prior-floor`, {}: the forecast mixed with the uniform prior by that weight): each case under the forecasts of every step of its type \
+         of the table's users, each user left out of the table, averaged.\n",
+        aip_core::phase::DEFAULT_CANDIDATES,
+        crate::results::TASK_PRIOR_FLOOR
     );
     let mut head = String::from("| observed | accuracy |");
     let mut sep = String::from("|---|---|");
@@ -542,6 +546,8 @@ pub fn recognition_md(o: &mut String, recognition: &[FractionScore], decision: &
         let _ = write!(head, " {nme} |");
         sep.push_str("---|");
     }
+    head.push_str(" accuracy, task prior |");
+    sep.push_str("---|");
     let _ = writeln!(
         o,
         "{head} error, posterior (cm) | ratio to the prior | ratio, mixture | error, end by IK (cm) | ratio, end by IK | ratio, end by IK, to the prior by IK | phase error | duration error | duration error, most probable | cases |\n{sep}---|---|---|---|---|---|---|---|---|---|"
@@ -551,6 +557,7 @@ pub fn recognition_md(o: &mut String, recognition: &[FractionScore], decision: &
         for nme in &names {
             let _ = write!(row, " {:.2} |", f.accuracy_phase_by_interaction.get(nme).copied().unwrap_or(f64::NAN));
         }
+        let _ = write!(row, " {} |", f.accuracy_task_prior.map(|a| format!("{a:.3}")).unwrap_or_else(|| "-".into()));
         let _ = writeln!(
             o,
             "{row} {:.1} | {:.2} | {:.2} | {:.1} | {:.2} | {:.2} | {:.3} | {:.1} % | {:.1} % | {} |",

@@ -97,6 +97,12 @@ pub struct FractionScore {
     pub latest_error_m: f64,
     /// With phase estimation (duration unknown): recognition accuracy.
     pub accuracy_phase: f64,
+    /// The same with eq. (4)'s prior the sequence forecast's type probabilities, as the
+    /// executive takes them (`ExecConfig::task_prior_floor`): each case's share of the table
+    /// users' steps of its interaction's type under whose forecast (the user left out of the
+    /// table) it is recognised, averaged over the cases ([`task_prior_share`]). `None` when the
+    /// table's types are not the demonstrations' interactions.
+    pub accuracy_task_prior: Option<f64>,
     /// ... per interaction.
     pub accuracy_phase_by_interaction: BTreeMap<String, f64>,
     /// With phase estimation: median handover error of eq. (7) at the most probable duration
@@ -514,12 +520,12 @@ pub const CASES_FORMAT: &str = "# aip-eval-cases/1";
 /// Every held-out case of the recognition and coordination cross-validation as CSV
 /// (`aip eval --cases`, `docs/formats.md`): one row per demonstration and observed fraction,
 /// the handover errors in metres as [`handover_error`] measures them.
-pub fn cases_csv(held: &[HeldOut], layout: &CellLayout) -> String {
+pub fn cases_csv(held: &[HeldOut], layout: &CellLayout, steps: &[StepForecast]) -> String {
     let mut o = format!("{CASES_FORMAT}\n");
     o.push_str(
         "interaction,demo,fraction,observed_s,recognised,posterior_true,recognised_phase,posterior_true_phase,\
          duration_true_s,duration_estimated_s,duration_std_s,duration_peak_s,phase_true,phase_estimated,\
-         error_prior_m,error_posterior_m,error_latest_m,error_phase_m,error_mixture_m,error_phase_ik_m,error_prior_ik_m\n",
+         error_prior_m,error_posterior_m,error_latest_m,error_phase_m,error_mixture_m,error_phase_ik_m,error_prior_ik_m,recognised_share_task_prior\n",
     );
     for h in held {
         let err = |q: &[f64]| handover_error(layout, &h.interaction, q, &h.human_final);
@@ -538,7 +544,8 @@ pub fn cases_csv(held: &[HeldOut], layout: &CellLayout) -> String {
             err(&ik_final(layout, &h.interaction, &h.robot_final_phase, &h.human_final_phase)),
             err(&ik_final(layout, &h.interaction, &h.robot_final_prior, &h.human_final_prior)),
         ];
-        let v: Vec<String> = v.iter().map(|x| format!("{x:.6}")).collect();
+        let mut v: Vec<String> = v.iter().map(|x| format!("{x:.6}")).collect();
+        v.push(task_prior_share(h, steps, TASK_PRIOR_FLOOR).map(|s| format!("{s:.4}")).unwrap_or_default());
         o.push_str(&format!(
             "{},{},{},{:.4},{},{:.6},{},{:.6},{}\n",
             csv_field(&h.interaction),
@@ -574,7 +581,54 @@ fn accuracy_by_interaction(at: &[&HeldOut], said: fn(&HeldOut) -> &String) -> BT
     by.into_iter().map(|(k, v)| (k, accuracy(&v, said))).collect()
 }
 
-pub fn fraction_scores(held: &[HeldOut], fractions: &[f64], layout: &CellLayout) -> Vec<FractionScore> {
+/// One step of a table user's assembly: its interaction type, and the type probabilities the
+/// sequence forecast gave it from the steps before, with the user left out of the table.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepForecast {
+    /// The type of the part the user really wanted.
+    pub truth: String,
+    /// `P(type | history)`.
+    pub types: BTreeMap<String, f64>,
+}
+
+/// Every step of every user of `table`, forecast leave-one-user-out ([`StepForecast`]).
+pub fn step_forecasts(table: &LookupTable, toolbox: &aip_core::task::Toolbox) -> Result<Vec<StepForecast>, String> {
+    let mut out = vec![];
+    for u in 0..table.rows() {
+        let truth = table.row(u).ok_or_else(|| format!("row {u} of {}", table.rows()))?;
+        let rest = table.without_row(u).map_err(|e| e.to_string())?;
+        let f = aip_core::forecast::Forecaster::new(rest, toolbox, aip_core::forecast::ForecastParams::default())?;
+        for k in 0..truth.len() {
+            let (d, _) = f.forecast(&truth[..k]).map_err(|e| e.to_string())?;
+            let Some(ty) = toolbox.interaction_of(&truth[k]) else { continue };
+            out.push(StepForecast { truth: ty.to_string(), types: d.types.iter().map(|t| (t.name.clone(), t.p)).collect() });
+        }
+    }
+    Ok(out)
+}
+
+/// The share of `steps` of the case's interaction type under whose forecast, taken as eq. (4)'s
+/// prior (`aip_core::stats::task_log_prior` with `floor`), the case is recognised: its
+/// interaction's posterior above every other's. `None` without such steps.
+pub fn task_prior_share(h: &HeldOut, steps: &[StepForecast], floor: f64) -> Option<f64> {
+    let truth = h.names.iter().position(|n| *n == h.interaction)?;
+    let (mut right, mut n) = (0usize, 0usize);
+    for s in steps.iter().filter(|s| s.truth == h.interaction) {
+        let p: Vec<f64> = h.names.iter().map(|n| s.types.get(n).copied().unwrap_or(0.0)).collect();
+        let prior = aip_core::stats::task_log_prior(&p, floor)?;
+        let post = aip_core::stats::posterior_from_log(&h.log_likelihood_phase, &prior);
+        n += 1;
+        if post.iter().enumerate().all(|(i, q)| i == truth || *q < post[truth]) {
+            right += 1;
+        }
+    }
+    (n > 0).then(|| right as f64 / n as f64)
+}
+
+/// The floor the evaluation's task prior mixes in: the executive's default.
+pub const TASK_PRIOR_FLOOR: f64 = aip_primitives::executive::TASK_PRIOR_FLOOR;
+
+pub fn fraction_scores(held: &[HeldOut], fractions: &[f64], layout: &CellLayout, steps: &[StepForecast]) -> Vec<FractionScore> {
     fractions
         .iter()
         .map(|&f| {
@@ -626,6 +680,12 @@ pub fn fraction_scores(held: &[HeldOut], fractions: &[f64], layout: &CellLayout)
                 prior_error_m: median(&prior).unwrap_or(f64::NAN),
                 latest_error_m: median(&latest).unwrap_or(f64::NAN),
                 accuracy_phase: accuracy(&at, |h| &h.recognised_phase),
+                accuracy_task_prior: at
+                    .iter()
+                    .map(|h| task_prior_share(h, steps, TASK_PRIOR_FLOOR))
+                    .collect::<Option<Vec<f64>>>()
+                    .filter(|v| !v.is_empty())
+                    .map(|v| v.iter().sum::<f64>() / v.len() as f64),
                 accuracy_phase_by_interaction: accuracy_by_interaction(&at, |h| &h.recognised_phase),
                 phase_error_m: median(&with_phase).unwrap_or(f64::NAN),
                 phase_error_ratio: median(&ratio).unwrap_or(f64::NAN),
@@ -662,4 +722,36 @@ pub fn decision(held: &[HeldOut]) -> Decision {
         }
     }
     Decision { median_fraction: median(&fr), median_s: median(&secs), never, wrong_confident: wrong, n: by_demo.len() }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn step(truth: &str, plate: f64) -> StepForecast {
+        StepForecast { truth: truth.into(), types: [("plate".to_string(), plate), ("screw".to_string(), 1.0 - plate)].into() }
+    }
+
+    #[test]
+    fn a_case_is_recognised_under_the_forecasts_whose_prior_its_movement_outweighs() {
+        // a screw case whose movement favours the plate by e^1 (posterior 0.73 uniform): it is
+        // recognised under the steps whose prior odds for the screw beat e^1, by hand
+        let h = HeldOut {
+            interaction: "screw".into(),
+            names: vec!["plate".into(), "screw".into()],
+            log_likelihood_phase: vec![-10.0, -11.0],
+            ..HeldOut::default()
+        };
+        // λ = 0: P(screw) 0.9 (odds 9 > e) and 0.8 (4 > e) recognise it, 0.7 (2.33 < e) and 0.5
+        // do not; plate steps do not count for a screw case
+        let steps = [step("screw", 0.1), step("screw", 0.2), step("screw", 0.3), step("screw", 0.5), step("plate", 0.0)];
+        assert_eq!(task_prior_share(&h, &steps, 0.0), Some(0.5));
+        // λ = 1 is the uniform prior: the movement alone, a plate
+        assert_eq!(task_prior_share(&h, &steps, 1.0), Some(0.0));
+        // λ = 0.5: P(screw) 0.9 -> 0.7 (odds 2.33 < e): none
+        assert_eq!(task_prior_share(&h, &steps, 0.5), Some(0.0));
+        // no step of its type, or its interaction unknown to the forecast's cases: no share
+        assert_eq!(task_prior_share(&h, &steps[4..], 0.0), None);
+        assert_eq!(task_prior_share(&HeldOut { interaction: "bolt".into(), ..h.clone() }, &steps, 0.0), None);
+    }
 }

@@ -237,7 +237,18 @@ pub struct ExecConfig {
     /// Off: eq. (7)'s posture, an affine map of the observations (off by 0.5-1 cm late in the
     /// reach on the shipped data, more over a wider range).
     pub handover_ik: bool,
+    /// Eq. (4)'s prior `p(n)` over the interactions: the sequence forecast's probability of
+    /// each interaction's type for the step being served (the newest prediction's `types`, when
+    /// it is about the confirmed history), mixed with the uniform prior by this weight
+    /// (`aip_core::stats::task_log_prior`), so that the movement can still overrule a forecast
+    /// that gave its interaction nothing. The recognition of a reach's first tenth, where the
+    /// wrist has barely moved, is then mostly the task's (docs/executive.md item 10). `None`, or a
+    /// prediction without a distribution (eq. (1)'s), is the paper's uniform prior.
+    pub task_prior_floor: Option<f64>,
 }
+
+/// [`ExecConfig::task_prior_floor`]'s default.
+pub const TASK_PRIOR_FLOOR: f64 = 0.05;
 
 impl ExecConfig {
     /// The candidate onsets `(centre, half-width, count)`, as [`Recognizer::new`] takes them.
@@ -266,6 +277,7 @@ impl Default for ExecConfig {
             pretrigger: Pretrigger::Always,
             place_distance: PLACE_DISTANCE,
             handover_ik: true,
+            task_prior_floor: Some(TASK_PRIOR_FLOOR),
         }
     }
 }
@@ -986,6 +998,24 @@ impl Executive {
         vec![Output::event(now, step, event), self.back_off(held, now)]
     }
 
+    /// Eq. (4)'s `log p(n)` per interaction of the model from the newest prediction's type
+    /// probabilities ([`ExecConfig::task_prior_floor`]); `None` (uniform) without a floor, or
+    /// without a distribution about the confirmed history.
+    fn task_prior(&self) -> Option<Vec<f64>> {
+        let floor = self.cfg.task_prior_floor?;
+        let (k, probs) = &self.type_probs;
+        if *k as usize != self.history.len() || !probs.iter().any(|p| p.p > 0.0) {
+            return None;
+        }
+        let p: Vec<f64> =
+            self.model.interactions.iter().map(|m| probs.iter().find(|p| p.name == m.name).map(|p| p.p).unwrap_or(0.0)).collect();
+        let prior = aip_core::stats::task_log_prior(&p, floor);
+        if prior.is_none() {
+            tracing::warn!(?probs, floor, "the forecast's type probabilities are not a prior: recognising with the uniform one");
+        }
+        prior
+    }
+
     /// A wrist sample: detect the reach's onset, then recognise it.
     fn watch(&mut self, w: &WristSample) -> Vec<Output> {
         let p = Vector3::from(w.position);
@@ -1001,7 +1031,12 @@ impl Executive {
             return vec![];
         }
         match Recognizer::new(&self.model, self.cfg.phase_candidates, self.cfg.onsets(), onset) {
-            Ok(r) => self.recog = Some(r),
+            Ok(mut r) => {
+                if let Some(prior) = self.task_prior() {
+                    r.set_prior(prior);
+                }
+                self.recog = Some(r)
+            }
             Err(e) => {
                 tracing::warn!(error = %e, "cannot recognise this reach");
                 return vec![];

@@ -1,8 +1,9 @@
 //! Recognition of the current reach, sample by sample (eq. 4–6) with the phase estimated
 //! (`aip_core::phase`): for every interaction a [`PhaseTracker`] folds each wrist sample into
 //! every candidate duration's posterior (incremental eq. 7) and its evidence (eq. 5);
-//! recognition marginalises the duration, and the posterior over interactions is eq. (4) with a
-//! uniform prior. When to decide (eq. 6, with the executive's guards) is [`should_decide`]. The
+//! recognition marginalises the duration, and the posterior over interactions is eq. (4) with
+//! the prior `p(n)` the sequence forecast gives the interaction's type when the reach starts
+//! ([`Recognizer::set_prior`], `ExecConfig::task_prior_floor`), uniform without one. When to decide (eq. 6, with the executive's guards) is [`should_decide`]. The
 //! trackers keep taking samples after the decision: the handover is planned from them.
 
 use aip_core::model::Model;
@@ -38,6 +39,8 @@ pub struct Recognizer {
     pub decided: Option<usize>,
     /// The latest posterior over the interactions (eq. 4).
     pub posterior: Vec<f64>,
+    /// Eq. (4)'s `log p(n)` (uniform until [`Recognizer::set_prior`]).
+    log_prior: Vec<f64>,
     /// Interactions the human refused this step (in the current round of offers).
     pub refused: Vec<usize>,
     /// Every interaction's offer on its primitive was refused: this reach's offers now go to
@@ -87,6 +90,7 @@ impl Recognizer {
             folded_at: None,
             decided: None,
             posterior: vec![],
+            log_prior: vec![0.0; model.interactions.len()],
             refused: vec![],
             placing: false,
             placed: vec![],
@@ -121,11 +125,25 @@ impl Recognizer {
             return None;
         }
         let log_likelihood: Vec<f64> = self.trackers.iter().map(|t| t.log_likelihood()).collect();
-        let posterior = posterior_from_log(&log_likelihood, &vec![0.0; log_likelihood.len()]);
+        let posterior = posterior_from_log(&log_likelihood, &self.log_prior);
         let best = (0..posterior.len()).fold(0, |b, i| if posterior[i] > posterior[b] { i } else { b });
         self.posterior = posterior.clone();
         let estimates: Vec<PhaseEstimate> = self.trackers.iter().map(|t| t.estimate()).collect();
         Some(Update { posterior, log_likelihood, best, fraction: estimates[best].phase, estimates })
+    }
+
+    /// Eq. (4)'s `log p(n)`, one per interaction of the model
+    /// (`aip_core::stats::task_log_prior`). Ignored, and the prior left as it was, when the
+    /// count differs or a value is NaN or `+∞`.
+    pub fn set_prior(&mut self, log_prior: Vec<f64>) {
+        if log_prior.len() == self.log_prior.len() && log_prior.iter().all(|l| !l.is_nan() && *l < f64::INFINITY) {
+            self.log_prior = log_prior;
+        }
+    }
+
+    /// Eq. (4)'s `log p(n)` in use.
+    pub fn prior(&self) -> &[f64] {
+        &self.log_prior
     }
 
     /// Eq. (7) for interaction `i` on every sample so far at its estimated phase (at the most
