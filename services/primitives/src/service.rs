@@ -60,7 +60,7 @@ pub struct Config {
     pub no_handover_ik: bool,
     /// Eq. (4)'s prior over the interactions is the sequence forecast's type probabilities
     /// mixed with the uniform prior by this weight, in [0, 1]; 1 is the paper's uniform prior
-    /// (docs/executive.md, item 10). Eq. (1)'s predictions carry no probabilities: uniform.
+    /// (docs/executive.md, item 4). Eq. (1)'s predictions carry no probabilities: uniform.
     #[arg(long, default_value_t = crate::executive::TASK_PRIOR_FLOOR, allow_hyphen_values = true)]
     pub task_prior_floor: f64,
     /// Floor of the observation noise variance of recognition and coordination (m²): each

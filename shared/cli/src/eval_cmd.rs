@@ -46,8 +46,9 @@ pub struct EvalArgs {
     /// Demonstrations folder DIR/<interaction>/*.csv (default: the shipped data/demos, embedded).
     #[arg(long)]
     pub demos: Option<PathBuf>,
-    /// Run the simulated assemblies for the first N users only (default: every user). The table
-    /// held out against is always the whole table minus that user.
+    /// Run the simulated assemblies for the first N users only (default: every user), and take
+    /// the recognition's task prior from their steps' forecasts. The table held out against is
+    /// always the whole table minus that user.
     #[arg(long)]
     pub users: Option<usize>,
     /// Folds of the recognition and coordination cross-validation.
@@ -189,9 +190,14 @@ fn recognition_stage(a: &EvalArgs, sets: &[InteractionDemos], layout: &CellLayou
             .map_err(|e| anyhow!(e))?;
     // the forecast's type probabilities at every step of the table's users (each left out),
     // for recognition with eq. (4)'s prior the task's, as the executive recognises
+    // (over `--users`' users, as Table 1; a table the forecast cannot take, one row for
+    // instance, leaves that column out rather than the section)
     let table = LookupTable::from_path_or_shipped(a.table.as_deref())?;
-    let steps =
-        aip_eval::results::step_forecasts(&table, &layout.toolbox).map_err(|e| anyhow!("the forecast of {}: {e}", table.source()))?;
+    let users = a.users.unwrap_or(table.rows());
+    let steps = aip_eval::results::step_forecasts(&table, &layout.toolbox, users).unwrap_or_else(|e| {
+        eprintln!("[recognition] no recognition with the task's prior: the forecast of {}: {e}", table.source());
+        vec![]
+    });
     if let Some(path) = &a.cases {
         std::fs::write(path, aip_eval::results::cases_csv(&held, layout, &steps)).with_context(|| format!("writing {}", path.display()))?;
         eprintln!("[recognition] {} held-out cases written to {}", held.len(), path.display());

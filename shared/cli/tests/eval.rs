@@ -278,16 +278,7 @@ fn eval_recognition_only_prints_the_recognition_section_for_given_demonstrations
         assert!((0.0..=1.0).contains(&acc), "{r:?}");
     }
     // the phase table's "ratio to the prior": the whole reach seen beats the prior
-    let phase_head: Vec<&str> = stdout
-        .lines()
-        .filter(|l| l.starts_with("| observed |"))
-        .nth(1)
-        .expect("the phase table's header")
-        .trim_matches('|')
-        .split('|')
-        .map(str::trim)
-        .collect();
-    let column = |name: &str| phase_head.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no column {name}: {phase_head:?}"));
+    let column = |name: &str| phase_column(&stdout, name);
     let ratio_col = column("ratio to the prior");
     let ratio = |r: &Vec<String>| -> f64 { r[ratio_col].parse().unwrap() };
     // with the forecast's type probabilities as eq. (4)'s prior: an accuracy, at least the
@@ -355,14 +346,33 @@ fn phase_row<'a>(out: &'a str, fraction: &str) -> Vec<&'a str> {
     rows[1].trim_matches('|').split('|').map(str::trim).collect()
 }
 
+/// The index of the phase-estimation table's column `name` (the second table's header).
+fn phase_column(out: &str, name: &str) -> usize {
+    let head: Vec<&str> = out
+        .lines()
+        .filter(|l| l.starts_with("| observed |"))
+        .nth(1)
+        .expect("the phase table")
+        .trim_matches('|')
+        .split('|')
+        .map(str::trim)
+        .collect();
+    head.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no column {name}: {head:?}"))
+}
+
+/// The phase-estimation table's cell in column `name` for `fraction` % observed.
+fn phase_cell(out: &str, fraction: &str, name: &str) -> f64 {
+    phase_row(out, fraction)[phase_column(out, name)].parse().unwrap_or_else(|_| panic!("{name} at {fraction} %: {out}"))
+}
+
 /// `aip eval --recognition-only --observation-noise F` evaluates with the noise floor the cell's
 /// executive uses: the shipped demonstrations' early recognition is worse with the cell's 1e-4
 /// m² than with the models' own cross-validated `σ²`, and the report says which floor it used.
 #[test]
 fn eval_recognition_takes_the_cells_observation_noise_floor() {
     let run = |extra: &[&str]| recognition_only("0.1", extra);
-    // the phase table's 10 % row, accuracy in column 2
-    let accuracy = |out: &str| phase_row(out, "10")[1].parse::<f64>().unwrap();
+    // the phase table's accuracy at 10 %
+    let accuracy = |out: &str| phase_cell(out, "10", "accuracy");
     let (own, floored) = (run(&[]), run(&["--observation-noise", "1e-4"]));
     assert!(!own.contains("Observation noise of this section"), "{own}");
     assert!(floored.contains("raised to at least 1e-4 m²"), "{floored}");
@@ -377,11 +387,8 @@ fn eval_recognition_takes_the_cells_observation_noise_floor() {
 #[test]
 fn eval_recognition_dates_onsets_as_the_detector_and_estimates_them() {
     let run = |extra: &[&str]| recognition_only("0.1,0.5", extra);
-    // the phase table's row for a fraction: accuracy (column 2), ratio to the prior (column 6)
-    let row = |out: &str, fr: &str| -> (f64, f64) {
-        let c = phase_row(out, fr);
-        (c[1].parse().unwrap(), c[5].parse().unwrap())
-    };
+    // the phase table's accuracy and ratio to the prior for a fraction
+    let row = |out: &str, fr: &str| -> (f64, f64) { (phase_cell(out, fr, "accuracy"), phase_cell(out, fr, "ratio to the prior")) };
     let exact = run(&[]);
     let dated = run(&["--onset-error", "detector"]);
     let onsets = run(&["--onset-error", "detector", "--onset-candidates", "3", "--onset-centre", "0.02", "--onset-window", "0.02"]);
@@ -393,4 +400,24 @@ fn eval_recognition_dates_onsets_as_the_detector_and_estimates_them() {
     let (o10, o50) = (row(&onsets, "10"), row(&onsets, "50"));
     assert!(d10.0 < e10.0 && d50.1 > e50.1, "misdated onsets cost: {e10:?} {e50:?} -> {d10:?} {d50:?}");
     assert!(o10.0 > d10.0 && o50.1 < d50.1, "candidate onsets win back: {d10:?} {d50:?} -> {o10:?} {o50:?}");
+}
+
+/// `aip eval --recognition-only`'s "accuracy, task prior": eq. (4) with the forecast's type
+/// probabilities as its prior recognises more of the first tenth of a reach than the movement
+/// alone on the shipped data; a table the leave-one-user-out forecast cannot take (one row)
+/// leaves that column empty and the rest of the section as it was.
+#[test]
+fn eval_recognition_with_the_task_prior_and_without_a_table_to_forecast_from() {
+    let shipped = recognition_only("0.1", &[]);
+    let (alone, tasked) = (phase_cell(&shipped, "10", "accuracy"), phase_cell(&shipped, "10", "accuracy, task prior"));
+    assert!(tasked > alone, "the task's prior: {tasked} against the movement's {alone}\n{shipped}");
+    let d = tempfile::tempdir().unwrap();
+    let one = d.path().join("one.txt");
+    std::fs::write(&one, "SP FP SC SC FP SC SC SP SC SC SC SC BP MP SC SC BP\n").unwrap();
+    let o = aip().args(["eval", "--recognition-only", "--fractions", "0.1", "--table"]).arg(&one).output().unwrap();
+    let (stdout, stderr) = (String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(o.status.success(), "{stdout}\n{stderr}");
+    assert!(stderr.contains("no recognition with the task's prior") && stderr.contains("one.txt"), "{stderr}");
+    assert_eq!(phase_row(&stdout, "10")[phase_column(&stdout, "accuracy, task prior")], "-", "{stdout}");
+    assert_eq!(phase_cell(&stdout, "10", "accuracy"), alone, "the movement alone does not depend on the table");
 }

@@ -591,10 +591,11 @@ pub struct StepForecast {
     pub types: BTreeMap<String, f64>,
 }
 
-/// Every step of every user of `table`, forecast leave-one-user-out ([`StepForecast`]).
-pub fn step_forecasts(table: &LookupTable, toolbox: &aip_core::task::Toolbox) -> Result<Vec<StepForecast>, String> {
+/// Every step of the first `users` users of `table` (all, when fewer), forecast
+/// leave-one-user-out ([`StepForecast`]).
+pub fn step_forecasts(table: &LookupTable, toolbox: &aip_core::task::Toolbox, users: usize) -> Result<Vec<StepForecast>, String> {
     let mut out = vec![];
-    for u in 0..table.rows() {
+    for u in 0..users.min(table.rows()) {
         let truth = table.row(u).ok_or_else(|| format!("row {u} of {}", table.rows()))?;
         let rest = table.without_row(u).map_err(|e| e.to_string())?;
         let f = aip_core::forecast::Forecaster::new(rest, toolbox, aip_core::forecast::ForecastParams::default())?;

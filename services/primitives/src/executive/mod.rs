@@ -242,7 +242,7 @@ pub struct ExecConfig {
     /// it is about the confirmed history), mixed with the uniform prior by this weight
     /// (`aip_core::stats::task_log_prior`), so that the movement can still overrule a forecast
     /// that gave its interaction nothing. The recognition of a reach's first tenth, where the
-    /// wrist has barely moved, is then mostly the task's (docs/executive.md item 10). `None`, or a
+    /// wrist has barely moved, is then mostly the task's (docs/executive.md item 4). `None`, or a
     /// prediction without a distribution (eq. (1)'s), is the paper's uniform prior.
     pub task_prior_floor: Option<f64>,
 }

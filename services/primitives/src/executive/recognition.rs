@@ -3,8 +3,9 @@
 //! every candidate duration's posterior (incremental eq. 7) and its evidence (eq. 5);
 //! recognition marginalises the duration, and the posterior over interactions is eq. (4) with
 //! the prior `p(n)` the sequence forecast gives the interaction's type when the reach starts
-//! ([`Recognizer::set_prior`], `ExecConfig::task_prior_floor`), uniform without one. When to decide (eq. 6, with the executive's guards) is [`should_decide`]. The
-//! trackers keep taking samples after the decision: the handover is planned from them.
+//! ([`Recognizer::set_prior`], `ExecConfig::task_prior_floor`), uniform without one. When to
+//! decide (eq. 6, with the executive's guards) is [`should_decide`]. The trackers keep taking
+//! samples after the decision: the handover is planned from them.
 
 use aip_core::model::Model;
 use aip_core::phase::{PhaseCandidates, PhaseEstimate, PhaseTracker};
