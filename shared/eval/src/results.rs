@@ -101,7 +101,8 @@ pub struct FractionScore {
     /// executive takes them (`ExecConfig::task_prior_floor`): each case's share of the table
     /// users' steps of its interaction's type under whose forecast (the user left out of the
     /// table) it is recognised, averaged over the cases ([`task_prior_share`]). `None` when the
-    /// table's types are not the demonstrations' interactions.
+    /// table's types are not the demonstrations' interactions, or no step was forecast (a
+    /// table that cannot be forecast from leaving a user out).
     pub accuracy_task_prior: Option<f64>,
     /// ... per interaction.
     pub accuracy_phase_by_interaction: BTreeMap<String, f64>,
