@@ -61,7 +61,7 @@ pub struct Config {
     /// Eq. (4)'s prior over the interactions is the sequence forecast's type probabilities
     /// mixed with the uniform prior by this weight, in [0, 1]; 1 is the paper's uniform prior
     /// (docs/executive.md, item 4). Eq. (1)'s predictions carry no probabilities: uniform.
-    #[arg(long, default_value_t = crate::executive::TASK_PRIOR_FLOOR, allow_hyphen_values = true)]
+    #[arg(long, default_value_t = crate::executive::TASK_PRIOR_FLOOR, value_parser = weight, allow_hyphen_values = true)]
     pub task_prior_floor: f64,
     /// Floor of the observation noise variance of recognition and coordination (m²): each
     /// interaction uses the larger of this and its model's cross-validated `σ²`.
@@ -99,6 +99,14 @@ pub struct Config {
     pub node: NodeArgs,
 }
 
+/// A weight in [0, 1] (`--task-prior-floor` here, on `aip sim` and on `aip cell`).
+pub fn weight(s: &str) -> Result<f64, String> {
+    s.parse::<f64>()
+        .ok()
+        .filter(|w| (0.0..=1.0).contains(w))
+        .ok_or_else(|| format!("{s:?} is not a weight in [0, 1] (1: the uniform prior)"))
+}
+
 /// Loads the model and table of `cfg` and builds the executive.
 pub fn executive(cfg: &Config) -> Result<Executive> {
     let layout = cfg.cell.layout()?;
@@ -134,9 +142,6 @@ pub fn executive(cfg: &Config) -> Result<Executive> {
             cfg.onset_window,
             cfg.onset_centre
         ));
-    }
-    if !(0.0..=1.0).contains(&cfg.task_prior_floor) {
-        return Err(anyhow!("--task-prior-floor {}: must be a weight in [0, 1] (1: the uniform prior)", cfg.task_prior_floor));
     }
     let ec = ExecConfig {
         mode: cfg.exec_mode,
@@ -440,8 +445,8 @@ mod tests {
         assert_eq!(executive(&parse(&[])).unwrap().config().task_prior_floor, d.task_prior_floor);
         assert_eq!(executive(&parse(&["--task-prior-floor", "1"])).unwrap().config().task_prior_floor, Some(1.0));
         for bad in ["1.5", "-0.1", "NaN"] {
-            let e = executive(&parse(&["--task-prior-floor", bad])).err().expect("refused").to_string();
-            assert!(e.contains("--task-prior-floor"), "{e}");
+            let e = Config::try_parse_from(["aip-primitives", "--task-prior-floor", bad]).map(|_| ()).expect_err("refused").to_string();
+            assert!(e.contains("--task-prior-floor") && e.contains("not a weight in [0, 1]"), "{e}");
         }
     }
 }

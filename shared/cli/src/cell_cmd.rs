@@ -84,7 +84,7 @@ pub struct CellArgs {
     /// Recognition's eq. (4) prior: the forecast's type probabilities mixed with the uniform
     /// prior by this weight in [0, 1] (1: the paper's uniform prior), as
     /// `aip-primitives --task-prior-floor`.
-    #[arg(long, default_value_t = aip_primitives::executive::TASK_PRIOR_FLOOR, value_parser = crate::sim_cmd::weight, allow_hyphen_values = true)]
+    #[arg(long, default_value_t = aip_primitives::executive::TASK_PRIOR_FLOOR, value_parser = aip_primitives::service::weight, allow_hyphen_values = true)]
     task_prior_floor: f64,
     /// The sequencer learns: every finished assembly is appended to this table file and
     /// predicted from (as `aip-sequencer --learn`); run the cell twice for a returning user.

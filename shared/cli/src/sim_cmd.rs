@@ -60,16 +60,8 @@ pub struct SimArgs {
     /// Recognition's eq. (4) prior: the forecast's type probabilities mixed with the uniform
     /// prior by this weight in [0, 1] (1: the paper's uniform prior), as
     /// `aip-primitives --task-prior-floor`.
-    #[arg(long, default_value_t = aip_primitives::executive::TASK_PRIOR_FLOOR, value_parser = weight, allow_hyphen_values = true)]
+    #[arg(long, default_value_t = aip_primitives::executive::TASK_PRIOR_FLOOR, value_parser = aip_primitives::service::weight, allow_hyphen_values = true)]
     task_prior_floor: f64,
-}
-
-/// A weight in [0, 1] (`--task-prior-floor`).
-pub fn weight(s: &str) -> Result<f64, String> {
-    s.parse::<f64>()
-        .ok()
-        .filter(|w| (0.0..=1.0).contains(w))
-        .ok_or_else(|| format!("{s:?} is not a weight in [0, 1] (1: the uniform prior)"))
 }
 
 /// The model of `path`, or the cell's default (trained from the shipped demonstrations).

@@ -634,12 +634,9 @@ impl Executive {
     /// The expected wait of every motion the robot can make now ([`pretrigger::choose`]), with
     /// the type probabilities it used and the remaining-work samples.
     fn weigh(&self, predicted: &Part, worked: f64) -> Result<Weighed, String> {
-        let (k, probs) = &self.type_probs;
-        let p: Vec<f64> = if *k as usize == self.history.len() && probs.iter().any(|p| p.p > 0.0) {
-            self.types.iter().map(|ty| probs.iter().find(|p| &p.name == ty).map(|p| p.p).unwrap_or(0.0)).collect()
-        } else {
-            self.types.iter().map(|ty| if *ty == predicted.ty { 1.0 } else { 0.0 }).collect()
-        };
+        let p: Vec<f64> = self
+            .forecast_types(self.types.iter().map(String::as_str))
+            .unwrap_or_else(|| self.types.iter().map(|ty| if *ty == predicted.ty { 1.0 } else { 0.0 }).collect());
         let types = self
             .types
             .iter()
@@ -1003,17 +1000,23 @@ impl Executive {
     /// without a distribution about the confirmed history.
     fn task_prior(&self) -> Option<Vec<f64>> {
         let floor = self.cfg.task_prior_floor?;
+        let p = self.forecast_types(self.model.interactions.iter().map(|m| m.name.as_str()))?;
+        let prior = aip_core::stats::task_log_prior(&p, floor);
+        if prior.is_none() {
+            tracing::warn!(?p, floor, "the forecast's type probabilities are not a prior: recognising with the uniform one");
+        }
+        prior
+    }
+
+    /// The newest forecast's probability of each of `names` (types or interactions; 0 for a
+    /// name it does not give), when that forecast is about the confirmed history and gives any
+    /// type a probability; `None` otherwise (eq. (1)'s predictions carry no probabilities).
+    fn forecast_types<'n>(&self, names: impl Iterator<Item = &'n str>) -> Option<Vec<f64>> {
         let (k, probs) = &self.type_probs;
         if *k as usize != self.history.len() || !probs.iter().any(|p| p.p > 0.0) {
             return None;
         }
-        let p: Vec<f64> =
-            self.model.interactions.iter().map(|m| probs.iter().find(|p| p.name == m.name).map(|p| p.p).unwrap_or(0.0)).collect();
-        let prior = aip_core::stats::task_log_prior(&p, floor);
-        if prior.is_none() {
-            tracing::warn!(?probs, floor, "the forecast's type probabilities are not a prior: recognising with the uniform one");
-        }
-        prior
+        Some(names.map(|n| probs.iter().find(|p| p.name == n).map(|p| p.p).unwrap_or(0.0)).collect())
     }
 
     /// A wrist sample: detect the reach's onset, then recognise it.
