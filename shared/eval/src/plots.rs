@@ -229,9 +229,14 @@ pub fn interaction_figure(dir: &Path, s: &InteractionDemos, human: &[String], ro
     let mut observed = vec![];
     for (f, color) in [(0.3, ORANGE_), (0.6, GREEN_)] {
         let obs = observed_prefix(held, human, f).map_err(|m| anyhow!(m))?;
-        let (_, post) = p.condition(&obs, None)?;
-        robot_bands.push(band(&post, rd, &format!("posterior after {:.0} % observed", f * 100.0), color));
-        let d = p.duration.mean;
+        // as the executive conditions: the duration estimated (eq. 7 at the evidence's peak
+        // between the candidates), the samples drawn at the phases of that duration
+        let (ph, _) = aip_core::phase::recognize_with_trackers(std::slice::from_ref(&p), &obs, None, |p| {
+            aip_core::phase::PhaseCandidates::covering(&p.duration, aip_core::phase::DEFAULT_CANDIDATES)
+        })?;
+        let post = &ph.recognition.conditioned[0];
+        robot_bands.push(band(post, rd, &format!("posterior after {:.0} % observed", f * 100.0), color));
+        let d = ph.estimates[0].peak_duration;
         observed.push((f, obs.t.iter().zip(obs.values.column(h).iter()).map(|(t, v)| ((t / d).min(1.0), *v)).collect::<Vec<_>>()));
     }
     let human_panel = Panel {
@@ -252,7 +257,7 @@ pub fn interaction_figure(dir: &Path, s: &InteractionDemos, human: &[String], ro
     };
     let name = format!("ip_{}", s.name);
     let caption = format!(
-        "Interaction {}: learned distribution of the human's {} and the robot's {} ({} demonstrations, grey), and the robot's posterior after 30 % and 60 % of a held-out demonstration (black) is observed.",
+        "Interaction {}: learned distribution of the human's {} and the robot's {} ({} demonstrations, grey), and the robot's posterior (eq. 7) after 30 % and 60 % of a held-out demonstration (black) is observed, its duration estimated as the executive estimates it (`aip_core::phase`; the observed samples drawn at the phases of the estimated duration).",
         s.name,
         human[h],
         robot[r],
