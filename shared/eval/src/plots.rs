@@ -207,6 +207,19 @@ fn series(d: &aip_core::demos::Trajectory, name: &str) -> Result<Vec<(f64, f64)>
     Ok(d.phases().into_iter().zip(col.column(0).iter().copied()).collect())
 }
 
+/// Eq. (7) on `obs` as the executive conditions: the movement's duration estimated
+/// (`aip_core::phase`, the default candidates), the posterior at the evidence's peak between
+/// them; and that duration (s).
+pub fn conditioned_with_phase(
+    p: &InteractionPrimitive,
+    obs: &aip_core::ipromp::HumanObservation,
+) -> Result<(aip_core::LatentPosterior, f64)> {
+    let (mut ph, _) = aip_core::phase::recognize_with_trackers(std::slice::from_ref(p), obs, None, |p| {
+        aip_core::phase::PhaseCandidates::covering(&p.duration, aip_core::phase::DEFAULT_CANDIDATES)
+    })?;
+    Ok((ph.recognition.conditioned.swap_remove(0), ph.estimates[0].peak_duration))
+}
+
 /// For one interaction: the learned distributions (mean +/- 2 std) of a human and a robot DoF
 /// with the demonstrations, and the posterior after 30 % and 60 % of a held-out demonstration
 /// observed. The primitive is trained without that demonstration.
@@ -229,14 +242,9 @@ pub fn interaction_figure(dir: &Path, s: &InteractionDemos, human: &[String], ro
     let mut observed = vec![];
     for (f, color) in [(0.3, ORANGE_), (0.6, GREEN_)] {
         let obs = observed_prefix(held, human, f).map_err(|m| anyhow!(m))?;
-        // as the executive conditions: the duration estimated (eq. 7 at the evidence's peak
-        // between the candidates), the samples drawn at the phases of that duration
-        let (ph, _) = aip_core::phase::recognize_with_trackers(std::slice::from_ref(&p), &obs, None, |p| {
-            aip_core::phase::PhaseCandidates::covering(&p.duration, aip_core::phase::DEFAULT_CANDIDATES)
-        })?;
-        let post = &ph.recognition.conditioned[0];
-        robot_bands.push(band(post, rd, &format!("posterior after {:.0} % observed", f * 100.0), color));
-        let d = ph.estimates[0].peak_duration;
+        let (post, d) = conditioned_with_phase(&p, &obs)?;
+        robot_bands.push(band(&post, rd, &format!("posterior after {:.0} % observed", f * 100.0), color));
+        // the samples drawn at the phases of the estimated duration
         observed.push((f, obs.t.iter().zip(obs.values.column(h).iter()).map(|(t, v)| ((t / d).min(1.0), *v)).collect::<Vec<_>>()));
     }
     let human_panel = Panel {
@@ -499,4 +507,46 @@ pub fn timeline_figure(dir: &Path, user: usize, runs: &[TimelineRun]) -> Result<
         "User {user}'s assembly in the simulated cell, reactive (above) and anticipative with the nearest-neighbour sequence (below): the human works (grey) and waits for each part (red, seconds); the robot pre-grasps, grasps, hands over, backs off after a wrong guess, and goes home."
     );
     render!(dir, "timeline", caption, (1600, 460), draw_timeline(user, runs))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// RMS over phase and every robot DoF of `post`'s mean robot trajectory from `truth`'s.
+    fn robot_error(
+        p: &InteractionPrimitive,
+        post: &aip_core::LatentPosterior,
+        truth: &aip_core::demos::Trajectory,
+        robot: &[String],
+    ) -> f64 {
+        let want = truth.select(robot).unwrap();
+        let mean = p.robot_mean(post, want.nrows());
+        ((&mean - &want).map(|x| x * x).sum() / want.len() as f64).sqrt()
+    }
+
+    /// What the interaction figures show: on each shipped interaction's held-out demonstration,
+    /// the posterior with the duration estimated comes closer to the robot's demonstrated
+    /// trajectory the more of the human's movement is seen (prior, 30 %, 60 %), and at 60 % it is
+    /// closer than eq. (7) with the demonstrated mean duration (the paper's phase).
+    #[test]
+    fn the_figures_posterior_converges_on_the_held_out_demonstration() {
+        let layout = aip_cell::CellLayout::default_cell();
+        let (human, robot) = aip_cell::shipped::dofs(&layout);
+        for s in aip_cell::shipped::default_demos().unwrap() {
+            let (held, train) = (&s.demos[0], &s.demos[1..]);
+            let p = InteractionPrimitive::train(&s.name, &human, &robot, train, &TrainOptions::default()).unwrap();
+            let prior = robot_error(&p, &p.prior.prior_latent(), held, &robot);
+            let at = |f: f64| {
+                let obs = observed_prefix(held, &human, f).unwrap();
+                let (post, d) = conditioned_with_phase(&p, &obs).unwrap();
+                let (_, paper) = p.condition(&obs, None).unwrap();
+                (robot_error(&p, &post, held, &robot), robot_error(&p, &paper, held, &robot), d)
+            };
+            let ((e30, _, _), (e60, paper60, d60)) = (at(0.3), at(0.6));
+            assert!(e60 < e30 && e30 < prior, "{}: prior {prior:.4}, 30 % {e30:.4}, 60 % {e60:.4} rad", s.name);
+            assert!(e60 < paper60, "{}: 60 %: {e60:.4} rad with the duration estimated, {paper60:.4} with the mean", s.name);
+            assert!((d60 - held.duration()).abs() < 0.1 * held.duration(), "{}: estimated {d60} s of {} s", s.name, held.duration());
+        }
+    }
 }
