@@ -214,10 +214,9 @@ pub fn conditioned_with_phase(
     p: &InteractionPrimitive,
     obs: &aip_core::ipromp::HumanObservation,
 ) -> Result<(aip_core::LatentPosterior, f64)> {
-    let (mut ph, _) = aip_core::phase::recognize_with_trackers(std::slice::from_ref(p), obs, None, |p| {
-        aip_core::phase::PhaseCandidates::covering(&p.duration, aip_core::phase::DEFAULT_CANDIDATES)
-    })?;
-    Ok((ph.recognition.conditioned.swap_remove(0), ph.estimates[0].peak_duration))
+    use aip_core::phase::{DEFAULT_CANDIDATES, PhaseCandidates, PhaseTracker};
+    let t = PhaseTracker::batch(p, PhaseCandidates::covering(&p.duration, DEFAULT_CANDIDATES)?, obs, p.obs_noise)?;
+    Ok((t.posterior(), t.peak().duration))
 }
 
 /// For one interaction: the learned distributions (mean +/- 2 std) of a human and a robot DoF
