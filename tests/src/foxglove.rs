@@ -38,6 +38,12 @@ fn validators() -> HashMap<&'static str, jsonschema::Validator> {
         .collect()
 }
 
+/// How far (m, rad) a link may be from our FK through the recorded `viz/tf`: its numbers are
+/// written at `f32` precision (docs/formats.md), about 1e-7 relative per number, compounding
+/// over the chain of up to 25 links to a few micrometres; a wrong transform is off by millimetres
+/// or more.
+pub const FK_TOLERANCE: f64 = 1e-5;
+
 /// Checks the scene of `messages` (a recording read by `aip_recorder::read`): panics naming
 /// the message on any schema violation, a link not connected to `world`, or a link pose off our
 /// FK by more than 1e-9 m.
@@ -81,8 +87,9 @@ pub fn check_scene(messages: &[Recorded], layout: &CellLayout) -> SceneReport {
                 if let Some(fk) = &fk {
                     let err = (p.translation.vector - fk[i].translation.vector).norm();
                     report.max_fk_error_m = report.max_fk_error_m.max(err);
-                    assert!(err <= 1e-9, "{} at {} s: link {link} is {err} m off our FK", m.key, m.t);
-                    assert!(p.rotation.angle_to(&fk[i].rotation) <= 1e-9, "{} at {} s: link {link} turned off our FK", m.key, m.t);
+                    assert!(err <= FK_TOLERANCE, "{} at {} s: link {link} is {err} m off our FK", m.key, m.t);
+                    let turn = p.rotation.angle_to(&fk[i].rotation);
+                    assert!(turn <= FK_TOLERANCE, "{} at {} s: link {link} turned {turn} rad off our FK", m.key, m.t);
                 }
             }
             if fk.is_some() {
