@@ -603,6 +603,44 @@ mod tests {
     }
 
     #[test]
+    fn a_write_that_fails_loses_nothing_and_the_next_flush_writes_it_all() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("f.mcap");
+        let mut f = McapFile::create(&path, "aip", "test", &[], 4096).unwrap();
+        let a = f.add_channel(0, "a", "raw", &BTreeMap::new());
+        for i in 0..10u32 {
+            f.write(a, i, i as u64, i as u64, b"before").unwrap();
+        }
+        f.flush().unwrap();
+        let good = std::fs::read(&path).unwrap();
+        // the disk fills up (every write now fails with ENOSPC)
+        let real = std::mem::replace(&mut f.file, File::options().write(true).open("/dev/full").unwrap());
+        let b = f.add_channel(0, "b", "raw", &BTreeMap::new());
+        let mut failed = 0;
+        for i in 10..100u32 {
+            // b's messages fill a chunk of their own (4 KiB) that cannot be written
+            if f.write(b, i, i as u64, i as u64, &[9u8; 100]).is_err() {
+                failed += 1;
+            }
+            f.write(a, i, i as u64, i as u64, b"during").unwrap_or(());
+        }
+        assert!(failed > 0, "a full chunk's write reports the failure");
+        assert!(f.flush().is_err());
+        assert_eq!(std::fs::read(&path).unwrap(), good, "the file on disk is as it was");
+        assert_eq!(f.message_count(), 10 + 2 * 90);
+        // space again: the next flush writes everything accepted, channel b's record first
+        f.file = real;
+        f.flush().unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let read = linear(&bytes);
+        assert_eq!(read.len(), 10 + 2 * 90);
+        assert_eq!(read.iter().filter(|m| m.0 == "b").count(), 90);
+        let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+        assert_eq!(summary.stats.unwrap().message_count, 190);
+        assert_eq!(summary.channels.len(), 2);
+    }
+
+    #[test]
     fn a_full_chunk_is_written_without_a_flush() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("f.mcap");
