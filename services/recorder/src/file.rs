@@ -2,15 +2,11 @@
 //! power cut of the process, a panic) leaves a file that every MCAP reader opens, indexed
 //! readers included, holding every message up to the last closed chunk.
 //!
-//! How: the data section grows by whole chunks. Messages gather in memory per channel (a
-//! channel's messages compress far better beside their own kind); a flush compresses them into
-//! chunks (zstd, multithreaded; a channel holding little shares a chunk with the others) and
-//! builds the chunk records, their message indexes, then a fresh `DataEnd`, summary (schemas,
-//! channels, statistics, chunk and metadata indexes) and footer, and writes all of it in one
-//! `write` at the end of the data section, over the previous summary. Schema and channel
-//! records stand outside the chunks, written just ahead of the first chunk that needs them.
-//! Chunks of different channels cover overlapping times: indexed readers merge them by log
-//! time (MCAP allows this); [`crate::read`] sorts what it reads linearly. The file only grows, so a reader always finds a
+//! How: the data section grows by whole chunks. Records go into the open chunk's zstd stream
+//! (in memory, multithreaded) as they come; each flush finishes that stream and builds the chunk
+//! record, its message indexes, then a fresh `DataEnd`, summary (schemas, channels, statistics,
+//! chunk and metadata indexes) and footer, and writes all of it in one `write` at the end of the
+//! data section, over the previous summary. The file only grows, so a reader always finds a
 //! footer that points at a summary describing chunks that are all on disk. (The `mcap` crate's
 //! seeking writer streams a chunk into the file and patches its length at the end: killed
 //! mid-chunk it left a length of `u64::MAX` that indexed readers cannot get past.)
@@ -131,17 +127,73 @@ impl Channel {
     }
 }
 
-/// One channel's records waiting for a chunk, uncompressed: a channel's messages compress far
-/// better side by side with their own kind than interleaved with other channels' (an assembly's
-/// recording: 1.8 MB smaller at the same level).
-#[derive(Default)]
-struct Pending {
-    records: Vec<u8>,
-    /// (log time, offset in `records`) per message.
-    index: Vec<(u64, u64)>,
+/// The chunk being filled: its records go straight into a zstd stream (multithreaded, so the
+/// compression runs beside the recorder rather than in a burst when the chunk closes), with
+/// their CRC and length; and, per channel, where each message is.
+struct OpenChunk {
+    encoder: zstd::stream::write::Encoder<'static, Vec<u8>>,
+    crc: crc32fast::Hasher,
+    len: u64,
     start: u64,
     end: u64,
+    messages: u64,
+    index: BTreeMap<u16, Vec<(u64, u64)>>,
+    /// Records appended since the last write to the encoder (a few KiB: one syscall-free
+    /// `write` to zstd per batch instead of per field).
+    buf: Vec<u8>,
 }
+
+impl OpenChunk {
+    fn new(workers: u32) -> std::io::Result<Self> {
+        let mut encoder = zstd::stream::write::Encoder::new(Vec::new(), COMPRESSION_LEVEL)?;
+        if workers > 1 {
+            encoder.multithread(workers)?;
+        }
+        Ok(OpenChunk { encoder, crc: crc32fast::Hasher::new(), len: 0, start: 0, end: 0, messages: 0, index: BTreeMap::new(), buf: vec![] })
+    }
+
+    fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// The uncompressed offset of the next record.
+    fn offset(&self) -> u64 {
+        self.len
+    }
+
+    fn push(&mut self, bytes: &[u8]) -> std::io::Result<()> {
+        self.crc.update(bytes);
+        self.len += bytes.len() as u64;
+        self.buf.extend_from_slice(bytes);
+        if self.buf.len() >= 64 << 10 {
+            self.encoder.write_all(&self.buf)?;
+            self.buf.clear();
+        }
+        Ok(())
+    }
+
+    fn close(mut self) -> std::io::Result<ClosedChunk> {
+        self.encoder.write_all(&self.buf)?;
+        let compressed = self.encoder.finish()?;
+        Ok(ClosedChunk {
+            compressed,
+            len: self.len,
+            crc: self.crc.finalize(),
+            start: self.start,
+            end: self.end,
+            messages: self.messages,
+            index: self.index,
+        })
+    }
+}
+
+/// The zstd level of the chunks. Measured on an assembly's recording (`aip cell --user 19`,
+/// recompressing its chunks): level 3 (zstd's default) 16.9 MB, level 9 15.4 MB, level 12
+/// 15.2 MB; on this data level 9 compresses at 170-250 MB/s, far above what a cell publishes
+/// (about 10 MB/s at `--time-scale max`), and levels 15 and above at 3-25 MB/s, too slow to keep
+/// up. (Chunks of one channel each were tried too: with a flush every second they came out no
+/// smaller, 14.40 MB against 14.36 MB interleaved.)
+pub const COMPRESSION_LEVEL: i32 = 9;
 
 /// A closed chunk, compressed, waiting to be written.
 struct ClosedChunk {
@@ -153,47 +205,6 @@ struct ClosedChunk {
     messages: u64,
     index: BTreeMap<u16, Vec<(u64, u64)>>,
 }
-
-impl ClosedChunk {
-    /// The records of `parts` (channel, its pending records) side by side in one chunk, zstd at
-    /// [`COMPRESSION_LEVEL`] on `workers` threads.
-    fn close(parts: Vec<(u16, Pending)>, workers: u32) -> std::io::Result<Self> {
-        let len: usize = parts.iter().map(|(_, p)| p.records.len()).sum();
-        let mut raw = Vec::with_capacity(len);
-        let (mut start, mut end, mut messages) = (u64::MAX, 0, 0);
-        let mut index = BTreeMap::new();
-        for (channel, p) in parts {
-            let base = raw.len() as u64;
-            raw.extend_from_slice(&p.records);
-            if !p.index.is_empty() {
-                (start, end) = (start.min(p.start), end.max(p.end));
-                messages += p.index.len() as u64;
-                index.insert(channel, p.index.into_iter().map(|(t, o)| (t, o + base)).collect());
-            }
-        }
-        let mut encoder = zstd::stream::write::Encoder::new(Vec::with_capacity(len / 8), COMPRESSION_LEVEL)?;
-        if workers > 1 {
-            encoder.multithread(workers)?;
-        }
-        encoder.write_all(&raw)?;
-        let compressed = encoder.finish()?;
-        if messages == 0 {
-            start = 0;
-        }
-        Ok(ClosedChunk { compressed, len: raw.len() as u64, crc: crc32fast::hash(&raw), start, end, messages, index })
-    }
-}
-
-/// The zstd level of the chunks. Measured on an assembly's recording (`aip cell --user 19`):
-/// level 3 (zstd's default) makes the chunks 16.9 MB, level 9 15.4 MB (interleaved channels);
-/// compressing at 170-250 MB/s on this data, far above what a cell publishes (about 10 MB/s at
-/// `--time-scale max`). Levels 15 and above compress at 3-25 MB/s: too slow to keep up.
-pub const COMPRESSION_LEVEL: i32 = 9;
-
-/// A channel's pending records go into a chunk of their own at a flush when they reach this
-/// share of the chunk size; smaller ones share one chunk (a recorder at real time flushing every
-/// second would otherwise write a tiny chunk per channel per second).
-const ALONE_SHARE: usize = 16;
 
 /// What the file holds so far, for the statistics record.
 #[derive(Default, Clone, Copy)]
@@ -214,25 +225,22 @@ pub struct McapFile {
     chunk_size: usize,
     schemas: Vec<Schema>,
     channels: Vec<Channel>,
-    /// Schema and channel records not yet in the file: written ahead of the next chunks.
-    meta: Vec<u8>,
-    /// Per channel, the records not yet in a chunk.
-    open: BTreeMap<u16, Pending>,
-    /// Closed chunks whose write failed, written first at the next flush.
-    pending: Vec<ClosedChunk>,
+    chunk: OpenChunk,
+    /// A closed chunk whose write failed, written first at the next flush.
+    pending: Option<ClosedChunk>,
     workers: u32,
     chunk_indexes: Vec<Vec<u8>>,
     metadata_indexes: Vec<Vec<u8>>,
     per_channel: BTreeMap<u16, u64>,
     totals: Totals,
+    /// A failure of the zstd stream, reported by the next flush.
+    failed: Option<String>,
 }
 
 impl McapFile {
     /// Creates (or replaces) `path` with the header and `metadata` records (name, key/values);
-    /// the file is complete (and empty of messages) when this returns. Each channel's messages
-    /// gather apart; a channel's chunk is closed when its uncompressed records reach
-    /// `chunk_size` bytes, and every channel's at every [`McapFile::flush`] (those holding less
-    /// than a sixteenth of `chunk_size` then share one chunk).
+    /// the file is complete (and empty of messages) when this returns. A chunk is closed when its
+    /// uncompressed records reach `chunk_size` bytes, and at every [`McapFile::flush`].
     pub fn create(
         path: &Path,
         profile: &str,
@@ -264,14 +272,14 @@ impl McapFile {
             chunk_size: chunk_size.max(1024) as usize,
             schemas: vec![],
             channels: vec![],
-            meta: vec![],
-            open: BTreeMap::new(),
-            pending: vec![],
+            chunk: OpenChunk::new(workers).with_context(|| format!("{}: zstd", path.display()))?,
+            pending: None,
             workers,
             chunk_indexes: vec![],
             metadata_indexes,
             per_channel: BTreeMap::new(),
             totals: Totals::default(),
+            failed: None,
         };
         f.write_tail(head)?;
         Ok(f)
@@ -281,9 +289,19 @@ impl McapFile {
     pub fn add_schema(&mut self, name: &str, encoding: &str, data: &[u8]) -> u16 {
         let id = self.schemas.len() as u16 + 1;
         let s = Schema { id, name: name.to_string(), encoding: encoding.to_string(), data: data.to_vec() };
-        s.write(&mut self.meta);
+        let mut r = vec![];
+        s.write(&mut r);
         self.schemas.push(s);
+        self.pushed(&r);
         id
+    }
+
+    /// Appends records to the open chunk. A failure of zstd's stream (out of memory) is kept
+    /// and reported by the next flush.
+    fn pushed(&mut self, records: &[u8]) {
+        if let Err(e) = self.chunk.push(records) {
+            self.failed.get_or_insert(e.to_string());
+        }
     }
 
     /// Adds a channel on `topic` (schema 0: none); returns its id.
@@ -291,8 +309,10 @@ impl McapFile {
         let id = self.channels.len() as u16;
         let c =
             Channel { id, schema_id, topic: topic.to_string(), message_encoding: message_encoding.to_string(), metadata: metadata.clone() };
-        c.write(&mut self.meta);
+        let mut r = vec![];
+        c.write(&mut r);
         self.channels.push(c);
+        self.pushed(&r);
         id
     }
 
@@ -301,95 +321,75 @@ impl McapFile {
         self.channels.len()
     }
 
-    /// Writes one message on `channel`; the channel's chunk is closed and written when it is
-    /// full. An error is either a channel never added (nothing written) or a failed write of the
-    /// full chunk: then the message is kept, with the whole chunk, for the next flush.
+    /// Writes one message on `channel`; the chunk is closed and written when it is full. An
+    /// error is either a channel never added (nothing written) or a failed write of the full
+    /// chunk: then the message is kept, with the whole chunk, for the next flush.
     pub fn write(&mut self, channel: u16, sequence: u32, log_time: u64, publish_time: u64, data: &[u8]) -> Result<()> {
         anyhow::ensure!((channel as usize) < self.channels.len(), "channel {channel} was never added");
-        let p = self.open.entry(channel).or_default();
-        if p.index.is_empty() {
-            (p.start, p.end) = (log_time, log_time);
+        let c = &mut self.chunk;
+        if c.messages == 0 {
+            (c.start, c.end) = (log_time, log_time);
         }
-        p.start = p.start.min(log_time);
-        p.end = p.end.max(log_time);
-        p.index.push((log_time, p.records.len() as u64));
+        c.start = c.start.min(log_time);
+        c.end = c.end.max(log_time);
+        let at = c.offset();
+        c.index.entry(channel).or_default().push((log_time, at));
+        c.messages += 1;
+        let mut r = Vec::with_capacity(9 + 22 + data.len());
         let mut b = Body::default();
         b.u16(channel).u32(sequence).u64(log_time).u64(publish_time);
-        p.records.push(op::MESSAGE);
-        p.records.extend_from_slice(&((b.0.len() + data.len()) as u64).to_le_bytes());
-        p.records.extend_from_slice(&b.0);
-        p.records.extend_from_slice(data);
+        b.0.extend_from_slice(data);
+        record(&mut r, op::MESSAGE, &b.0);
+        self.pushed(&r);
         *self.per_channel.entry(channel).or_insert(0) += 1;
-        if p.records.len() >= self.chunk_size {
-            let p = self.open.remove(&channel).expect("just filled");
-            let closed = ClosedChunk::close(vec![(channel, p)], self.workers).with_context(|| format!("{}: zstd", self.path.display()))?;
-            self.pending.push(closed);
-            self.write_pending()?;
+        if self.chunk.len >= self.chunk_size as u64 {
+            self.flush()?;
         }
         Ok(())
     }
 
-    /// Closes every channel's open chunk and writes them with a new summary and footer: from
-    /// here on the file is complete with every message written so far. A channel holding at
-    /// least a sixteenth of the chunk size gets a chunk of its own; the others share one.
-    /// Nothing to do when no record is pending. When the write fails, the closed chunks are
-    /// kept and written first by the next flush (nothing accepted is dropped), and the file on
-    /// disk is as it was before, unless the failure was partway through the write.
+    /// Closes the open chunk and writes it with a new summary and footer: from here on the file
+    /// is complete with every message written so far. Nothing to do when no record is pending.
+    /// When the write fails, the closed chunk is kept and written first by the next flush
+    /// (nothing accepted is dropped), and the file on disk is as it was before, unless the
+    /// failure was partway through the write.
     pub fn flush(&mut self) -> Result<()> {
-        // chunks whose write failed go first; while they cannot be written, the open records
-        // stay open and keep what they accepted
+        if let Some(e) = self.failed.take() {
+            anyhow::bail!("{}: zstd: {e}", self.path.display());
+        }
+        // a chunk whose write failed goes first (its records precede the open chunk's); while it
+        // cannot be written, the open chunk stays open and keeps what it accepted
         self.write_pending()?;
-        if self.open.is_empty() {
+        if self.chunk.is_empty() {
             return Ok(());
         }
-        let (alone, shared): (Vec<_>, Vec<_>) =
-            std::mem::take(&mut self.open).into_iter().partition(|(_, p)| p.records.len() >= self.chunk_size / ALONE_SHARE);
-        let zstd = || format!("{}: zstd", self.path.display());
-        for part in alone {
-            self.pending.push(ClosedChunk::close(vec![part], self.workers).with_context(zstd)?);
-        }
-        if !shared.is_empty() {
-            self.pending.push(ClosedChunk::close(shared, self.workers).with_context(zstd)?);
-        }
+        let fresh = OpenChunk::new(self.workers).with_context(|| format!("{}: zstd", self.path.display()))?;
+        let closed = std::mem::replace(&mut self.chunk, fresh).close().with_context(|| format!("{}: zstd", self.path.display()))?;
+        self.pending = Some(closed);
         self.write_pending()
     }
 
-    /// Writes the pending closed chunks, if any, in one write; on failure they stay pending.
+    /// Writes the pending closed chunk, if any; on failure it stays pending.
     fn write_pending(&mut self) -> Result<()> {
-        if self.pending.is_empty() {
-            return Ok(());
-        }
-        let (totals, indexes) = (self.totals, self.chunk_indexes.len());
-        // the schema and channel records added since the last write go first: a linear reader
-        // meets a channel before its messages
-        let mut out = self.meta.clone();
-        let pending = std::mem::take(&mut self.pending);
-        for chunk in &pending {
-            self.append_chunk(&mut out, chunk);
-        }
-        let written = self.write_tail(out);
-        if written.is_ok() {
-            self.meta.clear();
-        } else {
-            self.totals = totals;
-            self.chunk_indexes.truncate(indexes);
-            self.pending = pending;
+        let Some(chunk) = self.pending.take() else { return Ok(()) };
+        let before = self.totals;
+        let written = self.write_chunk(&chunk);
+        if written.is_err() {
+            self.totals = before;
+            self.pending = Some(chunk);
         }
         written
     }
 
-    /// Appends `chunk`'s record and message indexes to `out` (which will be written at the end of
-    /// the data section), and its chunk index to the summary's.
-    fn append_chunk(&mut self, out: &mut Vec<u8>, chunk: &ClosedChunk) {
+    fn write_chunk(&mut self, chunk: &ClosedChunk) -> Result<()> {
         let compressed = &chunk.compressed;
-        let at = self.data_end + out.len() as u64;
+        let mut out = Vec::with_capacity(compressed.len() + 4096);
         let mut b = Body::default();
         b.u64(chunk.start).u64(chunk.end).u64(chunk.len).u32(chunk.crc).str("zstd");
         b.u64(compressed.len() as u64);
         b.0.extend_from_slice(compressed);
-        let before = out.len();
-        record(out, op::CHUNK, &b.0);
-        let chunk_length = (out.len() - before) as u64;
+        record(&mut out, op::CHUNK, &b.0);
+        let chunk_length = out.len() as u64;
         let mut index_offsets = BTreeMap::new();
         for (channel, entries) in &chunk.index {
             index_offsets.insert(*channel, self.data_end + out.len() as u64);
@@ -399,11 +399,11 @@ impl McapFile {
             }
             let mut b = Body::default();
             b.u16(*channel).bytes32(&inner.0);
-            record(out, op::MESSAGE_INDEX, &b.0);
+            record(&mut out, op::MESSAGE_INDEX, &b.0);
         }
         let mut ix = Body::default();
-        ix.u64(chunk.start).u64(chunk.end).u64(at).u64(chunk_length).u16_u64_map(&index_offsets);
-        ix.u64((out.len() - before) as u64 - chunk_length).str("zstd").u64(compressed.len() as u64).u64(chunk.len);
+        ix.u64(chunk.start).u64(chunk.end).u64(self.data_end).u64(chunk_length).u16_u64_map(&index_offsets);
+        ix.u64(out.len() as u64 - chunk_length).str("zstd").u64(compressed.len() as u64).u64(chunk.len);
         if chunk.messages > 0 {
             let t = &mut self.totals;
             if t.messages == 0 {
@@ -415,6 +415,11 @@ impl McapFile {
         }
         self.totals.chunks += 1;
         self.chunk_indexes.push(ix.0);
+        let written = self.write_tail(out);
+        if written.is_err() {
+            self.chunk_indexes.pop();
+        }
+        written
     }
 
     /// Writes `data` (new data-section records) at the end of the data section, followed by a
@@ -483,9 +488,7 @@ impl McapFile {
 
     /// Messages written so far (flushed or not).
     pub fn message_count(&self) -> u64 {
-        self.totals.messages
-            + self.open.values().map(|p| p.index.len() as u64).sum::<u64>()
-            + self.pending.iter().map(|c| c.messages).sum::<u64>()
+        self.totals.messages + self.chunk.messages + self.pending.as_ref().map_or(0, |c| c.messages)
     }
 }
 
@@ -550,15 +553,7 @@ mod tests {
                     }
                 }
                 assert_eq!(indexed, i + 1);
-                // each channel's messages in the order sent; across channels, in log time
-                // order once sorted (the chunks of different channels overlap in time)
-                let mut read = linear(&bytes);
-                for topic in ["aip/t/raw", "aip/t/clock"] {
-                    let of = |v: &[(String, u32, u64, Vec<u8>)]| v.iter().filter(|m| m.0 == topic).cloned().collect::<Vec<_>>();
-                    assert_eq!(of(&read), of(&sent));
-                }
-                read.sort_by_key(|m| m.2);
-                assert_eq!(read, sent);
+                assert_eq!(linear(&bytes), sent);
             }
         }
         // unflushed messages are not on disk; finish writes them
@@ -570,36 +565,6 @@ mod tests {
         assert_eq!(linear(&bytes).len(), 31);
         let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
         assert_eq!(summary.stats.unwrap().channel_message_counts, BTreeMap::from([(a, 21), (b, 10)]));
-    }
-
-    #[test]
-    fn a_busy_channel_gets_chunks_of_its_own_and_quiet_ones_share_one() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("f.mcap");
-        let mut f = McapFile::create(&path, "aip", "test", &[], 8 << 10).unwrap();
-        let busy = f.add_channel(0, "busy", "raw", &BTreeMap::new());
-        let quiet: Vec<u16> = (0..3).map(|i| f.add_channel(0, &format!("quiet{i}"), "raw", &BTreeMap::new())).collect();
-        for i in 0..200u32 {
-            f.write(busy, i, i as u64, i as u64, &[1u8; 100]).unwrap();
-            if i % 50 == 0 {
-                for q in &quiet {
-                    f.write(*q, i, i as u64, i as u64, b"q").unwrap();
-                }
-            }
-            if i % 100 == 99 {
-                f.flush().unwrap();
-            }
-        }
-        let bytes = std::fs::read(&path).unwrap();
-        let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
-        let channels: Vec<Vec<u16>> = summary.chunk_indexes.iter().map(|c| c.message_index_offsets.keys().copied().collect()).collect();
-        // between two flushes the busy channel fills a chunk alone (8 KiB: 63 messages of 131
-        // bytes) and the flush closes its rest alone (37 messages, more than 512 bytes) and the
-        // quiet channels' few messages together
-        assert_eq!(channels.iter().filter(|c| **c == vec![busy]).count(), 4, "{channels:?}");
-        assert_eq!(channels.iter().filter(|c| **c == quiet).count(), 2, "{channels:?}");
-        assert_eq!(channels.len(), 6);
-        assert_eq!(linear(&bytes).len(), 200 + 4 * 3);
     }
 
     #[test]
@@ -618,7 +583,7 @@ mod tests {
         let b = f.add_channel(0, "b", "raw", &BTreeMap::new());
         let mut failed = 0;
         for i in 10..100u32 {
-            // b's messages fill a chunk of their own (4 KiB) that cannot be written
+            // the messages fill chunks (4 KiB) that cannot be written
             if f.write(b, i, i as u64, i as u64, &[9u8; 100]).is_err() {
                 failed += 1;
             }
