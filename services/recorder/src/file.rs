@@ -593,7 +593,8 @@ mod tests {
         assert!(f.flush().is_err());
         assert_eq!(std::fs::read(&path).unwrap(), good, "the file on disk is as it was");
         assert_eq!(f.message_count(), 10 + 2 * 90);
-        // space again: the next flush writes everything accepted, channel b's record first
+        // space again: the next flush writes everything accepted, channel b's record before its
+        // messages (the linear read below would fail on a message of an unknown channel)
         f.file = real;
         f.flush().unwrap();
         let bytes = std::fs::read(&path).unwrap();

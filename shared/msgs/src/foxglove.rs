@@ -72,7 +72,7 @@ impl Duration {
 /// Serialises an `f64` at `f32` precision in human-readable formats (JSON: `0.93055165` instead
 /// of `0.9305516411481988`), exactly elsewhere. Foxglove draws in 32-bit floats, so the digits
 /// past `f32`'s are never seen, and they are most of what a recording of the scene would hold
-/// (zstd cannot compress them): the recorded `viz/tf` of an assembly takes 40 % fewer bytes.
+/// (zstd cannot compress them): the recorded `viz/tf` of an assembly takes 30 % fewer bytes.
 /// Values beyond `f32`'s range stay `f64`.
 fn display_f64<S: serde::Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
     let narrow = *x as f32;
