@@ -587,7 +587,9 @@ mod tests {
             if f.write(b, i, i as u64, i as u64, &[9u8; 100]).is_err() {
                 failed += 1;
             }
-            f.write(a, i, i as u64, i as u64, b"during").unwrap_or(());
+            // a's writes may be the ones that fill a chunk and fail the same way: what counts is
+            // that the message is kept (the count and the read below)
+            let _ = f.write(a, i, i as u64, i as u64, b"during");
         }
         assert!(failed > 0, "a full chunk's write reports the failure");
         assert!(f.flush().is_err());
