@@ -884,6 +884,31 @@ pub enum Histories {
 /// Leave-one-user-out: for every row `u`, the table without `u` predicts `S_u[K]` from the
 /// first `K` steps of the history `histories` says, for every `K`.
 pub fn forecast_loo(table: &LookupTable, toolbox: &Toolbox, scored: Scored, histories: Histories) -> Result<ForecastScores, String> {
+    forecast_loo_each(table, toolbox, scored, histories, |_| {})
+}
+
+/// One prediction of [`forecast_loo_each`]: user `user` (their row left out) at step `k`.
+#[derive(Debug, Clone, Copy)]
+pub struct LooStep<'a> {
+    /// The row left out.
+    pub user: usize,
+    /// The step (the history's length).
+    pub k: usize,
+    /// The label the user really wanted next, `S_u[k]`.
+    pub truth: &'a str,
+    /// What the predictor gave (eq. (1) as a one-hot distribution).
+    pub forecast: &'a Distribution,
+}
+
+/// [`forecast_loo`], which also hands `each` every prediction it scores, in the order of the
+/// rows and then of the steps.
+pub fn forecast_loo_each(
+    table: &LookupTable,
+    toolbox: &Toolbox,
+    scored: Scored,
+    histories: Histories,
+    mut each: impl FnMut(LooStep<'_>),
+) -> Result<ForecastScores, String> {
     if table.rows() < 2 {
         return Err(format!("{}: leave-one-out needs at least 2 rows, it has {}", table.source(), table.rows()));
     }
@@ -911,6 +936,7 @@ pub fn forecast_loo(table: &LookupTable, toolbox: &Toolbox, scored: Scored, hist
                     (p.next, d)
                 }
             };
+            each(LooStep { user: u, k, truth: &truth[k], forecast: &d });
             let ty = toolbox.interaction_of(&truth[k]).unwrap_or_default();
             let said = next.as_deref().and_then(|l| toolbox.interaction_of(l));
             seen.push(match (histories, &next) {
@@ -1191,6 +1217,25 @@ mod tests {
         }
         let nn = forecast_loo(&t, &tb, Scored::NearestNeighbour, Histories::Cell).unwrap();
         assert!((nn.wrong_types_per_assembly - 3.31).abs() < 0.01, "{}", nn.wrong_types_per_assembly);
+    }
+
+    #[test]
+    fn each_prediction_leave_one_user_out_scores_is_handed_out_once() {
+        // every user's every step, in order, and the distributions handed out are the ones
+        // scored: their type Brier score is the scores' own
+        let (t, tb) = (LookupTable::shipped(), Toolbox::default_toolbox());
+        let mut seen = vec![];
+        let mut brier_sum = 0.0;
+        let s = forecast_loo_each(&t, &tb, Scored::Forecast(ForecastParams::default()), Histories::Own, |x| {
+            assert_eq!(x.truth, t.row(x.user).unwrap()[x.k]);
+            brier_sum += brier(&x.forecast.types, tb.interaction_of(x.truth).unwrap());
+            seen.push((x.user, x.k));
+        })
+        .unwrap();
+        let all: Vec<(usize, usize)> = (0..t.rows()).flat_map(|u| (0..t.sequence_len()).map(move |k| (u, k))).collect();
+        assert_eq!(seen, all);
+        assert!((brier_sum / all.len() as f64 - s.type_brier).abs() < 1e-12, "{} vs {}", brier_sum / all.len() as f64, s.type_brier);
+        assert_eq!(s, forecast_loo(&t, &tb, Scored::Forecast(ForecastParams::default()), Histories::Own).unwrap());
     }
 
     #[test]

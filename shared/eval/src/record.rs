@@ -170,6 +170,8 @@ pub struct RunRecorder {
     latest_prediction: Option<Prediction>,
     /// Per command id, the cell time of the first word that it ended (done or aborted).
     pub ends: BTreeMap<u64, f64>,
+    /// Per step, the stamp of the recognition whose posterior the step holds.
+    recognition_stamps: BTreeMap<u32, f64>,
 }
 
 impl RunRecorder {
@@ -187,15 +189,20 @@ impl RunRecorder {
         self.latest_prediction = Some(p.clone());
     }
 
-    /// `primitives/recognition`: the posterior and observed fraction until a decision.
+    /// `primitives/recognition`: the posterior and observed fraction of the step's newest
+    /// recognition by its stamp. The executive stops recognising a reach once it has decided
+    /// (the next recognitions are about the next step), so that is the deciding one, whether it
+    /// arrives before or after the `task/action` it led to: over zenoh the two topics reach a
+    /// subscriber in no common order.
     pub fn recognition(&mut self, r: &Recognition) {
-        let s = self.step(r.step);
-        if let Some(best) = r.scores.iter().max_by(|x, y| x.posterior.total_cmp(&y.posterior))
-            && s.recognised.is_none()
-        {
-            s.posterior = Some(best.posterior);
-            s.observed_fraction = Some(r.observed_fraction);
+        let Some(best) = r.scores.iter().max_by(|x, y| x.posterior.total_cmp(&y.posterior)) else { return };
+        if self.recognition_stamps.get(&r.step).is_some_and(|&t| t > r.stamp) {
+            return;
         }
+        self.recognition_stamps.insert(r.step, r.stamp);
+        let s = self.step(r.step);
+        s.posterior = Some(best.posterior);
+        s.observed_fraction = Some(r.observed_fraction);
     }
 
     /// `task/action`: the recognised type (a correction after a refusal replaces it; the
@@ -402,6 +409,47 @@ mod tests {
         assert_eq!((s.pretriggered, s.correct, s.report_wait_s, s.report_requested_at), (true, true, Some(17.9), Some(20.1)));
         r.event(&event(500.0, SimEventKind::Finished));
         assert!(r.out.finished);
+    }
+
+    #[test]
+    fn the_deciding_recognition_is_the_newest_whatever_order_the_topics_arrive_in() {
+        let rec = |stamp: f64, fraction: f64, plate: f64| Recognition {
+            stamp,
+            step: 3,
+            observed_fraction: fraction,
+            samples: 1,
+            scores: ["plate", "screw"]
+                .iter()
+                .zip([plate, 1.0 - plate])
+                .map(|(n, p)| InteractionScore {
+                    name: n.to_string(),
+                    posterior: p,
+                    log_likelihood: p.ln(),
+                    duration_s: None,
+                    duration_std_s: None,
+                    phase: None,
+                    onset_s: None,
+                    onset_std_s: None,
+                })
+                .collect(),
+            phase: None,
+            onset: None,
+        };
+        let mut r = RunRecorder::new(Mode::Anticipative);
+        // the monitor drains task/action before the recognitions queued ahead of it
+        r.recognition(&rec(20.01, 0.01, 0.53));
+        r.action(&action(3, "plate", Some("FP")));
+        r.recognition(&rec(20.30, 0.25, 0.97));
+        r.recognition(&rec(20.20, 0.17, 0.80));
+        let s = &r.out.steps[&3];
+        assert_eq!((s.posterior, s.observed_fraction), (Some(0.97), Some(0.25)));
+        assert_eq!(
+            progress_line(s, 17).split("recognised ").nth(1).map(|t| t.split_whitespace().take(5).collect::<Vec<_>>().join(" ")),
+            Some("plate (p 0.97 at 25".into())
+        );
+        // a recognition without scores changes nothing
+        r.recognition(&Recognition { scores: vec![], ..rec(21.0, 0.5, 0.5) });
+        assert_eq!(r.out.steps[&3].posterior, Some(0.97));
     }
 
     #[test]

@@ -595,17 +595,13 @@ pub struct StepForecast {
 /// Every step of the first `users` users of `table` (all, when fewer), forecast
 /// leave-one-user-out ([`StepForecast`]).
 pub fn step_forecasts(table: &LookupTable, toolbox: &aip_core::task::Toolbox, users: usize) -> Result<Vec<StepForecast>, String> {
+    use aip_core::forecast::{ForecastParams, Histories, Scored, forecast_loo_each};
     let mut out = vec![];
-    for u in 0..users.min(table.rows()) {
-        let truth = table.row(u).ok_or_else(|| format!("row {u} of {}", table.rows()))?;
-        let rest = table.without_row(u).map_err(|e| e.to_string())?;
-        let f = aip_core::forecast::Forecaster::new(rest, toolbox, aip_core::forecast::ForecastParams::default())?;
-        for k in 0..truth.len() {
-            let (d, _) = f.forecast(&truth[..k]).map_err(|e| e.to_string())?;
-            let Some(ty) = toolbox.interaction_of(&truth[k]) else { continue };
-            out.push(StepForecast { truth: ty.to_string(), types: d.types.iter().map(|t| (t.name.clone(), t.p)).collect() });
+    forecast_loo_each(table, toolbox, Scored::Forecast(ForecastParams::default()), Histories::Own, |s| {
+        if let (true, Some(ty)) = (s.user < users, toolbox.interaction_of(s.truth)) {
+            out.push(StepForecast { truth: ty.to_string(), types: s.forecast.types.iter().map(|t| (t.name.clone(), t.p)).collect() });
         }
-    }
+    })?;
     Ok(out)
 }
 
