@@ -165,7 +165,7 @@ r_lat99=$(ratio "$lat_p99" "$ping_p99")
   echo "| its end on IK of the predicted handover point (\`handover_ik\`, per revision: the wrist at phase 1, IK from eq. (7)'s end, the blend over 161 steps) | ${handover_ik_us} us | | | | | ${loads[handover]} |"
   echo "| physics step, 1 kHz, pybullet's kuka_iiwa URDF | ${iiwa_us} us | pybullet 3.2.7, same URDF ${pyb_us:-not measured} us | ${r_phys} | ratio >= 1.0 | $(yes_no "$r_phys" 1.0 ge) | ${loads[physics]} |"
   echo "| physics step, our arm + 5-finger hand | ${arm_us} us | | | <= 20 us | $(yes_no "$arm_us" 20 le) | ${loads[physics]} |"
-  echo "| the whole simulated world (arm, hand, table, 17 parts, human), physics | ${world_us} us | | | | | ${loads[physics]} |"
+  echo "| the whole simulated world (arm, hand, table, 17 parts, human), physics, as the cell steps it (a still arm's steps skipped) | ${world_us} us | | | | | ${loads[physics]} |"
   echo "| wrist sample -> revised trajectory at the arm, zenoh loopback, p50 | ${lat_p50} ms | bare zenoh round trip p50 ${ping_p50} ms | aip is ${r_lat}x the floor | <= 0.25 ms | $(yes_no "$lat_p50" 0.25 le) | ${loads[latency]} |"
   echo "| the same, p99 | ${lat_p99} ms | bare zenoh round trip p99 ${ping_p99} ms | aip is ${r_lat99}x the floor | <= 0.5 ms | $(yes_no "$lat_p99" 0.5 le) | ${loads[latency]} |"
   echo "| recording one assembly (kinematic, in process, without the viz/* scene) | ${rec_rate} messages/s, ${rec_mbs} MB/s | | | | | ${loads[record]} |"

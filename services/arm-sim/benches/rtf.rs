@@ -26,6 +26,8 @@ fn median(mut v: Vec<f64>) -> f64 {
 /// Median seconds per step of `arm` following a slow sinusoid-free min-jerk move back and forth.
 fn time_arm(model: &RobotModel, urdf: &str, tip: &str, q0: &[f64], q1: &[f64]) -> f64 {
     let mut arm = PhysicsArm::new(model, urdf, tip, q0, Gains::default(), 1e-3).expect("build the physics arm");
+    // every step solved, as pybullet's are (the arm moves all the time here anyway)
+    arm.set_skip_at_rest(false);
     let chain = model.chain(tip).unwrap();
     let names = chain.joint_names();
     let n = names.len();
@@ -96,7 +98,9 @@ fn main() {
     println!("physics at 1 kHz, one thread, median of {BLOCKS} blocks of {STEPS} steps");
     report("aip arm-sim: lwr4_hand (7-DoF multibody + 11 finger joints)", time_arm(&layout.model, DEFAULT_URDF, "link7", &q0, &q1));
 
-    // the whole cell: arm + hand, table, 17 parts, the human, a reactive robot at work
+    // the whole cell: arm + hand, table, 17 parts, the human, a reactive robot at work (with
+    // the cell's default of skipping the physics of an arm at rest: the figure is the world's
+    // cost per step as the cell runs it)
     {
         use aip_arm_sim::scripted::ReactiveDriver;
         use aip_arm_sim::world::{Fidelity, World, WorldConfig};

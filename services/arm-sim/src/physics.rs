@@ -117,7 +117,22 @@ pub struct PhysicsArm {
     parts: Vec<PartBody>,
     tracker: Tracker,
     dt: f64,
+    /// Consecutive steps the arm has been still with nothing to do ([`PhysicsArm::step`]).
+    still_steps: u32,
+    /// Something changed since the last step (a command, the hand, a part): step physics.
+    disturbed: bool,
+    /// Whether a still arm's steps may be skipped ([`PhysicsArm::set_skip_at_rest`]).
+    skip_at_rest: bool,
+    /// Steps whose physics was skipped (the arm at rest).
+    skipped: u64,
+    /// The arm's joint positions and velocities and the poses of the parts in the hand after
+    /// the last solved step, to tell a step that changed nothing.
+    last_state: Vec<f32>,
 }
+
+/// Steps the arm's state must have come out of the solver unchanged, with no command, before
+/// its physics is skipped ([`PhysicsArm::set_skip_at_rest`]).
+pub const REST_STEPS: u32 = 100;
 
 /// Solver iterations per 1 ms step (rapier's substeps; its default is 4). At 1 kHz one is
 /// enough for a position-controlled arm: holding HOME under gravity 7.64e-3 rad off (4: 7.57e-3),
@@ -293,6 +308,11 @@ impl PhysicsArm {
             parts: vec![],
             tracker: Tracker::default(),
             dt,
+            still_steps: 0,
+            disturbed: true,
+            skip_at_rest: true,
+            skipped: 0,
+            last_state: vec![],
         };
         s.read_state();
         Ok(s)
@@ -311,6 +331,7 @@ impl PhysicsArm {
 
     /// Accepts a valid command starting where the arm is; otherwise rejects it and holds.
     pub fn command(&mut self, cmd: RobotCommand) -> Result<(), String> {
+        self.disturbed = true;
         self.tracker.accept(&self.joints, &self.q, cmd)
     }
 
@@ -321,6 +342,7 @@ impl PhysicsArm {
 
     /// Stops the running command: the arm holds the position it has reached.
     pub fn abort(&mut self) -> Option<RobotCommand> {
+        self.disturbed = true;
         self.q_desired = self.q.clone();
         self.tracker.abort()
     }
@@ -330,15 +352,42 @@ impl PhysicsArm {
     pub fn set_joint(&mut self, index: usize, value: f64) {
         if self.hand.contains(&index) {
             let l = self.joints[index].limits;
-            self.q_desired[index] = value.clamp(l.lower, l.upper);
-            self.q[index] = self.q_desired[index];
+            let q = value.clamp(l.lower, l.upper);
+            self.disturbed |= q != self.q_desired[index];
+            self.q_desired[index] = q;
+            self.q[index] = q;
         }
+    }
+
+    /// Whether the physics of an arm at rest is skipped (default on). Holding a posture, the
+    /// solver reaches a fixed point: after about half a second of holding HOME every joint's
+    /// position and velocity come out of each step bit for bit as they went in. Once that has
+    /// held for [`REST_STEPS`] steps with no command running and nothing else changed (the
+    /// set point, the hand, a part moved, grasped or let go), a step leaves the world as it is
+    /// instead of solving it again: what the cell sees is the same. Anything that changes the
+    /// world makes the next step solved again. Off, every step is solved, as a reference.
+    pub fn set_skip_at_rest(&mut self, on: bool) {
+        self.skip_at_rest = on;
+        self.disturbed = true;
+    }
+
+    /// Steps whose physics was skipped because the arm was at rest.
+    pub fn skipped_steps(&self) -> u64 {
+        self.skipped
     }
 
     /// Advances one physics step to cell time `now`.
     pub fn step(&mut self, now: f64) -> Progress {
         let before = self.q_desired.clone();
         let p = self.tracker.desired(now, &mut self.q_desired);
+        let idle = matches!(p, Progress::Idle) && before == self.q_desired && !std::mem::take(&mut self.disturbed);
+        if !idle {
+            self.still_steps = 0;
+        }
+        if self.skip_at_rest && idle && self.still_steps >= REST_STEPS {
+            self.skipped += 1;
+            return p;
+        }
         for a in &self.arm {
             let k = a.joint_index;
             let vd = (self.q_desired[k] - before[k]) / self.dt;
@@ -362,7 +411,33 @@ impl PhysicsArm {
         }
         self.world.step();
         self.read_state();
+        let state = self.state_bits();
+        if idle && state == self.last_state {
+            self.still_steps = self.still_steps.saturating_add(1);
+        } else {
+            self.still_steps = 0;
+        }
+        self.last_state = state;
         p
+    }
+
+    /// The arm's joint positions and velocities as the solver holds them, and the poses of the
+    /// parts in the hand.
+    fn state_bits(&self) -> Vec<f32> {
+        let mut s = Vec::with_capacity(2 * self.arm.len() + 7);
+        for a in &self.arm {
+            if let Some((mb, link_id)) = self.world.multibody_joints.get(a.handle) {
+                let link = mb.link(link_id).unwrap();
+                s.push(link.joint().coords()[3]);
+                s.push(mb.joint_velocity(link).get(0).copied().unwrap_or(0.0));
+            }
+        }
+        for p in self.parts.iter().filter(|p| p.joint.is_some()) {
+            let b = &self.world.bodies[p.body];
+            let (t, r) = (b.translation(), b.rotation());
+            s.extend([t.x, t.y, t.z, r.x, r.y, r.z, r.w]);
+        }
+        s
     }
 
     /// Adds a part held by its station's fixture at `at` (kinematic until grasped); returns its
@@ -376,6 +451,7 @@ impl PhysicsArm {
         let col = builder.mass(mass).collision_groups(InteractionGroups::new(PARTS, TABLE, InteractionTestMode::And)).build();
         self.world.insert_collider(col, Some(body));
         self.parts.push(PartBody { body, joint: None });
+        self.disturbed = true;
         self.parts.len() - 1
     }
 
@@ -402,6 +478,7 @@ impl PhysicsArm {
         let joint = FixedJointBuilder::new().local_frame1(rel).local_frame2(Pose::IDENTITY).build();
         let h = self.world.insert_impulse_joint(self.tip, pb.body, joint);
         self.parts[part].joint = Some(h);
+        self.disturbed = true;
     }
 
     /// The part leaves the hand and is held at `at` (by the human's hand or by its fixture).
@@ -413,11 +490,14 @@ impl PhysicsArm {
         b.set_body_type(RigidBodyType::KinematicPositionBased, true);
         b.set_translation(v(at), true);
         b.set_next_kinematic_translation(v(at));
+        self.disturbed = true;
     }
 
     /// Moves a held (kinematic) part to `at` by the next step.
     pub fn move_part(&mut self, part: usize, at: &Vector3<f64>) {
-        self.world.bodies[self.parts[part].body].set_next_kinematic_translation(v(at));
+        let b = &mut self.world.bodies[self.parts[part].body];
+        self.disturbed |= b.translation() != v(at);
+        b.set_next_kinematic_translation(v(at));
     }
 
     /// World pose of the body carrying the chain's tip (the last arm link).

@@ -327,7 +327,8 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
     }
     reader.abort();
     caught_up_reader.abort();
-    tracing::info!(t = world.now(), rejected = node.rejected.get(), "arm-sim stopped");
+    let (steps, at_rest) = world.steps();
+    tracing::info!(t = world.now(), rejected = node.rejected.get(), steps, at_rest, "arm-sim stopped");
     Ok(())
 }
 

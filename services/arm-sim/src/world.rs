@@ -427,6 +427,16 @@ impl World {
         self.now
     }
 
+    /// Steps taken so far, and of those the steps whose physics was skipped with the arm at
+    /// rest ([`PhysicsArm::set_skip_at_rest`]; 0 for the kinematic arm).
+    pub fn steps(&self) -> (u64, u64) {
+        let skipped = match &self.arm {
+            Arm::Physics(a) => a.skipped_steps(),
+            Arm::Kinematic(_) => 0,
+        };
+        (self.ticks, skipped)
+    }
+
     /// Step length (s).
     pub fn dt(&self) -> f64 {
         1.0 / self.cfg.physics_rate
