@@ -126,8 +126,10 @@ pub struct PhysicsArm {
     /// Steps whose physics was skipped (the arm at rest).
     skipped: u64,
     /// The arm's joint positions and velocities and the poses of the parts in the hand after
-    /// the last solved step, to tell a step that changed nothing.
+    /// the last solved step, to tell a step that changed nothing; and the buffer the next
+    /// step's are read into.
     last_state: Vec<f32>,
+    state: Vec<f32>,
 }
 
 /// Steps the arm's state must have come out of the solver unchanged, with no command, before
@@ -313,6 +315,7 @@ impl PhysicsArm {
             skip_at_rest: true,
             skipped: 0,
             last_state: vec![],
+            state: vec![],
         };
         s.read_state();
         Ok(s)
@@ -411,20 +414,21 @@ impl PhysicsArm {
         }
         self.world.step();
         self.read_state();
-        let state = self.state_bits();
+        let mut state = std::mem::take(&mut self.state);
+        self.state_bits(&mut state);
         if idle && state == self.last_state {
             self.still_steps = self.still_steps.saturating_add(1);
         } else {
             self.still_steps = 0;
         }
-        self.last_state = state;
+        self.state = std::mem::replace(&mut self.last_state, state);
         p
     }
 
     /// The arm's joint positions and velocities as the solver holds them, and the poses of the
-    /// parts in the hand.
-    fn state_bits(&self) -> Vec<f32> {
-        let mut s = Vec::with_capacity(2 * self.arm.len() + 7);
+    /// parts in the hand, into `s` (its previous content dropped).
+    fn state_bits(&self, s: &mut Vec<f32>) {
+        s.clear();
         for a in &self.arm {
             if let Some((mb, link_id)) = self.world.multibody_joints.get(a.handle) {
                 let link = mb.link(link_id).unwrap();
@@ -437,7 +441,6 @@ impl PhysicsArm {
             let (t, r) = (b.translation(), b.rotation());
             s.extend([t.x, t.y, t.z, r.x, r.y, r.z, r.w]);
         }
-        s
     }
 
     /// Adds a part held by its station's fixture at `at` (kinematic until grasped); returns its
