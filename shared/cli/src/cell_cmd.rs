@@ -113,10 +113,11 @@ fn node_args(cell: &str, wire: Codec, connect: &[String], listen: Vec<String>) -
     }
 }
 
-fn loopback() -> String {
-    let port = std::net::TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map(|a| a.port()).unwrap_or(0);
-    format!("tcp/127.0.0.1:{port}")
-}
+/// A loopback endpoint on a port the kernel picks when zenoh binds it (zenoh gives the bound
+/// port in the session's locators). A port found free first (bind, drop, hand it to zenoh) is
+/// not held in between: another service's outgoing connection could take it, its session then
+/// failed to listen, and `aip cell` waited 20 s for a service that had already stopped.
+const LOOPBACK: &str = "tcp/127.0.0.1:0";
 
 type Stop = tokio::sync::watch::Receiver<bool>;
 
@@ -180,8 +181,8 @@ async fn one_run(mode: Mode, inp: &Inputs<'_>, monitor: &Node, record: Option<Pa
     let executive = monitor.subscriber(topics::PRIMITIVES_EVENT).await?;
 
     let (tx, rx) = tokio::sync::watch::channel(false);
-    let mut tasks: Vec<(&str, JoinHandle<Result<()>>)> = vec![];
-    let args = |_: &str| node_args(cell, a.wire, &inp.hub, vec![loopback()]);
+    let mut tasks: Tasks = vec![];
+    let args = |_: &str| node_args(cell, a.wire, &inp.hub, vec![LOOPBACK.to_string()]);
     if let Some(path) = record.clone() {
         let cfg = aip_recorder::Config {
             output: path,
@@ -233,11 +234,10 @@ async fn one_run(mode: Mode, inp: &Inputs<'_>, monitor: &Node, record: Option<Pa
         "primitives",
         spawn_service("primitives", args("primitives"), move |node| async move { aip_primitives::service::run(&node, exec, stop).await }),
     ));
-    for (s, _) in &tasks {
-        if !monitor.wait_alive(s, Duration::from_secs(20)).await {
-            let _ = tx.send(true);
-            bail!("the {s} service did not come up within 20 s");
-        }
+    if let Err(e) = wait_up(monitor, &tasks, Duration::from_secs(20)).await {
+        let _ = tx.send(true);
+        let failures = stop_all(tasks).await;
+        bail!("{e}{}", failures.iter().map(|f| format!("; {f}")).collect::<String>());
     }
     let sim = aip_arm_sim::service::Config {
         fidelity: a.fidelity,
@@ -309,6 +309,44 @@ async fn one_run(mode: Mode, inp: &Inputs<'_>, monitor: &Node, record: Option<Pa
     let mut out = rec.out;
     out.wall_s = wall.elapsed().as_secs_f64();
     let _ = tx.send(true);
+    let failures = stop_all(tasks).await;
+    for (k, s) in &out.steps {
+        if !printed.contains(k) && s.delivered.is_some() {
+            println!("{tag}{}", progress_line(s, n));
+        }
+    }
+    // a service that stopped says why
+    if let Err(e) = result {
+        bail!("{e}{}", failures.iter().map(|f| format!("; {f}")).collect::<String>());
+    }
+    if !failures.is_empty() {
+        bail!("{}", failures.join("; "));
+    }
+    Ok(out)
+}
+
+type Tasks<'a> = Vec<(&'a str, JoinHandle<Result<()>>)>;
+
+/// Waits up to `within` for each service's liveliness token; a service that stops before it
+/// is up ends the wait at once (its error comes from [`stop_all`]).
+async fn wait_up(monitor: &Node, tasks: &Tasks<'_>, within: Duration) -> Result<()> {
+    let t0 = Instant::now();
+    for (s, t) in tasks {
+        while !monitor.wait_alive(s, Duration::from_millis(250)).await {
+            if t.is_finished() {
+                bail!("the {s} service stopped before it came up");
+            }
+            if t0.elapsed() > within {
+                bail!("the {s} service did not come up within {} s", within.as_secs_f64());
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Waits up to 15 s for each service to stop (after the stop signal); what each one that
+/// failed said.
+async fn stop_all(tasks: Tasks<'_>) -> Vec<String> {
     let mut failures = vec![];
     for (name, t) in tasks {
         match tokio::time::timeout(Duration::from_secs(15), t).await {
@@ -318,16 +356,7 @@ async fn one_run(mode: Mode, inp: &Inputs<'_>, monitor: &Node, record: Option<Pa
             Err(_) => failures.push(format!("{name} did not stop within 15 s")),
         }
     }
-    for (k, s) in &out.steps {
-        if !printed.contains(k) && s.delivered.is_some() {
-            println!("{tag}{}", progress_line(s, n));
-        }
-    }
-    result?;
-    if !failures.is_empty() {
-        bail!("{}", failures.join("; "));
-    }
-    Ok(out)
+    failures
 }
 
 /// The cell id of the reactive baseline run beside the cell `cell`.
@@ -352,10 +381,16 @@ pub fn run(a: CellArgs) -> Result<()> {
     let model = crate::sim_cmd::model(a.model.as_deref(), &layout)?;
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
     rt.block_on(async {
-        let listen = if a.listen.is_empty() { vec![loopback()] } else { a.listen.clone() };
+        let listen = if a.listen.is_empty() { vec![LOOPBACK.to_string()] } else { a.listen.clone() };
         let margs = node_args(&a.cell, a.wire, &[], listen.clone());
         let monitor = Node::open("cell", &margs).await.with_context(|| format!("cannot listen on {}", listen.join(", ")))?;
         monitor.ready().await?;
+        // the services connect to where the monitor listens, its ports as bound
+        let listen: Vec<String> =
+            if a.listen.is_empty() { monitor.session.info().locators().await.iter().map(|l| l.to_string()).collect() } else { listen };
+        if listen.is_empty() {
+            bail!("the cell's session listens nowhere");
+        }
         eprintln!(
             "aip cell: {} handovers ({}), {:?} arm, time scale {}, cell {:?} open on {}",
             labels.len(),
@@ -413,4 +448,65 @@ pub fn run(a: CellArgs) -> Result<()> {
         }
         Ok(())
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rt() -> tokio::runtime::Runtime {
+        tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().unwrap()
+    }
+
+    #[test]
+    fn services_listen_on_ports_of_their_own_and_the_monitor_says_where() {
+        rt().block_on(async {
+            let hub = Node::open("cell", &node_args("porttest", Codec::Postcard, &[], vec![LOOPBACK.into()])).await.unwrap();
+            let at: Vec<String> = hub.session.info().locators().await.iter().map(|l| l.to_string()).collect();
+            assert_eq!(at.len(), 1, "{at:?}");
+            assert!(at[0].starts_with("tcp/127.0.0.1:") && !at[0].ends_with(":0"), "{at:?}");
+            // many services at once, each on a port the kernel gives it at bind
+            let mut nodes = vec![];
+            for i in 0..6 {
+                let n = Node::open("svc", &node_args("porttest", Codec::Postcard, &at, vec![LOOPBACK.into()])).await.unwrap();
+                nodes.push((i, n));
+            }
+            let mut ports: Vec<String> = vec![];
+            for (_, n) in &nodes {
+                ports.extend(n.session.info().locators().await.iter().map(|l| l.to_string()));
+            }
+            ports.sort();
+            ports.dedup();
+            assert_eq!(ports.len(), 6, "{ports:?}");
+            for (_, n) in nodes {
+                n.close().await.unwrap();
+            }
+            hub.close().await.unwrap();
+        });
+    }
+
+    #[test]
+    fn a_service_that_stops_before_it_is_up_is_named_at_once_with_its_error() {
+        rt().block_on(async {
+            let monitor = Node::open("cell", &node_args("stoptest", Codec::Postcard, &[], vec![LOOPBACK.into()])).await.unwrap();
+            let tasks: Tasks = vec![("recorder", tokio::spawn(async { Err(anyhow!("cannot create run.mcap: disk full")) }))];
+            let t0 = Instant::now();
+            let e = wait_up(&monitor, &tasks, Duration::from_secs(20)).await.unwrap_err().to_string();
+            assert!(t0.elapsed() < Duration::from_secs(5), "{:?}", t0.elapsed());
+            assert_eq!(e, "the recorder service stopped before it came up");
+            assert_eq!(stop_all(tasks).await, vec!["cannot create run.mcap: disk full".to_string()]);
+            // one that never comes up and never stops: named when the wait is over
+            let (_tx, rx) = tokio::sync::watch::channel(false);
+            let tasks: Tasks = vec![(
+                "sequencer",
+                tokio::spawn(async move {
+                    stopped(rx).await;
+                    Ok(())
+                }),
+            )];
+            let e = wait_up(&monitor, &tasks, Duration::from_millis(600)).await.unwrap_err().to_string();
+            assert_eq!(e, "the sequencer service did not come up within 0.6 s");
+            monitor.close().await.unwrap();
+        });
+    }
 }

@@ -31,8 +31,15 @@ fn args(hub: &[String], listen: String) -> NodeArgs {
     }
 }
 
+/// A loopback endpoint on the port the kernel gives at zenoh's bind (a port found free first
+/// can be taken by another session before it is bound).
 fn loopback() -> String {
-    format!("tcp/127.0.0.1:{}", std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port())
+    "tcp/127.0.0.1:0".into()
+}
+
+/// Where `node` listens, its ports as bound.
+async fn listening(node: &Node) -> Vec<String> {
+    node.session.info().locators().await.iter().map(|l| l.to_string()).collect()
 }
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
@@ -42,9 +49,8 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 /// Round trips (ms, sorted) of `n` 120-byte pings from a listening session to a connected one
 /// that sends each straight back.
 async fn ping_pong(n: usize) -> Vec<f64> {
-    let ep = loopback();
-    let ping = Node::open("ping", &args(&[], ep.clone())).await.unwrap();
-    let pong = Node::open("pong", &args(&[ep], loopback())).await.unwrap();
+    let ping = Node::open("ping", &args(&[], loopback())).await.unwrap();
+    let pong = Node::open("pong", &args(&listening(&ping).await, loopback())).await.unwrap();
     let (ping_key, pong_key) = ("lat/anchor/ping", "lat/anchor/pong");
     let echo_pub = pong.session.declare_publisher(pong_key).await.unwrap();
     let echo_sub = pong.session.declare_subscriber(ping_key).await.unwrap();
@@ -119,9 +125,8 @@ fn main() {
             percentile(&rtts, 0.99),
             rtts[rtts.len() - 1]
         );
-        let hub_ep = loopback();
-        let driver = Node::open("arm-sim", &args(&[], hub_ep.clone())).await.unwrap();
-        let hub = vec![hub_ep];
+        let driver = Node::open("arm-sim", &args(&[], loopback())).await.unwrap();
+        let hub = listening(&driver).await;
         let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
         let stop = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
             let _ = rx.wait_for(|v| *v).await;
