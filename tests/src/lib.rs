@@ -155,10 +155,10 @@ pub async fn hub(endpoint: &str) -> zenoh::Session {
 }
 
 /// The options that put a service binary in a test cell: peer, connected to the hub, listening
-/// on its own loopback port, no multicast scouting.
+/// on its own loopback port, no multicast scouting. The port is 0: the kernel gives one at the
+/// service's bind, so no other process can take it first (the peers learn it from the hub).
 pub fn cell_args(hub: &str, cell: &str) -> Vec<String> {
-    let own = format!("tcp/127.0.0.1:{}", free_port());
-    ["-m", "peer", "-e", hub, "-l", &own, "--no-multicast-scouting", "--cell", cell].iter().map(|s| s.to_string()).collect()
+    ["-m", "peer", "-e", hub, "-l", "tcp/127.0.0.1:0", "--no-multicast-scouting", "--cell", cell].iter().map(|s| s.to_string()).collect()
 }
 
 /// Everything a test cell published, decoded, as it arrives.
