@@ -54,7 +54,8 @@ pub struct CellArgs {
     #[arg(long, default_value = "postcard")]
     wire: Codec,
     /// Endpoint on which outside clients can connect to the running cell (repeatable),
-    /// e.g. tcp/127.0.0.1:7447. Default: a free loopback port.
+    /// e.g. tcp/127.0.0.1:7447. Default: tcp/127.0.0.1:0, a loopback port the kernel picks
+    /// (the "open on" line names it).
     #[arg(short = 'l', long = "listen", value_name = "ENDPOINT")]
     listen: Vec<String>,
     /// Write the summary as JSON to this file.
@@ -115,9 +116,15 @@ fn node_args(cell: &str, wire: Codec, connect: &[String], listen: Vec<String>) -
 
 /// A loopback endpoint on a port the kernel picks when zenoh binds it (zenoh gives the bound
 /// port in the session's locators). A port found free first (bind, drop, hand it to zenoh) is
-/// not held in between: another service's outgoing connection could take it, its session then
-/// failed to listen, and `aip cell` waited 20 s for a service that had already stopped.
+/// not held in between: another session could take it, and the service whose session then
+/// fails to listen stops. (The likely cause of a CI run where `aip cell` waited 20 s for a
+/// recorder that never came up and did not say why.)
 const LOOPBACK: &str = "tcp/127.0.0.1:0";
+
+/// Whether the endpoint `e` asks for port 0 (any port the kernel gives).
+fn on_any_port(e: &str) -> bool {
+    e.split(['?', '#']).next().is_some_and(|a| a.ends_with(":0"))
+}
 
 type Stop = tokio::sync::watch::Receiver<bool>;
 
@@ -385,9 +392,13 @@ pub fn run(a: CellArgs) -> Result<()> {
         let margs = node_args(&a.cell, a.wire, &[], listen.clone());
         let monitor = Node::open("cell", &margs).await.with_context(|| format!("cannot listen on {}", listen.join(", ")))?;
         monitor.ready().await?;
-        // the services connect to where the monitor listens, its ports as bound
-        let listen: Vec<String> =
-            if a.listen.is_empty() { monitor.session.info().locators().await.iter().map(|l| l.to_string()).collect() } else { listen };
+        // the services connect to where the monitor listens, its ports as bound (port 0, ours
+        // or the user's: the kernel's choice)
+        let listen: Vec<String> = if listen.iter().any(|e| on_any_port(e)) {
+            monitor.session.info().locators().await.iter().map(|l| l.to_string()).collect()
+        } else {
+            listen
+        };
         if listen.is_empty() {
             bail!("the cell's session listens nowhere");
         }
@@ -459,6 +470,20 @@ mod tests {
     }
 
     #[test]
+    fn an_endpoint_on_port_0_is_told_apart_from_one_on_a_port_ending_in_0() {
+        for (e, any) in [
+            ("tcp/127.0.0.1:0", true),
+            ("tcp/[::1]:0", true),
+            ("tcp/127.0.0.1:0#iface=lo", true),
+            ("tcp/127.0.0.1:7440", false),
+            ("tcp/127.0.0.1:7447", false),
+            ("tcp/127.0.0.1:10#iface=lo", false),
+        ] {
+            assert_eq!(on_any_port(e), any, "{e}");
+        }
+    }
+
+    #[test]
     fn services_listen_on_ports_of_their_own_and_the_monitor_says_where() {
         rt().block_on(async {
             let hub = Node::open("cell", &node_args("porttest", Codec::Postcard, &[], vec![LOOPBACK.into()])).await.unwrap();
@@ -467,18 +492,17 @@ mod tests {
             assert!(at[0].starts_with("tcp/127.0.0.1:") && !at[0].ends_with(":0"), "{at:?}");
             // many services at once, each on a port the kernel gives it at bind
             let mut nodes = vec![];
-            for i in 0..6 {
-                let n = Node::open("svc", &node_args("porttest", Codec::Postcard, &at, vec![LOOPBACK.into()])).await.unwrap();
-                nodes.push((i, n));
+            for _ in 0..6 {
+                nodes.push(Node::open("svc", &node_args("porttest", Codec::Postcard, &at, vec![LOOPBACK.into()])).await.unwrap());
             }
             let mut ports: Vec<String> = vec![];
-            for (_, n) in &nodes {
+            for n in &nodes {
                 ports.extend(n.session.info().locators().await.iter().map(|l| l.to_string()));
             }
             ports.sort();
             ports.dedup();
             assert_eq!(ports.len(), 6, "{ports:?}");
-            for (_, n) in nodes {
+            for n in nodes {
                 n.close().await.unwrap();
             }
             hub.close().await.unwrap();
