@@ -244,7 +244,7 @@ async fn one_run(mode: Mode, inp: &Inputs<'_>, monitor: &Node, record: Option<Pa
     if let Err(e) = wait_up(monitor, &tasks, Duration::from_secs(20)).await {
         let _ = tx.send(true);
         let failures = stop_all(tasks).await;
-        bail!("{e}{}", failures.iter().map(|f| format!("; {f}")).collect::<String>());
+        bail!("{e}{}", and_failures(&failures));
     }
     let sim = aip_arm_sim::service::Config {
         fidelity: a.fidelity,
@@ -324,7 +324,7 @@ async fn one_run(mode: Mode, inp: &Inputs<'_>, monitor: &Node, record: Option<Pa
     }
     // a service that stopped says why
     if let Err(e) = result {
-        bail!("{e}{}", failures.iter().map(|f| format!("; {f}")).collect::<String>());
+        bail!("{e}{}", and_failures(&failures));
     }
     if !failures.is_empty() {
         bail!("{}", failures.join("; "));
@@ -349,6 +349,11 @@ async fn wait_up(monitor: &Node, tasks: &Tasks<'_>, within: Duration) -> Result<
         }
     }
     Ok(())
+}
+
+/// `failures` as they follow an error: each after a "; ".
+fn and_failures(failures: &[String]) -> String {
+    failures.iter().map(|f| format!("; {f}")).collect()
 }
 
 /// Waits up to 15 s for each service to stop (after the stop signal); what each one that
@@ -394,11 +399,7 @@ pub fn run(a: CellArgs) -> Result<()> {
         monitor.ready().await?;
         // the services connect to where the monitor listens, its ports as bound (port 0, ours
         // or the user's: the kernel's choice)
-        let listen: Vec<String> = if listen.iter().any(|e| on_any_port(e)) {
-            monitor.session.info().locators().await.iter().map(|l| l.to_string()).collect()
-        } else {
-            listen
-        };
+        let listen: Vec<String> = if listen.iter().any(|e| on_any_port(e)) { monitor.locators().await } else { listen };
         if listen.is_empty() {
             bail!("the cell's session listens nowhere");
         }
@@ -487,7 +488,7 @@ mod tests {
     fn services_listen_on_ports_of_their_own_and_the_monitor_says_where() {
         rt().block_on(async {
             let hub = Node::open("cell", &node_args("porttest", Codec::Postcard, &[], vec![LOOPBACK.into()])).await.unwrap();
-            let at: Vec<String> = hub.session.info().locators().await.iter().map(|l| l.to_string()).collect();
+            let at = hub.locators().await;
             assert_eq!(at.len(), 1, "{at:?}");
             assert!(at[0].starts_with("tcp/127.0.0.1:") && !at[0].ends_with(":0"), "{at:?}");
             // many services at once, each on a port the kernel gives it at bind
@@ -497,7 +498,7 @@ mod tests {
             }
             let mut ports: Vec<String> = vec![];
             for n in &nodes {
-                ports.extend(n.session.info().locators().await.iter().map(|l| l.to_string()));
+                ports.extend(n.locators().await);
             }
             ports.sort();
             ports.dedup();

@@ -37,11 +37,6 @@ fn loopback() -> String {
     "tcp/127.0.0.1:0".into()
 }
 
-/// Where `node` listens, its ports as bound.
-async fn listening(node: &Node) -> Vec<String> {
-    node.session.info().locators().await.iter().map(|l| l.to_string()).collect()
-}
-
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * p).round() as usize]
 }
@@ -50,7 +45,7 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 /// that sends each straight back.
 async fn ping_pong(n: usize) -> Vec<f64> {
     let ping = Node::open("ping", &args(&[], loopback())).await.unwrap();
-    let pong = Node::open("pong", &args(&listening(&ping).await, loopback())).await.unwrap();
+    let pong = Node::open("pong", &args(&ping.locators().await, loopback())).await.unwrap();
     let (ping_key, pong_key) = ("lat/anchor/ping", "lat/anchor/pong");
     let echo_pub = pong.session.declare_publisher(pong_key).await.unwrap();
     let echo_sub = pong.session.declare_subscriber(ping_key).await.unwrap();
@@ -126,7 +121,7 @@ fn main() {
             rtts[rtts.len() - 1]
         );
         let driver = Node::open("arm-sim", &args(&[], loopback())).await.unwrap();
-        let hub = listening(&driver).await;
+        let hub = driver.locators().await;
         let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
         let stop = |mut rx: tokio::sync::watch::Receiver<bool>| async move {
             let _ = rx.wait_for(|v| *v).await;

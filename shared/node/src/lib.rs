@@ -340,6 +340,12 @@ impl Node {
         Ok(())
     }
 
+    /// Where this node's session listens, as bound (an endpoint on port 0 shows the port the
+    /// kernel gave), e.g. `tcp/127.0.0.1:40123`.
+    pub async fn locators(&self) -> Vec<String> {
+        self.session.info().locators().await.iter().map(|l| l.to_string()).collect()
+    }
+
     /// Waits up to `timeout` for the liveliness token of `service` in this node's cell
     /// (`aip/{cell}/alive/{service}`); true when it is there.
     pub async fn wait_alive(&self, service: &str, timeout: std::time::Duration) -> bool {
