@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use aip_cell::CellFiles;
 use aip_msgs::{Clock, CommandState, RobotCommand, RobotStatus, SimEvent, SimEventKind, topics};
-use aip_node::{Node, NodeArgs};
+use aip_node::{Node, NodeArgs, Outbox};
 use anyhow::{Result, anyhow, bail};
 use clap::Parser;
 
@@ -101,6 +101,10 @@ impl Latched {
 /// Commands taken off zenoh but not yet handed to the arm, at most (the simulator takes them
 /// before every step; the queue only fills when a flood outruns it, and then the reader waits).
 pub const COMMAND_QUEUE: usize = 64;
+
+/// Statuses and events queued for the publishing thread, at most (then the simulator waits,
+/// and that wait gives way to SIGTERM).
+pub const OUTBOX: usize = 256;
 
 /// An executive that has made no progress this long (wall: its `primitives/caught_up` has not
 /// advanced, for instance because the samples it waits for were lost while the router was
@@ -200,8 +204,12 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
     let clock = node.publisher(topics::CLOCK).await?;
     let wrist = node.publisher(topics::HUMAN_WRIST).await?;
     let joints = node.publisher(topics::ROBOT_JOINT_STATE).await?;
-    let status = node.publisher(topics::ROBOT_STATUS).await?;
-    let events = node.publisher(topics::SIM_EVENT).await?;
+    // the arm's answers and the cell's events never drop, so their puts can wait on a
+    // congested link: they go out from a thread of their own, in order, and the simulator
+    // and SIGTERM never wait on zenoh (see Outbox)
+    let status = std::sync::Arc::new(node.publisher(topics::ROBOT_STATUS).await?);
+    let events = std::sync::Arc::new(node.publisher(topics::SIM_EVENT).await?);
+    let outbox = Outbox::new("arm-sim", OUTBOX)?;
     let scene = node.publisher(topics::SIM_SCENE).await?;
     if !(cfg.scene_rate >= 0.0 && cfg.scene_rate.is_finite()) {
         bail!("--scene-rate {}: must be a number of Hz >= 0", cfg.scene_rate);
@@ -271,24 +279,24 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
                         CommandState::Rejected { reason } => tracing::warn!(id, ?purpose, %reason, "command rejected"),
                         _ => tracing::debug!(id, ?purpose, "command accepted"),
                     }
-                    status.put(&st).await?;
                     latched.see(&st);
+                    outbox.put(&status, st).await?;
                 }
                 if world.now() + world.dt() > due || started.elapsed() > Duration::from_millis(20) {
                     break;
                 }
                 let out = world.step();
                 ticks += 1;
-                for s in &out.status {
-                    status.put(s).await?;
-                    latched.see(s);
+                for s in out.status {
+                    latched.see(&s);
+                    outbox.put(&status, s).await?;
                 }
                 if let Some(w) = &out.wrist {
                     wrist.put(w).await?;
                 }
                 for e in &out.events {
                     event_seq += 1;
-                    events.put(&sim_event(e, event_seq)).await?;
+                    outbox.put(&events, sim_event(e, event_seq)).await?;
                     match e {
                         Event::ReachStarted { step, label, .. } => {
                             tracing::info!(step, %label, t = world.now(), "the human reaches for the next part")
@@ -314,7 +322,7 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
             if latched.due()
                 && let Some(l) = latched.again(world.now())
             {
-                status.put(&l).await?;
+                outbox.put(&status, l).await?;
             }
             tokio::time::sleep(Duration::from_millis(1)).await;
             anyhow::Ok(())
@@ -327,6 +335,9 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
     }
     reader.abort();
     caught_up_reader.abort();
+    if let Err(e) = outbox.close(Duration::from_secs(2)).await {
+        tracing::warn!("{e:#}");
+    }
     let (steps, at_rest) = world.steps();
     tracing::info!(t = world.now(), rejected = node.rejected.get(), steps, at_rest, "arm-sim stopped");
     Ok(())

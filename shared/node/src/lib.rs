@@ -612,6 +612,15 @@ impl<M: Message> TypedPublisher<M> {
     /// ([`Self::refused`]) and logged, rate-limited, naming the field or the size, and the call
     /// still succeeds, so that one bad value never stops a service. Errors are zenoh's.
     pub async fn put(&self, msg: &M) -> Result<()> {
+        self.put_wait(msg)
+    }
+
+    /// [`Self::put`], plainly synchronous: zenoh's own `put().await` is (it resolves at once to
+    /// the blocking call), so on a topic with blocking congestion control either can hold the
+    /// calling thread until the link takes the message, up to zenoh's 5 s before it closes the
+    /// link. A loop that must not wait publishes such topics through an [`Outbox`].
+    pub fn put_wait(&self, msg: &M) -> Result<()> {
+        use zenoh::Wait;
         if let Err(e) = aip_msgs::finite::check(msg) {
             self.refuse(&format!("a non-finite number: {e}"));
             return Ok(());
@@ -622,8 +631,8 @@ impl<M: Message> TypedPublisher<M> {
             return Ok(());
         }
         let r = match &self.inner {
-            Publisher::Plain(p) => p.put(bytes).await,
-            Publisher::Advanced(p) => p.put(bytes).await,
+            Publisher::Plain(p) => p.put(bytes).wait(),
+            Publisher::Advanced(p) => p.put(bytes).wait(),
         };
         r.map_err(|e| anyhow!("publish on {}: {e}", self.key))
     }
@@ -638,6 +647,99 @@ impl<M: Message> TypedPublisher<M> {
     /// How many messages were not published (a non-finite number, or over the payload limit).
     pub fn refused(&self) -> u64 {
         self.refused.get()
+    }
+}
+
+/// Publications handed to a thread of their own, in the order given, so that the loop that
+/// makes them never waits on zenoh: a put with blocking congestion control holds its thread
+/// while the link is congested (up to 5 s per message before zenoh closes the link), and a
+/// task held so cannot even notice SIGTERM. The loop waits only for room in the queue
+/// (`capacity` messages), and that wait is an ordinary `await` that a `select!` on the shutdown
+/// cancels. Nothing is dropped: a message queued is published, or [`Outbox::close`] says how many
+/// zenoh had not taken when it stopped waiting.
+pub struct Outbox {
+    tx: Option<tokio::sync::mpsc::Sender<Job>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+    failed: Arc<std::sync::Mutex<Option<String>>>,
+    /// Queued and not yet taken by zenoh (the one being published included).
+    pending: Arc<AtomicU64>,
+    name: String,
+}
+
+type Job = Box<dyn FnOnce() -> Result<()> + Send>;
+
+impl Outbox {
+    /// Starts the publishing thread (`aip-outbox-{name}`), `capacity` messages of queue.
+    pub fn new(name: &str, capacity: usize) -> Result<Self> {
+        let (tx, mut rx) = tokio::sync::mpsc::channel::<Job>(capacity.max(1));
+        let failed = Arc::new(std::sync::Mutex::new(None));
+        let f = failed.clone();
+        let pending = Arc::new(AtomicU64::new(0));
+        let left = pending.clone();
+        let thread = std::thread::Builder::new()
+            .name(format!("aip-outbox-{name}"))
+            .spawn(move || {
+                while let Some(job) = rx.blocking_recv() {
+                    let r = job();
+                    left.fetch_sub(1, Ordering::Relaxed);
+                    if let Err(e) = r {
+                        *f.lock().unwrap_or_else(|p| p.into_inner()) = Some(format!("{e:#}"));
+                        return;
+                    }
+                }
+            })
+            .map_err(|e| anyhow!("start the publishing thread of {name}: {e}"))?;
+        Ok(Outbox { tx: Some(tx), thread: Some(thread), failed, pending, name: name.to_string() })
+    }
+
+    /// Queues `msg` for `publisher`, waiting for room if the queue is full. Fails once a
+    /// publication has failed (zenoh's error, as [`TypedPublisher::put`] gives it).
+    pub async fn put<M: Message + Send + Sync + 'static>(&self, publisher: &Arc<TypedPublisher<M>>, msg: M) -> Result<()> {
+        let p = publisher.clone();
+        let job: Job = Box::new(move || p.put_wait(&msg));
+        let Some(tx) = &self.tx else { return Err(self.failure()) };
+        // reserve first, so that the count never includes a message a cancelled wait dropped
+        let permit = tx.reserve().await.map_err(|_| self.failure())?;
+        self.pending.fetch_add(1, Ordering::Relaxed);
+        permit.send(job);
+        Ok(())
+    }
+
+    fn failure(&self) -> anyhow::Error {
+        match self.failed.lock().unwrap_or_else(|p| p.into_inner()).clone() {
+            Some(e) => anyhow!("{}: {e}", self.name),
+            None => anyhow!("{}: the publishing thread stopped", self.name),
+        }
+    }
+
+    /// Messages queued and not yet handed to zenoh.
+    pub fn pending(&self) -> u64 {
+        self.pending.load(Ordering::Relaxed)
+    }
+
+    /// Publishes what is queued, waiting at most `within` for zenoh to take it. Still waiting
+    /// then (a link that takes nothing), it stops waiting and says how many messages zenoh has
+    /// not taken (the thread goes on trying while the process lives); a publication that failed
+    /// is the error.
+    pub async fn close(mut self, within: std::time::Duration) -> Result<()> {
+        let t0 = std::time::Instant::now();
+        drop(self.tx.take());
+        let thread = self.thread.take().expect("the thread is only taken here");
+        while !thread.is_finished() {
+            if t0.elapsed() >= within {
+                anyhow::bail!(
+                    "{}: {} messages still waiting for zenoh after {within:?}: not waiting longer (they go out if the link clears while the process lives)",
+                    self.name,
+                    self.pending()
+                );
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(2)).await;
+        }
+        let _ = thread.join();
+        match self.failed.lock().unwrap_or_else(|p| p.into_inner()).clone() {
+            Some(e) => Err(anyhow!("{}: {e}", self.name)),
+            None => Ok(()),
+        }
     }
 }
 
@@ -884,6 +986,79 @@ mod tests {
             a.close().await.unwrap();
         });
     }
+    #[test]
+    fn an_outbox_keeps_order_loses_nothing_and_never_holds_its_loop_on_a_congested_link() {
+        use aip_msgs::{CommandState, RobotStatus};
+        use std::sync::atomic::AtomicBool;
+        let rt = runtime(2).unwrap();
+        rt.block_on(async {
+            let ep = free_port();
+            let a = Node::open("alpha", &args(Some(&ep), None, "outbox")).await.unwrap();
+            let b = Node::open("beta", &args(None, Some(&ep), "outbox")).await.unwrap();
+            // beta's callback holds its link's reader until released: alpha's link congests,
+            // as it does when a router stops draining it
+            let released = Arc::new(AtomicBool::new(false));
+            let got = Arc::new(std::sync::Mutex::new(Vec::<u64>::new()));
+            let (r, g) = (released.clone(), got.clone());
+            let _sub = b
+                .session
+                .declare_subscriber(b.keys.key(topics::ROBOT_STATUS.topic))
+                .callback(move |sample| {
+                    while !r.load(Ordering::Relaxed) {
+                        std::thread::sleep(Duration::from_millis(5));
+                    }
+                    g.lock().unwrap().push(decode_sample::<RobotStatus>(&sample).unwrap().id);
+                })
+                .await
+                .unwrap();
+            let status = Arc::new(a.publisher(topics::ROBOT_STATUS).await.unwrap());
+            tokio::time::sleep(Duration::from_millis(300)).await;
+            let outbox = Outbox::new("test", 8).unwrap();
+            let msg = |id| RobotStatus { stamp: 0.0, id, revision: 0, state: CommandState::Rejected { reason: "x".repeat(60_000) } };
+            // a loop that publishes as fast as it can, racing a deadline: zenoh stops taking
+            // messages, the loop waits for room, and the deadline still ends it on time
+            let mut queued = 0u64;
+            let t0 = std::time::Instant::now();
+            let deadline = tokio::time::sleep(Duration::from_millis(1500));
+            tokio::pin!(deadline);
+            loop {
+                tokio::select! {
+                    biased;
+                    _ = &mut deadline => break,
+                    r = outbox.put(&status, msg(queued)) => { r.unwrap(); queued += 1; }
+                }
+            }
+            let late = t0.elapsed();
+            assert!(late < Duration::from_millis(1800), "the loop was held {late:?}");
+            assert!(outbox.pending() > 0 && queued < 100_000, "{queued} queued, {} pending: the link never congested", outbox.pending());
+            // closing while zenoh takes nothing gives up in time and says how many wait
+            let t1 = std::time::Instant::now();
+            let e = outbox.close(Duration::from_millis(200)).await.unwrap_err().to_string();
+            assert!(t1.elapsed() < Duration::from_secs(1), "{:?}", t1.elapsed());
+            assert!(e.contains("test:") && e.contains("messages still waiting for zenoh"), "{e}");
+            // released within zenoh's 5 s: every message queued arrives, in order
+            released.store(true, Ordering::Relaxed);
+            let t2 = std::time::Instant::now();
+            while got.lock().unwrap().len() < queued as usize && t2.elapsed() < Duration::from_secs(10) {
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+            assert_eq!(*got.lock().unwrap(), (0..queued).collect::<Vec<_>>(), "{queued} queued");
+            // an outbox whose link flows closes cleanly once all is out
+            let outbox = Outbox::new("flowing", 8).unwrap();
+            for id in queued..queued + 20 {
+                outbox.put(&status, msg(id)).await.unwrap();
+            }
+            outbox.close(Duration::from_secs(5)).await.unwrap();
+            let t3 = std::time::Instant::now();
+            while got.lock().unwrap().len() < queued as usize + 20 && t3.elapsed() < Duration::from_secs(5) {
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+            assert_eq!(*got.lock().unwrap(), (0..queued + 20).collect::<Vec<_>>());
+            b.close().await.unwrap();
+            a.close().await.unwrap();
+        });
+    }
+
     /// A client of a router at `ep` that waits for it forever and notices its loss quickly.
     fn client_of(ep: &str, cell: &str) -> NodeArgs {
         NodeArgs { mode: Some("client".into()), ..args(None, Some(ep), cell) }
