@@ -12,15 +12,16 @@ congestion control (like `human/wrist`) every 10 ms; a fast subscriber of the sm
   held        it stops for HOLD s: once the socket buffers between router and watcher are full
               (up to net.ipv4.tcp_rmem's + tcp_wmem's maxima: 32 + 4 MB here, so HOLD is
               the time they take to fill plus 3.5 s, below zenoh's 5 s before it closes a
-              link whose blocking put cannot go), the router's task that reads the publisher's link waits on the
-              watcher's queue, so the publisher's puts wait and the fast subscriber's stream,
-              another session on another key, stops too (eclipse-zenoh/zenoh#2585, #1876)
+              link whose blocking put cannot go), the router's task that reads the
+              publisher's link waits on the watcher's queue, so the publisher's puts wait and
+              the fast subscriber's stream, another session on another key, stops too
+              (eclipse-zenoh/zenoh#2585, #1876)
   rule        the same, with the router told to send everything to the watcher's zenoh id with
               dropping congestion control (`qos/network`, egress): the watcher loses samples,
               nobody else waits
 
-usage: router_hol.py [--hold S] [--run S] [--port P] [--lease MS]   (prints the figures; exit 1 if a case
-does not behave as docs/deploy.md says)
+usage: router_hol.py [--hold S] [--run S] [--port P] [--lease MS]
+(prints the figures; exit 1 if a case does not behave as docs/deploy.md says)
 """
 import argparse
 import json
@@ -33,7 +34,6 @@ import time
 import zenoh
 
 WATCHER_ID = "aaaa0001"
-LEASE_MS = 30000
 RATE = 60000 / 0.0105  # bytes/s of the big payloads, about 5.7 MB/s
 RULE = [
     {
@@ -46,14 +46,14 @@ RULE = [
 ]
 
 
-def config(ep, mode, rule=False, zid=None):
+def config(ep, mode, lease_ms, rule=False, zid=None):
     c = zenoh.Config()
     c.insert_json5("mode", json.dumps(mode))
     c.insert_json5("scouting/multicast/enabled", "false")
     # a session that reads nothing sends no keep-alive either: with a lease shorter than the
     # hold the router ends the watcher's session, which then loses samples (the others are
     # held all the same: docs/deploy.md); 30 s outlives the hold
-    c.insert_json5("transport/link/tx/lease", str(LEASE_MS))
+    c.insert_json5("transport/link/tx/lease", str(lease_ms))
     c.insert_json5("listen/endpoints" if mode == "router" else "connect/endpoints", json.dumps([ep]))
     if rule:
         c.insert_json5("qos/network", json.dumps(RULE))
@@ -62,14 +62,14 @@ def config(ep, mode, rule=False, zid=None):
     return c
 
 
-def router(ep, rule, stop):
-    s = zenoh.open(config(ep, "router", rule=rule))
+def router(ep, lease_ms, rule, stop):
+    s = zenoh.open(config(ep, "router", lease_ms, rule=rule))
     stop.wait()
     s.close()
 
 
-def publisher(ep, stop, out):
-    s = zenoh.open(config(ep, "client"))
+def publisher(ep, lease_ms, stop, out):
+    s = zenoh.open(config(ep, "client", lease_ms))
     big = s.declare_publisher("hol/status", congestion_control=zenoh.CongestionControl.BLOCK)
     small = s.declare_publisher("hol/wrist", congestion_control=zenoh.CongestionControl.DROP)
     payload = b"x" * 60000
@@ -89,8 +89,8 @@ def longest_gap(stamps):
     return max((b - a for a, b in zip(stamps, stamps[1:])), default=float("inf"))
 
 
-def fast(ep, stop, out):
-    s = zenoh.open(config(ep, "client"))
+def fast(ep, lease_ms, stop, out):
+    s = zenoh.open(config(ep, "client", lease_ms))
     got = []
     s.declare_subscriber("hol/wrist", zenoh.handlers.Callback(lambda _: got.append(time.monotonic()), indirect=False))
     stop.wait()
@@ -98,8 +98,8 @@ def fast(ep, stop, out):
     s.close()
 
 
-def watcher(ep, hold, stop, out):
-    s = zenoh.open(config(ep, "client", zid=WATCHER_ID))
+def watcher(ep, lease_ms, hold, stop, out):
+    s = zenoh.open(config(ep, "client", lease_ms, zid=WATCHER_ID))
     got = []
 
     def on_sample(_):
@@ -131,17 +131,17 @@ def free_port():
         return s.getsockname()[1]
 
 
-def case(port, hold, run, rule):
+def case(port, lease_ms, hold, run, rule):
     ep = f"tcp/127.0.0.1:{port or free_port()}"
     stop, out = mp.Event(), mp.Queue()
-    r = mp.Process(target=router, args=(ep, rule, stop))
+    r = mp.Process(target=router, args=(ep, lease_ms, rule, stop))
     r.start()
     time.sleep(1.0)
-    subs = [mp.Process(target=fast, args=(ep, stop, out)), mp.Process(target=watcher, args=(ep, hold, stop, out))]
+    subs = [mp.Process(target=fast, args=(ep, lease_ms, stop, out)), mp.Process(target=watcher, args=(ep, lease_ms, hold, stop, out))]
     for p in subs:
         p.start()
     time.sleep(1.5)
-    pub = mp.Process(target=publisher, args=(ep, stop, out))
+    pub = mp.Process(target=publisher, args=(ep, lease_ms, stop, out))
     pub.start()
     time.sleep(run)
     stop.set()
@@ -166,8 +166,6 @@ def main():
     ap.add_argument("--port", type=int, default=0, help="the router's TCP port on 127.0.0.1 (default: one the kernel gives per case)")
     ap.add_argument("--lease", type=int, default=30000, help="every session's zenoh lease in ms (default 30000; the deploy configs': 3000)")
     a = ap.parse_args()
-    global LEASE_MS
-    LEASE_MS = a.lease
     if a.hold is None:
         buffers = socket_buffers()
         a.hold = buffers / RATE + 3.5
@@ -176,7 +174,7 @@ def main():
         a.run = a.hold + 8
     failed = []
     for name, hold, rule in [("control", 0.0, False), ("held", a.hold, False), ("rule", a.hold, True)]:
-        res = case(a.port, hold, a.run, rule)
+        res = case(a.port, a.lease, hold, a.run, rule)
         put_ms, puts = res["publisher"][0] * 1000, res["publisher"][1]
         gap_ms, fast_n = res["fast"][0] * 1000, res["fast"][1]
         wgap_ms, watcher_n = res["watcher"][0] * 1000, res["watcher"][1]

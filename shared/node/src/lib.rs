@@ -705,11 +705,13 @@ impl Outbox {
         Ok(())
     }
 
+    /// The error of the publication that failed, named after the outbox.
+    fn stored_error(&self) -> Option<anyhow::Error> {
+        self.failed.lock().unwrap_or_else(|p| p.into_inner()).as_ref().map(|e| anyhow!("{}: {e}", self.name))
+    }
+
     fn failure(&self) -> anyhow::Error {
-        match self.failed.lock().unwrap_or_else(|p| p.into_inner()).clone() {
-            Some(e) => anyhow!("{}: {e}", self.name),
-            None => anyhow!("{}: the publishing thread stopped", self.name),
-        }
+        self.stored_error().unwrap_or_else(|| anyhow!("{}: the publishing thread stopped", self.name))
     }
 
     /// Messages queued and not yet handed to zenoh.
@@ -736,10 +738,7 @@ impl Outbox {
             tokio::time::sleep(std::time::Duration::from_millis(2)).await;
         }
         let _ = thread.join();
-        match self.failed.lock().unwrap_or_else(|p| p.into_inner()).clone() {
-            Some(e) => Err(anyhow!("{}: {e}", self.name)),
-            None => Ok(()),
-        }
+        self.stored_error().map_or(Ok(()), Err)
     }
 }
 
