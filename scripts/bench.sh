@@ -118,6 +118,9 @@ phase_upd_us=$(us "$(crit phase_update_one_sample_2_interactions_15_candidates)"
 phase_on_us=$(us "$(crit phase_recognize_2_and_condition_mean_30obs_3_onsets)")
 phase_upd_on_us=$(us "$(crit phase_update_one_sample_2_interactions_15_candidates_3_onsets)")
 robot_mean_us=$(us "$(crit robot_mean_161_steps)")
+shipped_k=$(grep -o 'DEFAULT_BASIS: usize = [0-9]*' shared/core/src/ipromp.rs | grep -o '[0-9]*$')
+phase_k_us=$(us "$(crit shipped_k_phase_recognize_2_and_condition_mean_30obs)")
+phase_upd_k_us=$(us "$(crit shipped_k_phase_update_one_sample_2_interactions_15_candidates)")
 handover_ik_us=$(us "$(crit handover_ik_end_161_steps)")
 mp_ms=$(awk '/^mp_condition_ms/ {print $2}' "$tmp/mp" 2>/dev/null || true)
 mp_us=$(awk -v m="${mp_ms:-nan}" 'BEGIN { if (m == "nan") print "nan"; else printf "%.1f", m * 1e3 }')
@@ -161,6 +164,8 @@ r_lat99=$(ratio "$lat_p99" "$ping_p99")
   echo "| phase estimation, one wrist sample folded into both interactions' trackers | ${phase_upd_us} us | | | (#12: <= 25 us) | $(yes_no "$phase_upd_us" 25 le) | ${loads[ipromp]} |"
   echo "| the same by 3 candidate onsets (\`--onset-candidates 3\`), batch | ${phase_on_us} us | | | (#12: <= 250 us) | $(yes_no "$phase_on_us" 250 le) | ${loads[ipromp]} |"
   echo "| the same by 3 candidate onsets, one wrist sample | ${phase_upd_on_us} us | | | (#12: <= 25 us) | $(yes_no "$phase_upd_on_us" 25 le) | ${loads[ipromp]} |"
+  echo "| phase estimation with the shipped primitives' K = ${shipped_k} (\`aip train\`'s default), batch | ${phase_k_us} us | | | (#12: <= 250 us) | $(yes_no "$phase_k_us" 250 le) | ${loads[ipromp]} |"
+  echo "| the same, one wrist sample folded into both interactions' trackers | ${phase_upd_k_us} us | | | (#12: <= 25 us) | $(yes_no "$phase_upd_k_us" 25 le) | ${loads[ipromp]} |"
   echo "| eq. (3): the robot's posterior-mean trajectory, 161 steps (what the executive computes per handover revision) | ${robot_mean_us} us | | | | | ${loads[ipromp]} |"
   echo "| its end on IK of the predicted handover point (\`handover_ik\`, per revision: the wrist at phase 1, IK from eq. (7)'s end, the blend over 161 steps) | ${handover_ik_us} us | | | | | ${loads[handover]} |"
   echo "| physics step, 1 kHz, pybullet's kuka_iiwa URDF | ${iiwa_us} us | pybullet 3.2.7, same URDF ${pyb_us:-not measured} us | ${r_phys} | ratio >= 1.0 | $(yes_no "$r_phys" 1.0 ge) | ${loads[physics]} |"

@@ -287,15 +287,21 @@ fn sim_compares_reactive_and_anticipative_on_the_embedded_data() {
     assert!((reduction("screw") - 35.0).abs() <= 2.0, "{out}");
     let plate = out.lines().find(|l| l.starts_with("plate ")).expect("a plate row in the table");
     assert!(plate.contains("37 %"), "the paper's figure beside ours: {plate}");
-    // eq. (7)'s own end posture (--no-handover-ik): the same handovers, the same waits here
-    // (the grasp frame ends a few mm from the IK end, well inside the human's reach)
+    // eq. (7)'s own end posture (--no-handover-ik): every part delivered, none sooner than with
+    // the end on IK, the screws as fast; where eq. (7)'s end is a few cm off the hand a plate
+    // takes the human longer (here two plates, 2.3-2.5 s: 18.1 s against 17.4 s per plate; on
+    // primitives of other seeds' demonstrations some plates much longer, docs/executive.md),
+    // which is why the IK end is the default
     let eq7 = d.path().join("eq7.json");
     ok(&["sim", "--user", "19", "--fidelity", "kinematic", "--no-handover-ik", "--summary", eq7.to_str().unwrap()]);
     let t: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&eq7).unwrap()).unwrap();
     assert_eq!(t["delivered"].as_u64(), Some(17), "{t}");
     for ty in ["plate", "screw"] {
         let (a, b) = (s["per_type"][ty]["wait_s"].as_f64().unwrap(), t["per_type"][ty]["wait_s"].as_f64().unwrap());
-        assert!((a - b).abs() < 0.1, "{ty}: {a} s with IK, {b} s without");
+        assert!(b >= a - 0.1, "{ty}: {a} s with IK, {b} s without: the IK end is never slower");
+        if ty == "screw" {
+            assert!((a - b).abs() < 0.1, "{ty}: {a} s with IK, {b} s without");
+        }
     }
     // the paper's uniform recognition prior (--task-prior-floor 1): every part delivered, the
     // waits within a tenth of a second (recognition decides after a quarter of the reach,

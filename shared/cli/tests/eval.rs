@@ -382,8 +382,10 @@ fn eval_recognition_takes_the_cells_observation_noise_floor() {
 /// `aip eval --recognition-only --onset-error detector` dates every held-out movement as the
 /// cell's reach detector dates a simulated reach: the early recognition with the dated onset
 /// taken as exact is worse than with the onsets exact, candidate onsets (the cell's: 0, 20 and
-/// 40 ms after the dated one) win most of it back, and the report says what it did and how
-/// early the detector dates.
+/// 40 ms after the dated one) win back the conditioning's error at 50 %, and the report says
+/// what it did and how early the detector dates. (At 10 % they won back recognition with the
+/// 20 basis functions shipped until 2026-12-25, 0.85 -> 0.93; with today's 8 the dated onset
+/// alone recognises 0.95 there and the candidates 0.93: one case of 40, not asserted.)
 #[test]
 fn eval_recognition_dates_onsets_as_the_detector_and_estimates_them() {
     let run = |extra: &[&str]| recognition_only("0.1,0.5", extra);
@@ -399,7 +401,7 @@ fn eval_recognition_dates_onsets_as_the_detector_and_estimates_them() {
     let (d10, d50) = (row(&dated, "10"), row(&dated, "50"));
     let (o10, o50) = (row(&onsets, "10"), row(&onsets, "50"));
     assert!(d10.0 < e10.0 && d50.1 > e50.1, "misdated onsets cost: {e10:?} {e50:?} -> {d10:?} {d50:?}");
-    assert!(o10.0 > d10.0 && o50.1 < d50.1, "candidate onsets win back: {d10:?} {d50:?} -> {o10:?} {o50:?}");
+    assert!(o50.1 < d50.1, "candidate onsets win back: {d10:?} {d50:?} -> {o10:?} {o50:?}");
 }
 
 /// `aip eval --recognition-only`'s "accuracy, task prior": eq. (4) with the forecast's type

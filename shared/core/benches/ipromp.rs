@@ -1,6 +1,7 @@
 //! Recognition and conditioning at the size: 3 human + 7 robot DoFs, K = 20, 20
 //! demonstrations, 30 observed samples (targets: recognition over 2 interactions plus
-//! conditioning under 200 us; one incremental update under 20 us).
+//! conditioning under 200 us; one incremental update under 20 us); the phase estimation's two
+//! figures also at the shipped K (`shipped_k_*`, `ipromp::DEFAULT_BASIS`).
 
 #[path = "../tests/common/mod.rs"]
 mod common;
@@ -65,22 +66,23 @@ fn bench(c: &mut Criterion) {
     // recognition + conditioning (at the most probable duration) over 30 samples
     let cands = |p: &InteractionPrimitive| aip_core::phase::PhaseCandidates::covering(&p.duration, aip_core::phase::DEFAULT_CANDIDATES);
     // both interactions' trackers after the first 29 samples; the bench folds in the 30th
-    let warmed = |c: &dyn Fn(&InteractionPrimitive) -> aip_core::phase::PhaseCandidates| -> Vec<aip_core::phase::PhaseTracker> {
+    type Cands<'a> = &'a dyn Fn(&InteractionPrimitive) -> aip_core::phase::PhaseCandidates;
+    let warmed = |prims: &[InteractionPrimitive], c: Cands| -> Vec<aip_core::phase::PhaseTracker> {
         let mut ts: Vec<_> = prims.iter().map(|p| aip_core::phase::PhaseTracker::new(p, c(p))).collect();
         for i in 0..29 {
             let v: Vec<f64> = obs.values.row(i).iter().copied().collect();
-            for (t, p) in ts.iter_mut().zip(&prims) {
+            for (t, p) in ts.iter_mut().zip(prims) {
                 t.update(p, obs.t[i], &v, p.obs_noise).unwrap();
             }
         }
         ts
     };
-    let mut bench_update = |name: &str, trackers: Vec<aip_core::phase::PhaseTracker>| {
+    let bench_update = |c: &mut Criterion, name: &str, prims: &[InteractionPrimitive], trackers: Vec<aip_core::phase::PhaseTracker>| {
         c.bench_function(name, |b| {
             b.iter_batched_ref(
                 || trackers.clone(),
                 |ts| {
-                    for (t, p) in ts.iter_mut().zip(&prims) {
+                    for (t, p) in ts.iter_mut().zip(prims) {
                         t.update(p, obs.t[29], &v29, p.obs_noise).unwrap();
                     }
                     black_box(ts[0].log_likelihood())
@@ -89,13 +91,13 @@ fn bench(c: &mut Criterion) {
             )
         });
     };
-    bench_update("phase_update_one_sample_2_interactions_15_candidates", warmed(&|p| cands(p).unwrap()));
+    bench_update(c, "phase_update_one_sample_2_interactions_15_candidates", &prims, warmed(&prims, &|p| cands(p).unwrap()));
     // the same by the candidate onsets that cover the detector's dating error
     // (aip_core::phase::DETECTOR_ONSETS: 15 durations by 3 onsets, what the executive folds
     // every wrist sample into with `--onset-candidates 3`)
     let (oc, ow, on) = aip_core::phase::DETECTOR_ONSETS;
     let with_onsets = |p: &InteractionPrimitive| cands(p)?.with_onsets(oc, ow, on);
-    bench_update("phase_update_one_sample_2_interactions_15_candidates_3_onsets", warmed(&|p| with_onsets(p).unwrap()));
+    bench_update(c, "phase_update_one_sample_2_interactions_15_candidates_3_onsets", &prims, warmed(&prims, &|p| with_onsets(p).unwrap()));
     c.bench_function("phase_recognize_2_and_condition_mean_30obs_3_onsets", |b| {
         b.iter(|| {
             let r = aip_core::phase::recognize(black_box(&prims), black_box(&obs), None, with_onsets).unwrap();
@@ -108,6 +110,24 @@ fn bench(c: &mut Criterion) {
             let r = aip_core::phase::recognize(black_box(&prims), black_box(&obs), None, cands).unwrap();
             let best = r.recognition.best;
             black_box(prims[best].prior.weight_mean(&r.recognition.conditioned[best]))
+        })
+    });
+    // the two phase-estimation figures again with the shipped primitives' K
+    // (ipromp::DEFAULT_BASIS: what the cell and `aip train` use by default; the rows above keep
+    // K = 20, the size of the movement_primitives anchor)
+    let shipped: Vec<InteractionPrimitive> = (0..2)
+        .map(|k| {
+            let demos: Vec<_> = (0..20u64).map(|s| demo(k, s, 100.0, 0.002)).collect();
+            InteractionPrimitive::train(["plate", "screw"][k], &names(&HUMAN), &names(&ROBOT), &demos, &TrainOptions::default()).unwrap()
+        })
+        .collect();
+    let trackers = warmed(&shipped, &|p| cands(p).unwrap());
+    bench_update(c, "shipped_k_phase_update_one_sample_2_interactions_15_candidates", &shipped, trackers);
+    c.bench_function("shipped_k_phase_recognize_2_and_condition_mean_30obs", |b| {
+        b.iter(|| {
+            let r = aip_core::phase::recognize(black_box(&shipped), black_box(&obs), None, cands).unwrap();
+            let best = r.recognition.best;
+            black_box(shipped[best].prior.weight_mean(&r.recognition.conditioned[best]))
         })
     });
     // the dense, literal eq. (5) + (7) for comparison (H as a full 90 x 200 matrix)

@@ -59,7 +59,7 @@ pub struct Calibration {
 /// How to train a primitive.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrainOptions {
-    /// Number of basis functions per DoF, `K`.
+    /// Number of basis functions per DoF, `K` (default [`DEFAULT_BASIS`]).
     pub basis: usize,
     /// Basis width `h` (a variance in phase units); `None` for [`GaussianBasis::default_width`].
     pub width: Option<f64>,
@@ -77,9 +77,19 @@ pub struct TrainOptions {
     pub folds: usize,
 }
 
+/// The default number of basis functions per DoF, `K = 8`: chosen on demonstrations that the
+/// shipped ones are not (`aip data demos --per-interaction 20 --seed S` for S = 2..5, each
+/// 5-fold cross-validated by `aip eval --recognition-only --demos DIR --basis K` for K in
+/// 6, 8, 10, 12, 14, 16, 20, 24), as the `K` that recognises best at 10 % of the movement with
+/// nothing lost at a later fraction: 0.93 on every seed, where K = 20 gave 0.65-0.82; the
+/// conditioned end posture's error at 30 % is the same (mean ratio to the prior's 0.48 against
+/// 0.49). A reach is smooth: 8 overlapping Gaussians over the phase fit it, and more of them let
+/// the first part of the movement fit the wrong interaction's onset (docs/executive.md).
+pub const DEFAULT_BASIS: usize = 8;
+
 impl Default for TrainOptions {
     fn default() -> Self {
-        TrainOptions { basis: 20, width: None, normalized: false, ridge: 1e-8, obs_noise: None, shrinkage: None, folds: 10 }
+        TrainOptions { basis: DEFAULT_BASIS, width: None, normalized: false, ridge: 1e-8, obs_noise: None, shrinkage: None, folds: 10 }
     }
 }
 

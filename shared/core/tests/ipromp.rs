@@ -29,19 +29,23 @@ fn prefix(d: &aip_core::demos::Trajectory, frac: f64) -> HumanObservation {
 #[test]
 fn a_promp_reproduces_a_noiseless_demonstration() {
     // One demonstration: the mean trajectory is the ridge fit of that demonstration; for a smooth
-    // minimum-jerk reach with 20 basis functions it is within a millimetre / milliradian.
+    // minimum-jerk reach it is within a millimetre / milliradian with 20 basis functions, and
+    // within 2 with the default 8 (measured: 1.3): fewer Gaussians fit the reach less closely,
+    // at a scale of the demonstrations' own 1 mm marker noise.
     let d = demo(0, 7, 100.0, 0.0);
-    let p =
-        InteractionPrimitive::train("plate", &names(&HUMAN), &names(&ROBOT), std::slice::from_ref(&d), &TrainOptions::default()).unwrap();
-    assert_eq!(p.prior.rank(), 0, "one demonstration has no spread");
-    let post = p.prior.prior_latent();
-    let z = d.phases();
-    let all: Vec<usize> = (0..10).collect();
-    let mean = p.prior.mean_trajectory(&p.basis, &post, &all, &z);
-    let err = (mean - &d.values).amax();
-    assert!(err < 1e-3, "max reproduction error {err}");
-    assert!((p.duration.mean - d.duration()).abs() < 1e-12);
-    assert_eq!(p.duration.std, 0.0);
+    for (basis, bound) in [(20, 1e-3), (ipromp::DEFAULT_BASIS, 2e-3)] {
+        let opts = TrainOptions { basis, ..TrainOptions::default() };
+        let p = InteractionPrimitive::train("plate", &names(&HUMAN), &names(&ROBOT), std::slice::from_ref(&d), &opts).unwrap();
+        assert_eq!(p.prior.rank(), 0, "one demonstration has no spread");
+        let post = p.prior.prior_latent();
+        let z = d.phases();
+        let all: Vec<usize> = (0..10).collect();
+        let mean = p.prior.mean_trajectory(&p.basis, &post, &all, &z);
+        let err = (mean - &d.values).amax();
+        assert!(err < bound, "K = {basis}: max reproduction error {err}");
+        assert!((p.duration.mean - d.duration()).abs() < 1e-12);
+        assert_eq!(p.duration.std, 0.0);
+    }
 }
 
 #[test]
