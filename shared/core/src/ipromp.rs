@@ -83,8 +83,9 @@ pub struct TrainOptions {
 /// 6, 8, 10, 12, 14, 16, 20, 24), as the `K` that recognises best at 10 % of the movement with
 /// nothing lost at a later fraction: 0.93 on every seed, where K = 20 gave 0.65-0.82; the
 /// conditioned end posture's error at 30 % is the same (mean ratio to the prior's 0.48 against
-/// 0.49). A reach is smooth: 8 overlapping Gaussians over the phase fit it, and more of them let
-/// the first part of the movement fit the wrong interaction's onset (docs/executive.md).
+/// 0.49). A reach is smooth: 8 overlapping Gaussians over the phase fit it within 1.3 mm; why
+/// more of them recognise a reach's first tenth worse is not isolated (docs/executive.md item 6
+/// has the sweep and what the choice costs).
 pub const DEFAULT_BASIS: usize = 8;
 
 impl Default for TrainOptions {
