@@ -71,6 +71,13 @@ pub struct WorldConfig {
     pub handover_distance: f64,
     /// See `handover_distance` (m/s).
     pub handover_speed: f64,
+    /// A human who waits with the hand out while the robot does nothing for them (no command
+    /// runs and no part is in its hand) for this long lowers the hand and asks again: back to
+    /// where the reach started (1 s), then a new reach for the same part 1 s later. Their wait
+    /// still counts from the first reach. What a person does when the robot has put the part
+    /// back and stopped (the executive gives a reach up when every offer was refused, and waits
+    /// for the next one); without it such a step never ends. `f64::INFINITY`: wait for ever.
+    pub patience: f64,
     /// Seed of the human's randomness.
     pub seed: u64,
 }
@@ -87,6 +94,7 @@ impl Default for WorldConfig {
             grasp_distance: 0.03,
             handover_distance: 0.12,
             handover_speed: 0.005,
+            patience: 10.0,
             seed: 1,
         }
     }
@@ -255,6 +263,8 @@ enum Human {
     },
     Waiting {
         at: Vector3<f64>,
+        /// When the hand came to rest there.
+        since: f64,
     },
     Returning {
         reach: Reach,
@@ -291,6 +301,10 @@ pub struct World {
     offering: bool,
     offer: Option<(u64, u32)>,
     next_reach: Option<Reach>,
+    /// Since when the robot has done nothing for the human (no command, no part in its hand).
+    idle_since: Option<f64>,
+    /// The human is asking again for the part of this step (`WorldConfig::patience`).
+    asking_again: bool,
     out_status: Vec<RobotStatus>,
 }
 
@@ -414,6 +428,8 @@ impl World {
             offering: false,
             offer: None,
             next_reach: None,
+            idle_since: None,
+            asking_again: false,
             out_status: vec![],
             cfg,
         };
@@ -463,7 +479,7 @@ impl World {
             Human::Working { next: Some(r), .. } => r.start,
             Human::Working { .. } | Human::Done => self.layout.human_rest(),
             Human::Reaching { reach, t0 } | Human::Returning { reach, t0 } => reach.position(self.now - t0),
-            Human::Waiting { at } => *at,
+            Human::Waiting { at, .. } => *at,
         }
     }
 
@@ -633,6 +649,8 @@ impl World {
             *last = Some(f);
             out.status.push(RobotStatus { stamp: self.now, id: *id, revision: *rev, state: CommandState::Progress { fraction: f } });
         }
+        let idle = self.pending.is_none() && self.holding.is_none();
+        self.idle_since = if idle { Some(self.idle_since.unwrap_or(self.now)) } else { None };
         self.step_human(&mut out);
         // the handover: the part goes to the human when they want it, their hand is close and the
         // robot's hand has stopped
@@ -648,6 +666,7 @@ impl World {
             let presented = self.offering && self.pending.is_none() && self.grasp_speed <= self.cfg.handover_speed;
             let near = presented && (self.wrist() - g).norm() <= self.cfg.handover_distance;
             if wants && near && matches!(self.human, Human::Waiting { .. } | Human::Reaching { .. }) {
+                self.asking_again = false;
                 self.parts[i].place = PartPlace::Human;
                 self.holding = None;
                 self.offering = false;
@@ -679,7 +698,7 @@ impl World {
         if let Arm::Physics(pa) = &mut self.arm {
             let w = match &self.human {
                 Human::Reaching { reach, t0 } | Human::Returning { reach, t0 } => reach.position(self.now - t0),
-                Human::Waiting { at } => *at,
+                Human::Waiting { at, .. } => *at,
                 Human::Working { next: Some(r), .. } => r.start,
                 _ => self.layout.human_rest(),
             };
@@ -760,13 +779,26 @@ impl World {
                 let label = self.scenario[self.step_index].clone();
                 let ty = self.layout.toolbox.interaction_of(&label).unwrap().to_string();
                 let reach = next.clone().expect("the next reach is drawn when work starts");
-                self.requested_at = now;
+                if !std::mem::take(&mut self.asking_again) {
+                    self.requested_at = now;
+                }
                 out.events.push(Event::ReachStarted { step: self.step_index, label, interaction: ty, at: now });
                 Some(Human::Reaching { reach, t0: now })
             }
-            Human::Reaching { reach, t0 } if now - t0 >= reach.duration => Some(Human::Waiting { at: reach.end }),
+            Human::Reaching { reach, t0 } if now - t0 >= reach.duration => Some(Human::Waiting { at: reach.end, since: now }),
+            Human::Waiting { at, since } if self.idle_since.is_some_and(|t| now - t.max(*since) >= self.cfg.patience) => {
+                // nobody is bringing the part: lower the hand and ask again
+                let at = *at;
+                let again = self.draw_reach(self.step_index);
+                let start = again.as_ref().map(|r| r.start).unwrap_or_else(|| self.layout.human_rest());
+                self.next_reach = again;
+                self.asking_again = true;
+                Some(Human::Returning { reach: Reach { start: at, end: start, duration: 1.0, arc: 0.0, arc_dir: Vector3::z() }, t0: now })
+            }
             Human::Returning { reach, t0 } if now - t0 >= reach.duration => {
-                if self.step_index >= self.scenario.len() {
+                if self.asking_again {
+                    Some(Human::Working { until: now + 1.0, next: self.next_reach.take() })
+                } else if self.step_index >= self.scenario.len() {
                     out.events.push(Event::Finished { at: now });
                     Some(Human::Done)
                 } else {
@@ -867,6 +899,37 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn a_human_nobody_serves_asks_again_after_their_patience() {
+        // no command ever comes: with the default patience the human lowers the hand and
+        // reaches again for the same part, again and again; without patience they wait
+        let reaches = |patience: f64| -> Vec<(usize, f64)> {
+            let cfg = WorldConfig { patience, ..WorldConfig::default() };
+            let mut w = World::new(cfg, vec!["FP".into(), "SP".into()]).unwrap();
+            let mut seen = vec![];
+            while w.now() < 90.0 {
+                for e in w.step().events {
+                    match e {
+                        Event::ReachStarted { step, at, .. } => seen.push((step, at)),
+                        other => panic!("nothing but reaches happens: {other:?}"),
+                    }
+                }
+            }
+            seen
+        };
+        let patient = reaches(10.0);
+        assert!(patient.len() >= 3, "{patient:?}");
+        assert!(patient.iter().all(|(step, _)| *step == 0), "always the first part: {patient:?}");
+        for p in patient.windows(2) {
+            // the reach (1.1-2.3 s for a plate), the patience, 1 s back and 1 s before reaching
+            let gap = p[1].1 - p[0].1;
+            assert!((12.0..=15.0).contains(&gap), "{gap} s between two reaches: {patient:?}");
+        }
+        let forever = reaches(f64::INFINITY);
+        assert_eq!(forever.len(), 1, "{forever:?}");
+        assert_eq!(forever[0].1, patient[0].1, "the first reach is the same");
     }
 
     #[test]
