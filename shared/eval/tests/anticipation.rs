@@ -209,3 +209,28 @@ fn with_the_end_on_ik_of_the_predicted_handover_point_the_switched_part_reaches_
     let total = |r: &RunResult| steps(r).iter().map(|s| s.wait_s.unwrap()).sum::<f64>();
     assert!(total(&ik) < total(&eq7), "waits with IK {:.1} s, without {:.1} s", total(&ik), total(&eq7));
 }
+
+/// A human who works less between requests (2 s) than the robot takes to go home after a
+/// handover (5 s) reaches while it is on its way: that reach is served once the robot is home
+/// (it was dropped, and the step never ended). The simulated human's patience is off, so that
+/// only the executive can end the steps; the reactive robot serves each request on arrival home.
+#[test]
+fn a_reach_while_the_robot_goes_home_is_served_when_it_is_there() {
+    let t = table();
+    let m = model();
+    let scenario: Vec<String> = ["FP", "SP", "SC", "SC"].map(String::from).to_vec();
+    let wcfg = WorldConfig { work_time: (2.0, 2.0), patience: f64::INFINITY, ..WorldConfig::default() };
+    let (r, _) = go_with(ExecConfig { mode: Mode::Reactive, ..ExecConfig::default() }, wcfg, scenario, &t, &m);
+    assert!(r.rejected.is_empty(), "no command started in the past: {:?}", r.rejected);
+    let waits: Vec<f64> = steps(&r).iter().map(|s| s.wait_s.unwrap()).collect();
+    assert_eq!(waits.len(), 4);
+    // the first request finds the robot at rest (27-31 s, Table 1's reactive waits); each later
+    // one waits for the robot to get home first, at most the 5 s home move longer
+    assert!(waits[0] < 32.0, "{waits:?}");
+    assert!(waits[1..].iter().all(|w| (27.0..37.0).contains(w)), "{waits:?}");
+    // and the executive dates those requests where they started, not when it took them
+    for s in steps(&r) {
+        let off = s.report_requested_at.unwrap() - s.requested_at.unwrap();
+        assert!(off.abs() < 0.25, "onset detected {off:.2} s off");
+    }
+}

@@ -43,6 +43,10 @@ use step::{Offer, Part, Phase, Step};
 /// position at the handover.
 pub const WRIST_BUFFER: usize = 400;
 
+/// A reach onset this soon after a handover is the human's hand going back with the part, not
+/// the next request (s).
+pub const RETURN_GRACE: f64 = 0.5;
+
 /// A rejected or lost command is sent again at most this many times.
 pub const MAX_RESENDS: u32 = 3;
 
@@ -375,6 +379,11 @@ pub struct Executive {
     work_times: Vec<f64>,
     /// The newest observed delays from a reach onset to recognition's decision (s).
     decide_delays: Vec<f64>,
+    /// When the last part was handed over.
+    delivered_at: Option<f64>,
+    /// A reach onset seen while the robot went home after a handover: the next request, served
+    /// once the robot is home.
+    deferred: Option<f64>,
 }
 
 /// The hedging posture and the motion times around it.
@@ -464,6 +473,8 @@ impl Executive {
             work_since: None,
             work_times: vec![],
             decide_delays: vec![],
+            delivered_at: None,
+            deferred: None,
         })
     }
 
@@ -1026,13 +1037,29 @@ impl Executive {
         let keep = self.buffer.len().saturating_sub(WRIST_BUFFER);
         self.buffer.drain(..keep);
         if self.recog.is_some() {
-            return self.recognise(w.stamp, p);
+            return self.recognise(w.stamp, p, w.stamp);
         }
         let Some(onset) = self.detector.push(w.stamp, p) else { return vec![] };
         // only a request when the robot is not busy handing over
         if !self.phase.takes_requests() || self.current.as_ref().is_some_and(|c| c.requested_at.is_some()) {
+            // a human who works less than the robot takes to go home reaches before it is
+            // there: that reach is the next request, served when the robot is home (the hand
+            // going back with the part, just after the handover, is not one)
+            if matches!(self.phase, Phase::Home { .. })
+                && self.current.is_none()
+                && self.delivered_at.is_none_or(|d| onset > d + RETURN_GRACE)
+            {
+                tracing::debug!(onset, "a reach while the robot goes home: served once it is there");
+                self.deferred = Some(onset);
+            }
             return vec![];
         }
+        self.take_request(onset, w.stamp)
+    }
+
+    /// The human asks for the next part with a reach that started at `onset`: recognise it,
+    /// from the wrist samples since then, deciding no earlier than `now`.
+    fn take_request(&mut self, onset: f64, now: f64) -> Vec<Output> {
         match Recognizer::new(&self.model, self.cfg.phase_candidates, self.cfg.onsets(), onset) {
             Ok(mut r) => {
                 if let Some(prior) = self.task_prior() {
@@ -1057,12 +1084,14 @@ impl Executive {
         let backlog: Vec<(f64, Vector3<f64>)> = self.buffer.iter().filter(|(t, _)| *t >= onset).cloned().collect();
         let mut out = vec![];
         for (t, p) in backlog {
-            out.extend(self.recognise(t, p));
+            out.extend(self.recognise(t, p, now));
         }
         out
     }
 
-    fn recognise(&mut self, t: f64, p: Vector3<f64>) -> Vec<Output> {
+    /// Folds the wrist sample of time `t` into the recognition; a decision it brings acts at
+    /// `now` (later than `t` for a backlog of samples taken while the robot was busy).
+    fn recognise(&mut self, t: f64, p: Vector3<f64>, now: f64) -> Vec<Output> {
         let Some(r) = self.recog.as_mut() else { return vec![] };
         let Some(u) = r.update(&self.model, self.cfg.observation_noise, t, p) else { return vec![] };
         let longest = self.model.interactions.iter().map(|m| m.duration.mean).fold(0.0, f64::max);
@@ -1097,7 +1126,7 @@ impl Executive {
         if should_decide(&self.cfg, r.samples.len(), &u, t - r.onset, longest) {
             r.decided = Some(u.best);
             push_newest(&mut self.decide_delays, t - r.onset);
-            out.extend(self.decided(self.model.interactions[u.best].name.clone(), t));
+            out.extend(self.decided(self.model.interactions[u.best].name.clone(), now.max(t)));
         }
         out
     }
@@ -1371,6 +1400,8 @@ impl Executive {
                     Some(c) => {
                         // the human works from here to the next request
                         self.work_since = Some(now);
+                        self.delivered_at = Some(now);
+                        self.deferred = None;
                         out.push(Output::Handover(self.report(&c, &o.part, now)))
                     }
                     None => tracing::warn!(id = o.id, "a part was handed over outside a step; not reported"),
@@ -1384,7 +1415,14 @@ impl Executive {
             }
             Phase::Home { .. } => {
                 self.phase = Phase::Rest;
-                self.maybe_pretrigger(now)
+                let mut out = self.maybe_pretrigger(now);
+                if let Some(onset) = self.deferred.take()
+                    && self.recog.is_none()
+                    && self.phase.takes_requests()
+                {
+                    out.extend(self.take_request(onset, now));
+                }
+                out
             }
             Phase::Hedge { .. } => {
                 self.phase = Phase::AtHedge;
