@@ -689,8 +689,7 @@ impl World {
                 // the next reach is drawn now: the hand goes back to where it will start from
                 self.next_reach = self.draw_reach(self.step_index + 1);
                 let rest = self.next_reach.as_ref().map(|r| r.start).unwrap_or_else(|| self.layout.human_rest());
-                let back = Reach { start: from, end: rest, duration: 1.0, arc: 0.0, arc_dir: Vector3::z() };
-                self.human = Human::Returning { reach: back, t0: self.now };
+                self.human = Human::Returning { reach: hand_back(from, rest), t0: self.now };
                 self.step_index += 1;
             }
         }
@@ -793,7 +792,7 @@ impl World {
                 let start = again.as_ref().map(|r| r.start).unwrap_or_else(|| self.layout.human_rest());
                 self.next_reach = again;
                 self.asking_again = true;
-                Some(Human::Returning { reach: Reach { start: at, end: start, duration: 1.0, arc: 0.0, arc_dir: Vector3::z() }, t0: now })
+                Some(Human::Returning { reach: hand_back(at, start), t0: now })
             }
             Human::Returning { reach, t0 } if now - t0 >= reach.duration => {
                 if self.asking_again {
@@ -813,6 +812,11 @@ impl World {
             self.human = h;
         }
     }
+}
+
+/// The human's hand going back from `from` to `to`: straight, in 1 s.
+fn hand_back(from: Vector3<f64>, to: Vector3<f64>) -> Reach {
+    Reach { start: from, end: to, duration: 1.0, arc: 0.0, arc_dir: Vector3::z() }
 }
 
 /// Paces cell time against the wall clock: `time_scale` cell seconds per wall second

@@ -12,14 +12,18 @@ use common::*;
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 
-fn bench(c: &mut Criterion) {
-    let opts = TrainOptions { basis: 20, ..Default::default() };
-    let prims: Vec<InteractionPrimitive> = (0..2)
+/// The plate and screw primitives, each from 20 demonstrations.
+fn primitives(opts: &TrainOptions) -> Vec<InteractionPrimitive> {
+    (0..2)
         .map(|k| {
             let demos: Vec<_> = (0..20u64).map(|s| demo(k, s, 100.0, 0.002)).collect();
-            InteractionPrimitive::train(["plate", "screw"][k], &names(&HUMAN), &names(&ROBOT), &demos, &opts).unwrap()
+            InteractionPrimitive::train(["plate", "screw"][k], &names(&HUMAN), &names(&ROBOT), &demos, opts).unwrap()
         })
-        .collect();
+        .collect()
+}
+
+fn bench(c: &mut Criterion) {
+    let prims = primitives(&TrainOptions { basis: 20, ..Default::default() });
     eprintln!("weights {}, factor rank {} / {}", prims[0].mean.len(), prims[0].prior.rank(), prims[1].prior.rank());
     // 30 samples of a held-out plate reach (30 % of a ~1.6 s reach at ~60 Hz)
     let d = demo(0, 999, 60.0, 0.002);
@@ -115,12 +119,7 @@ fn bench(c: &mut Criterion) {
     // the two phase-estimation figures again with the shipped primitives' K
     // (ipromp::DEFAULT_BASIS: what the cell and `aip train` use by default; the rows above keep
     // K = 20, the size of the movement_primitives anchor)
-    let shipped: Vec<InteractionPrimitive> = (0..2)
-        .map(|k| {
-            let demos: Vec<_> = (0..20u64).map(|s| demo(k, s, 100.0, 0.002)).collect();
-            InteractionPrimitive::train(["plate", "screw"][k], &names(&HUMAN), &names(&ROBOT), &demos, &TrainOptions::default()).unwrap()
-        })
-        .collect();
+    let shipped = primitives(&TrainOptions::default());
     let trackers = warmed(&shipped, &|p| cands(p).unwrap());
     bench_update(c, "shipped_k_phase_update_one_sample_2_interactions_15_candidates", &shipped, trackers);
     c.bench_function("shipped_k_phase_recognize_2_and_condition_mean_30obs", |b| {
