@@ -118,7 +118,8 @@ phase_upd_us=$(us "$(crit phase_update_one_sample_2_interactions_15_candidates)"
 phase_on_us=$(us "$(crit phase_recognize_2_and_condition_mean_30obs_3_onsets)")
 phase_upd_on_us=$(us "$(crit phase_update_one_sample_2_interactions_15_candidates_3_onsets)")
 robot_mean_us=$(us "$(crit robot_mean_161_steps)")
-shipped_k=$(grep -o 'DEFAULT_BASIS: usize = [0-9]*' shared/core/src/ipromp.rs | grep -o '[0-9]*$')
+shipped_k=$(awk '/^shipped_k / {print $2}' "$tmp/ipromp" 2>/dev/null || true)
+shipped_k=${shipped_k:-?}
 phase_k_us=$(us "$(crit shipped_k_phase_recognize_2_and_condition_mean_30obs)")
 phase_upd_k_us=$(us "$(crit shipped_k_phase_update_one_sample_2_interactions_15_candidates)")
 handover_ik_us=$(us "$(crit handover_ik_end_161_steps)")

@@ -120,6 +120,8 @@ fn bench(c: &mut Criterion) {
     // (ipromp::DEFAULT_BASIS: what the cell and `aip train` use by default; the rows above keep
     // K = 20, the size of the movement_primitives anchor)
     let shipped = primitives(&TrainOptions::default());
+    // read by scripts/bench.sh: the K the shipped_k_* rows ran with
+    println!("shipped_k {}", shipped[0].prior.k);
     let trackers = warmed(&shipped, &|p| cands(p).unwrap());
     bench_update(c, "shipped_k_phase_update_one_sample_2_interactions_15_candidates", &shipped, trackers);
     c.bench_function("shipped_k_phase_recognize_2_and_condition_mean_30obs", |b| {
