@@ -12,7 +12,7 @@ use aip_node::{Node, NodeArgs, Outbox};
 use anyhow::{Result, anyhow, bail};
 use clap::Parser;
 
-use crate::scenario::ScenarioArgs;
+use crate::scenario::{HumanArgs, ScenarioArgs};
 use crate::world::{Event, Fidelity, World, WorldConfig};
 
 /// `aip-arm-sim` options.
@@ -36,6 +36,9 @@ pub struct Config {
     /// What the human assembles.
     #[command(flatten)]
     pub scenario: ScenarioArgs,
+    /// How the human paces the work.
+    #[command(flatten)]
+    pub human: HumanArgs,
     /// The robot and the task.
     #[command(flatten)]
     pub cell: CellFiles,
@@ -196,7 +199,7 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
     if cfg.max_ahead.is_nan() || cfg.max_ahead <= 0.0 {
         bail!("--max-ahead {}: must be a positive number of cell seconds (inf: never wait)", cfg.max_ahead);
     }
-    let wcfg = WorldConfig { fidelity: cfg.fidelity, seed: cfg.seed, ..WorldConfig::default() };
+    let wcfg = cfg.human.apply(WorldConfig { fidelity: cfg.fidelity, seed: cfg.seed, ..WorldConfig::default() });
     let layout = cfg.cell.layout()?;
     let (_, labels) = cfg.scenario.load(&layout.toolbox)?;
     let mut world = World::with_layout(layout, wcfg, labels).map_err(|e| anyhow!(e))?;
@@ -305,6 +308,9 @@ pub async fn run(node: &Node, cfg: &Config, shutdown: impl Future<Output = ()>) 
                             tracing::info!(step, %label, %wanted, wait = at - requested_at, "part delivered")
                         }
                         Event::Finished { .. } => tracing::info!("the human has every part"),
+                        Event::AskedAgain { step, label, waited, .. } => {
+                            tracing::warn!(step, %label, waited, "nothing brought: the human asks again")
+                        }
                         other => tracing::debug!(?other, "cell event"),
                     }
                 }
@@ -354,6 +360,7 @@ pub fn sim_event(e: &Event, seq: u64) -> SimEvent {
         }
         Event::PutBack { label, at } => (at, SimEventKind::PutBack { label }),
         Event::Finished { at } => (at, SimEventKind::Finished),
+        Event::AskedAgain { step, label, waited, at } => (at, SimEventKind::AskedAgain { step: step as u32, label, waited_s: waited }),
     };
     SimEvent { stamp, seq, event }
 }

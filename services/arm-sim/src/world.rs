@@ -82,6 +82,28 @@ pub struct WorldConfig {
     pub seed: u64,
 }
 
+impl WorldConfig {
+    /// Why this configuration cannot run, naming the field; `Ok` when it can.
+    pub fn check(&self) -> Result<(), String> {
+        let (lo, hi) = self.work_time;
+        if !(lo.is_finite() && hi.is_finite() && lo >= 0.0) {
+            return Err(format!("work_time: [{lo}, {hi}] s: each bound must be a finite number of seconds, at least 0"));
+        }
+        if lo > hi {
+            return Err(format!("work_time: [{lo}, {hi}] s: the minimum is above the maximum"));
+        }
+        if self.patience.is_nan() || self.patience <= 0.0 {
+            return Err(format!("patience: {} s: must be more than 0 (infinite: the human never asks again)", self.patience));
+        }
+        for (name, v) in [("physics_rate", self.physics_rate), ("mocap_rate", self.mocap_rate)] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("{name}: {v} Hz: must be a finite rate above 0"));
+            }
+        }
+        Ok(())
+    }
+}
+
 impl Default for WorldConfig {
     fn default() -> Self {
         WorldConfig {
@@ -151,6 +173,18 @@ pub enum Event {
     },
     /// The whole scenario is done.
     Finished {
+        /// Cell time.
+        at: f64,
+    },
+    /// The human ran out of patience (`WorldConfig::patience`) and lowers the hand to reach
+    /// again for the same part; a second `ReachStarted` of the step follows.
+    AskedAgain {
+        /// Step.
+        step: usize,
+        /// The part the human wants.
+        label: String,
+        /// How long they had waited since the first reach (s).
+        waited: f64,
         /// Cell time.
         at: f64,
     },
@@ -350,6 +384,7 @@ impl World {
 
     /// A world of a cell (its robot's URDF, its toolbox); the human follows `scenario` (labels).
     pub fn with_layout(layout: CellLayout, cfg: WorldConfig, scenario: Vec<String>) -> Result<Self, String> {
+        cfg.check()?;
         if scenario.is_empty() {
             return Err("scenario: the human's sequence has no labels".into());
         }
@@ -788,6 +823,12 @@ impl World {
             Human::Waiting { at, since } if self.idle_since.is_some_and(|t| now - t.max(*since) >= self.cfg.patience) => {
                 // nobody is bringing the part: lower the hand and ask again
                 let at = *at;
+                out.events.push(Event::AskedAgain {
+                    step: self.step_index,
+                    label: self.scenario[self.step_index].clone(),
+                    waited: now - self.requested_at,
+                    at: now,
+                });
                 let again = self.draw_reach(self.step_index);
                 let start = again.as_ref().map(|r| r.start).unwrap_or_else(|| self.layout.human_rest());
                 self.next_reach = again;
@@ -913,14 +954,32 @@ mod tests {
             let cfg = WorldConfig { patience, ..WorldConfig::default() };
             let mut w = World::new(cfg, vec!["FP".into(), "SP".into()]).unwrap();
             let mut seen = vec![];
+            let mut first = None;
             while w.now() < 90.0 {
                 for e in w.step().events {
                     match e {
-                        Event::ReachStarted { step, at, .. } => seen.push((step, at)),
+                        Event::ReachStarted { step, at, .. } => {
+                            first.get_or_insert(at);
+                            seen.push((step, at));
+                        }
+                        Event::AskedAgain { step, label, waited, at } => {
+                            // said before each new reach, the wait counted from the first one
+                            assert_eq!((step, label.as_str()), (0, "FP"));
+                            assert!((waited - (at - first.unwrap())).abs() < 1e-9, "{waited} s at {at}");
+                            assert!(at > seen.last().unwrap().1 + 10.0, "after the patience: {at} {seen:?}");
+                            seen.push((usize::MAX, at));
+                        }
                         other => panic!("nothing but reaches happens: {other:?}"),
                     }
                 }
             }
+            // every ask-again is followed by its reach
+            for p in seen.windows(2).filter(|p| p[0].0 == usize::MAX) {
+                assert_eq!(p[1].0, 0, "{seen:?}");
+            }
+            let asked = seen.iter().filter(|s| s.0 == usize::MAX).count();
+            seen.retain(|s| s.0 != usize::MAX);
+            assert_eq!(asked, seen.len() - 1, "one ask-again per repeated reach: {seen:?}");
             seen
         };
         let patient = reaches(10.0);
@@ -934,6 +993,26 @@ mod tests {
         let forever = reaches(f64::INFINITY);
         assert_eq!(forever.len(), 1, "{forever:?}");
         assert_eq!(forever[0].1, patient[0].1, "the first reach is the same");
+    }
+
+    #[test]
+    fn a_world_that_cannot_run_is_refused_by_the_field_that_is_wrong() {
+        let refused = |cfg: WorldConfig| World::new(cfg, vec!["FP".into()]).err().expect("refused");
+        let e = refused(WorldConfig { work_time: (5.0, 2.0), ..WorldConfig::default() });
+        assert!(e.starts_with("work_time: [5, 2] s") && e.contains("minimum is above"), "{e}");
+        let e = refused(WorldConfig { work_time: (-1.0, 2.0), ..WorldConfig::default() });
+        assert!(e.starts_with("work_time"), "{e}");
+        let e = refused(WorldConfig { work_time: (1.0, f64::INFINITY), ..WorldConfig::default() });
+        assert!(e.starts_with("work_time"), "{e}");
+        for p in [0.0, -3.0, f64::NAN] {
+            let e = refused(WorldConfig { patience: p, ..WorldConfig::default() });
+            assert!(e.starts_with("patience"), "{e}");
+        }
+        let e = refused(WorldConfig { mocap_rate: 0.0, ..WorldConfig::default() });
+        assert!(e.starts_with("mocap_rate"), "{e}");
+        // a fixed work time and a human who never asks again are fine
+        let cfg = WorldConfig { work_time: (2.0, 2.0), patience: f64::INFINITY, ..WorldConfig::default() };
+        assert!(World::new(cfg, vec!["FP".into()]).is_ok());
     }
 
     #[test]

@@ -541,7 +541,7 @@ pub fn read(path: &Path) -> Result<Vec<Recorded>> {
             anyhow!("{}: channel {} has no {ENCODING_KEY} metadata: not an aip recording", path.display(), m.channel.topic)
         })?;
         let w = WireEncoding::parse(enc).map_err(|e| anyhow!("{}: channel {}: {e}", path.display(), m.channel.topic))?;
-        if aip_msgs::schema_version(&w.schema) != Some(w.version) {
+        if !aip_msgs::reads_version(&w.schema, w.version) {
             bail!("{}: channel {} holds {}/{}, which this build does not know", path.display(), m.channel.topic, w.schema, w.version);
         }
         out.push(Recorded { t: m.log_time as f64 / 1e9, key: m.channel.topic.clone(), encoding: enc.clone(), payload: m.data.to_vec() });
@@ -754,6 +754,25 @@ mod tests {
             assert_eq!(wrist[7].position, [0.1, 0.2, 7.0]);
             // a message without a stamp is logged at the latest clock
             assert!((back.iter().find(|m| m.key == "aip/t/task/handover").unwrap().t - 4.9).abs() < 1e-9);
+        }
+    }
+
+    /// A payload of an earlier version that the type still reads (here `aip.SimEvent/1`, from an
+    /// arm-sim before `asked_again`) is recorded and read back: a raw recording keeps it as sent.
+    #[test]
+    fn an_earlier_version_a_type_still_reads_is_recorded_and_read_back() {
+        use aip_msgs::{SimEvent, SimEventKind};
+        let e = SimEvent { stamp: 2.0, seq: 1, event: SimEventKind::PutBack { label: "FP".into() } };
+        for format in [Format::Json, Format::Raw] {
+            let dir = tempfile::tempdir().unwrap();
+            let path = dir.path().join("v1.mcap");
+            let mut rec = Recorder::create(&path, format, 4096).unwrap();
+            let b = aip_msgs::codec::encode_bytes(&e, Codec::Postcard);
+            rec.record("aip/t/sim/event", "application/octet-stream;aip.SimEvent/1", &b).unwrap();
+            rec.finish().unwrap();
+            let back = read(&path).unwrap();
+            assert_eq!(back.len(), 1, "{format:?}");
+            assert_eq!(aip_msgs::decode::<SimEvent>(&back[0].encoding, &back[0].payload).unwrap(), e, "{format:?}");
         }
     }
 

@@ -577,6 +577,10 @@ impl SceneBuilder {
                     }
                     SimEventKind::PutBack { label } => (log_level::WARNING, format!("{label} put back: the guess was wrong")),
                     SimEventKind::Finished => (log_level::INFO, "the human has every part".to_string()),
+                    SimEventKind::AskedAgain { step, label, waited_s } => (
+                        log_level::WARNING,
+                        format!("step {}: nothing brought after {waited_s:.1} s: the human asks again for {label}", step + 1),
+                    ),
                 };
                 out.push(self.log(e.stamp, level, text));
             }
@@ -827,6 +831,13 @@ mod tests {
         let out = b.input(SceneIn::Joints(&js(&layout, &crate::HOME, 1.1)));
         let SceneOut::Scene(s) = out.iter().find(|o| matches!(o, SceneOut::Scene(_))).unwrap() else { unreachable!() };
         assert!(!s.entities.iter().any(|e| e.id == "table"));
+        // a human who asks again is a warning in the log, with the step and the wait
+        let again = SimEvent { stamp: 12.0, seq: 2, event: SimEventKind::AskedAgain { step: 2, label: "FP".into(), waited_s: 11.5 } };
+        let logs = b.input(SceneIn::Event(&again));
+        assert!(
+            matches!(&logs[0], SceneOut::Log(l) if l.level == log_level::WARNING && l.message == "step 3: nothing brought after 11.5 s: the human asks again for FP"),
+            "{logs:?}"
+        );
     }
 
     #[test]

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use aip_arm_sim::scenario::ScenarioArgs;
+use aip_arm_sim::scenario::{HumanArgs, ScenarioArgs};
 use aip_arm_sim::world::Fidelity;
 use aip_cell::{CellFiles, CellLayout};
 use aip_core::LookupTable;
@@ -67,6 +67,9 @@ pub struct CellArgs {
     /// Seed of the simulated human.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// How the simulated human paces the work.
+    #[command(flatten)]
+    human: HumanArgs,
     /// The cell id (keys aip/{cell}/...).
     #[arg(long, env = "AIP_CELL", default_value = "cell")]
     cell: String,
@@ -252,6 +255,7 @@ async fn one_run(mode: Mode, inp: &Inputs<'_>, monitor: &Node, record: Option<Pa
         scenario: ScenarioArgs { sequence: Some(inp.labels.join(" ")), user: None, table: None },
         cell: a.files.clone(),
         seed: a.seed,
+        human: a.human.clone(),
         state_rate: 100.0,
         max_ahead: 0.25,
         status_every: 0.5,

@@ -275,6 +275,42 @@ fn fractions(text: &str) -> Result<Vec<f64>> {
     Ok(v)
 }
 
+/// The human's lane of the timeline from the cell's events: working from a delivery (or the
+/// start) to the next reach, waiting from that reach to the part in hand. A second reach of a
+/// step (the human asked again) is still waiting.
+#[derive(Default)]
+struct HumanLane {
+    segments: Vec<Segment>,
+    last_delivery: f64,
+    /// Steps whose first reach has been seen.
+    reached: std::collections::HashSet<usize>,
+}
+
+impl HumanLane {
+    fn see(&mut self, e: &Event) {
+        match e {
+            Event::ReachStarted { step, at, .. } if self.reached.insert(*step) => self.segments.push(Segment {
+                lane: "human".into(),
+                kind: "working".into(),
+                start: self.last_delivery,
+                end: *at,
+                label: String::new(),
+            }),
+            Event::Delivered { label, requested_at, at, .. } => {
+                self.segments.push(Segment {
+                    lane: "human".into(),
+                    kind: "waiting".into(),
+                    start: *requested_at,
+                    end: *at,
+                    label: label.clone(),
+                });
+                self.last_delivery = *at;
+            }
+            _ => {}
+        }
+    }
+}
+
 /// What every simulated assembly of an evaluation shares.
 #[derive(Clone, Copy)]
 struct Setup<'a> {
@@ -305,8 +341,7 @@ fn assemble(
     let mut world = World::with_layout(layout.clone(), cfg, labels.to_vec()).map_err(|e| anyhow!(e))?;
     let exec = Executive::new(ExecConfig { mode, pretrigger, ..ExecConfig::default() }, layout.clone(), model.clone(), exec_table.clone())
         .map_err(|e| anyhow!(e))?;
-    let mut human: Vec<Segment> = vec![];
-    let mut last_delivery = 0.0;
+    let mut human = HumanLane::default();
     let opts = RunOptions { max_time: 200.0 * labels.len() as f64, ..RunOptions::default() };
     let r = aip_eval::run_tapped(
         &mut world,
@@ -316,28 +351,7 @@ fn assemble(
         |_| {},
         |_, seen| {
             if let Seen::Event(e) = seen {
-                match e {
-                    Event::ReachStarted { at, .. } => {
-                        human.push(Segment {
-                            lane: "human".into(),
-                            kind: "working".into(),
-                            start: last_delivery,
-                            end: *at,
-                            label: String::new(),
-                        });
-                    }
-                    Event::Delivered { label, requested_at, at, .. } => {
-                        human.push(Segment {
-                            lane: "human".into(),
-                            kind: "waiting".into(),
-                            start: *requested_at,
-                            end: *at,
-                            label: label.clone(),
-                        });
-                        last_delivery = *at;
-                    }
-                    _ => {}
-                }
+                human.see(e);
             }
         },
         tap,
@@ -347,7 +361,7 @@ fn assemble(
     // the robot's lane: each command from its start to its end (done, aborted, or replaced)
     let cmds = &r.commands;
     let ids: Vec<u64> = cmds.keys().copied().collect();
-    let mut segs = human;
+    let mut segs = human.segments;
     for (i, id) in ids.iter().enumerate() {
         let c = &cmds[id];
         let planned = c.start + c.trajectory.points.last().map(|p| p.t).unwrap_or(0.0);
@@ -981,4 +995,26 @@ pub fn run(a: EvalArgs) -> Result<()> {
     println!("{}", aip_eval::report::headline(&results));
     eprintln!("aip eval: {} and {} written in {:.0} s", jpath.display(), report_path.display(), wall.elapsed().as_secs_f64());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_human_who_asks_again_is_waiting_on_the_timeline_not_working() {
+        let reach = |step, at| Event::ReachStarted { step, label: "FP".into(), interaction: "plate".into(), at };
+        let mut lane = HumanLane::default();
+        for e in [
+            reach(0, 20.0),
+            Event::AskedAgain { step: 0, label: "FP".into(), waited: 12.0, at: 32.0 },
+            reach(0, 34.0),
+            Event::Delivered { step: 0, label: "FP".into(), wanted: "FP".into(), requested_at: 20.0, at: 50.0 },
+            reach(1, 70.0),
+        ] {
+            lane.see(&e);
+        }
+        let segs: Vec<(&str, f64, f64)> = lane.segments.iter().map(|s| (s.kind.as_str(), s.start, s.end)).collect();
+        assert_eq!(segs, [("working", 0.0, 20.0), ("waiting", 20.0, 50.0), ("working", 50.0, 70.0)]);
+    }
 }

@@ -6,7 +6,7 @@
 
 use std::path::{Path, PathBuf};
 
-use aip_arm_sim::scenario::ScenarioArgs;
+use aip_arm_sim::scenario::{HumanArgs, ScenarioArgs};
 use aip_arm_sim::world::{Fidelity, Pacer, World, WorldConfig};
 use aip_cell::{CellFiles, CellLayout};
 use aip_core::LookupTable;
@@ -38,6 +38,9 @@ pub struct SimArgs {
     /// Seed of the human's randomness.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// How the human paces the work.
+    #[command(flatten)]
+    human: HumanArgs,
     /// Cell seconds per wall second (1 = real time); default: as fast as possible. The same
     /// code runs either way.
     #[arg(long)]
@@ -86,6 +89,8 @@ pub struct SimRun<'a> {
     pub fidelity: Fidelity,
     /// Seed of the human.
     pub seed: u64,
+    /// The human's pace (work time, patience).
+    pub human: &'a HumanArgs,
     /// Cell seconds per wall second (infinite: as fast as possible).
     pub time_scale: f64,
     /// The sequencer's predictor (over `table`).
@@ -101,7 +106,7 @@ pub struct SimRun<'a> {
 impl SimRun<'_> {
     /// Runs the assembly in `mode`, printing a line per handover.
     pub fn run(&self, mode: Mode) -> Result<RunOut> {
-        let cfg = WorldConfig { fidelity: self.fidelity, seed: self.seed, ..WorldConfig::default() };
+        let cfg = self.human.apply(WorldConfig { fidelity: self.fidelity, seed: self.seed, ..WorldConfig::default() });
         let mut world = World::with_layout(self.layout.clone(), cfg, self.labels.to_vec()).map_err(anyhow::Error::msg)?;
         let exec = Executive::new(
             ExecConfig {
@@ -160,6 +165,7 @@ pub fn run(a: SimArgs) -> Result<()> {
         model: &model,
         fidelity: a.fidelity,
         seed: a.seed,
+        human: &a.human,
         time_scale: a.time_scale.unwrap_or(f64::INFINITY),
         predictor: a.predictor,
         pretrigger: a.pretrigger,

@@ -326,6 +326,38 @@ fn sim_compares_reactive_and_anticipative_on_the_embedded_data() {
     assert!(e.contains("anticipative or reactive"), "{e}");
 }
 
+/// `--work-time` sets how long the simulated human works between a part in hand and the next
+/// reach (the hand goes back in 1 s first); `--work-time` and `--patience` values that cannot run
+/// are refused by the flag's name in `aip sim` and `aip cell`.
+#[test]
+fn the_human_s_pace_is_set_by_flags_and_bad_values_are_refused_by_name() {
+    let d = tempfile::tempdir().unwrap();
+    let gaps = |extra: &[&str], name: &str| -> Vec<f64> {
+        let summary = d.path().join(name);
+        let mut args = vec!["sim", "--sequence", "FP SP SC", "--fidelity", "kinematic", "--mode", "reactive"];
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&["--summary", summary.to_str().unwrap()]);
+        ok(&args);
+        let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary).unwrap()).unwrap();
+        let h = s["handovers"].as_array().expect("handovers");
+        assert_eq!(h.len(), 3, "{s}");
+        let at = |r: &serde_json::Value, k: &str| r[k].as_f64().unwrap_or_else(|| panic!("{k} in {r}"));
+        h.windows(2).map(|p| at(&p[1], "requested_at") - at(&p[0], "delivered_at")).collect()
+    };
+    let fixed = gaps(&["--work-time", "2", "--patience", "inf"], "fixed.json");
+    assert!(fixed.iter().all(|g| (g - 3.0).abs() < 0.02), "1 s back and 2 s of work: {fixed:?}");
+    let ranged = gaps(&["--work-time", "4..6"], "ranged.json");
+    assert!(ranged.iter().all(|g| (4.98..=7.02).contains(g)), "{ranged:?}");
+    let default = gaps(&[], "default.json");
+    assert!(default.iter().all(|g| (15.98..=31.02).contains(g)), "the world's 15-30 s: {default:?}");
+    for cmd in ["sim", "cell"] {
+        let e = fails(&[cmd, "--work-time", "30..15"]);
+        assert!(e.contains("--work-time") && e.contains("minimum 30 s is above the maximum 15 s"), "aip {cmd}: {e}");
+        let e = fails(&[cmd, "--patience", "0"]);
+        assert!(e.contains("--patience") && e.contains("above 0"), "aip {cmd}: {e}");
+    }
+}
+
 /// `aip cell --sequence ""` and `aip sim --sequence ""`: a clear error naming the problem,
 /// never a panic.
 #[test]

@@ -222,7 +222,8 @@ impl RunRecorder {
                 let s = self.step(*step);
                 s.wanted = Some(label.clone());
                 s.interaction = Some(interaction.clone());
-                s.requested_at = Some(e.stamp);
+                // a second reach of the step (the human asked again) does not move the request
+                s.requested_at.get_or_insert(e.stamp);
                 s.predicted = predicted;
             }
             SimEventKind::Delivered { step, label, wanted, requested_at } => {
@@ -389,6 +390,10 @@ mod tests {
         r.action(&action(0, "plate", None));
         r.action(&action(0, "screw", None));
         r.action(&action(0, "screw", Some("FP")));
+        // the human asks again: the request stays the first reach's
+        r.event(&event(31.0, SimEventKind::AskedAgain { step: 0, label: "FP".into(), waited_s: 11.0 }));
+        r.event(&event(33.0, SimEventKind::ReachStarted { step: 0, label: "FP".into(), interaction: "plate".into() }));
+        assert_eq!(r.out.steps[&0].requested_at, Some(20.0));
         r.event(&event(38.0, SimEventKind::Delivered { step: 0, label: "FP".into(), wanted: "FP".into(), requested_at: 20.0 }));
         r.handover(&Handover {
             step: 0,

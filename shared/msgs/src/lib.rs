@@ -114,6 +114,24 @@ pub fn json_schema(schema: &str) -> Option<String> {
     None
 }
 
+/// Whether this build reads version `version` of the message type named `schema`: its
+/// [`Message::VERSION`], or an earlier one that [`Message::decode_version`] converts. What a
+/// reader of recordings checks a channel's encoding against (a recording made by an earlier
+/// sender still replays).
+pub fn reads_version(schema: &str, version: u32) -> bool {
+    macro_rules! find {
+        ($($t:ty),*) => {
+            $(
+                if schema == <$t as Message>::SCHEMA {
+                    return version == <$t as Message>::VERSION || <$t as Message>::decode_version(version, &[], Codec::Json).is_some();
+                }
+            )*
+        };
+    }
+    for_each_message!(find);
+    false
+}
+
 /// The version of the message type named `schema`.
 pub fn schema_version(schema: &str) -> Option<u32> {
     macro_rules! find {

@@ -583,6 +583,17 @@ pub enum SimEventKind {
     },
     /// The human has every part of the scenario.
     Finished,
+    /// Version 2: the human, left waiting with the hand out while the robot did nothing for
+    /// them for their patience, lowers the hand to reach again for the same part (a second
+    /// `reach_started` of the same step follows). Their wait still counts from the first reach.
+    AskedAgain {
+        /// Task step.
+        step: u32,
+        /// The part the human wants.
+        label: String,
+        /// How long they had waited since the first reach (s).
+        waited_s: f64,
+    },
 }
 
 /// `sim/event`: one event of the simulated cell, so that recordings and `aip cell` can score
@@ -596,7 +607,16 @@ pub struct SimEvent {
     /// What happened.
     pub event: SimEventKind,
 }
-message!(SimEvent, "aip.SimEvent", 1);
+impl Message for SimEvent {
+    const SCHEMA: &'static str = "aip.SimEvent";
+    /// Version 2 adds the event `asked_again`.
+    const VERSION: u32 = 2;
+
+    /// Version 1 is version 2 without the event `asked_again`: read as it is.
+    fn decode_version(version: u32, bytes: &[u8], codec: crate::Codec) -> Option<Result<Self, String>> {
+        (version == 1).then(|| crate::codec::decode_bytes::<SimEvent>(bytes, codec))
+    }
+}
 
 /// Where a part is, in [`SimScene`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]

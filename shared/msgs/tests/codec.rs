@@ -240,12 +240,18 @@ fn every_topic_has_a_json_schema_and_a_known_version() {
         assert!(v["properties"].is_object() || v["oneOf"].is_array(), "{}: {v}", t.schema());
         let want = match t.schema() {
             "aip.Recognition" => 3,
-            "aip.Prediction" | "aip.RobotCommand" => 2,
+            "aip.Prediction" | "aip.RobotCommand" | "aip.SimEvent" => 2,
             _ => 1,
         };
         assert_eq!(aip_msgs::schema_version(t.schema()), Some(want), "{}", t.schema());
+        // every version from 1 to the current one is read, the next one is not
+        for v in 1..=want {
+            assert!(aip_msgs::reads_version(t.schema(), v), "{} reads /{v}", t.schema());
+        }
+        assert!(!aip_msgs::reads_version(t.schema(), want + 1) && !aip_msgs::reads_version(t.schema(), 0), "{}", t.schema());
     }
     assert_eq!(aip_msgs::json_schema("aip.Nothing"), None);
+    assert!(!aip_msgs::reads_version("aip.Nothing", 1));
     // a schema names the fields of its type
     let h: serde_json::Value = serde_json::from_str(&aip_msgs::json_schema("aip.Handover").unwrap()).unwrap();
     for f in ["step", "label", "requested_at", "delivered_at", "wait_s", "pretriggered", "correct"] {
@@ -409,6 +415,29 @@ fn a_version_1_robot_command_is_still_read_and_a_decision_round_trips() {
         assert_eq!(decode::<Decision>(&enc, &b).unwrap(), d);
         let j = decode_to_json(&enc, &b).unwrap();
         assert_eq!(j["options"][1]["expected_wait_s"], 19.5);
+    }
+}
+
+/// A version 1 cell event (no `asked_again` yet) is still read in both codecs, and the new
+/// event round-trips as version 2 with the wait in its JSON; version 3 is refused.
+#[test]
+fn a_version_1_sim_event_is_still_read_and_asked_again_round_trips() {
+    let v1 = SimEvent {
+        stamp: 3.5,
+        seq: 9,
+        event: SimEventKind::Delivered { step: 2, label: "SP".into(), wanted: "FP".into(), requested_at: 1.25 },
+    };
+    for (codec, mime) in [(Codec::Postcard, "application/octet-stream"), (Codec::Json, "application/json")] {
+        let bytes = aip_msgs::codec::encode_bytes(&v1, codec);
+        assert_eq!(decode::<SimEvent>(&format!("{mime};aip.SimEvent/1"), &bytes).unwrap(), v1);
+        let e = decode::<SimEvent>(&format!("{mime};aip.SimEvent/3"), &bytes).unwrap_err();
+        assert!(e.to_string().contains('3'), "{e}");
+        let again = SimEvent { stamp: 40.0, seq: 10, event: SimEventKind::AskedAgain { step: 3, label: "SC".into(), waited_s: 12.5 } };
+        let (b, enc) = encode(&again, codec);
+        assert!(enc.ends_with("aip.SimEvent/2"), "{enc}");
+        assert_eq!(decode::<SimEvent>(&enc, &b).unwrap(), again);
+        let j = decode_to_json(&enc, &b).unwrap();
+        assert_eq!(j["event"]["asked_again"]["waited_s"], 12.5, "{j}");
     }
 }
 
