@@ -35,6 +35,18 @@ max_load=${AIP_BENCH_MAX_LOAD:-0.5}
 load() { cut -d' ' -f1 /proc/loadavg; }
 busy() { awk -v l="$(load)" -v m="$max_load" 'BEGIN { exit !(l > m) }'; }
 py_has() { python3 -c "import $1" >/dev/null 2>&1; }
+# the processor behind a generic model name (a cloud host's "AMD EPYC"): family, model, the
+# microarchitecture where the family says it, and the vector units the maths can use
+cpu_kind() {
+  local fam mod uarch="" isa
+  fam=$(sed -n 's/^cpu family\s*: //p' /proc/cpuinfo | head -1)
+  mod=$(sed -n 's/^model\s*: //p' /proc/cpuinfo | head -1)
+  if grep -q -m1 AuthenticAMD /proc/cpuinfo; then
+    case "$fam" in 23) uarch=", Zen or Zen 2" ;; 25) uarch=", Zen 3 or Zen 4" ;; 26) uarch=", Zen 5" ;; esac
+  fi
+  isa=$(grep -m1 '^flags' /proc/cpuinfo | grep -o -w -E 'avx2|avx512f' | sort -u | tr '\n' ' ' | sed 's/ $//; s/avx512f/AVX-512/; s/avx2/AVX2/')
+  echo "family ${fam:-?} model ${mod:-?}${uarch}; ${isa:-no AVX2}"
+}
 
 echo "== building the benchmarks (profile $profile)"
 # each bench is built as it will be run (per package: a workspace-wide build unifies other
@@ -150,7 +162,8 @@ r_lat99=$(ratio "$lat_p99" "$ping_p99")
   echo "# Performance"
   echo
   echo "Written by \`scripts/bench.sh\` on $(date -u '+%Y-%m-%d %H:%M UTC'), commit $(git rev-parse --short HEAD 2>/dev/null || echo unknown)${dirty}."
-  echo "Machine: $(nproc) cores, $(awk '/MemTotal/ {printf "%.0f GiB", $2 / 1048576}' /proc/meminfo), $(sed -n 's/^model name\s*: //p' /proc/cpuinfo | head -1)."
+  echo "Machine: $(nproc) cores, $(awk '/MemTotal/ {printf "%.0f GiB", $2 / 1048576}' /proc/meminfo), $(sed -n 's/^model name\s*: //p' /proc/cpuinfo | head -1) ($(cpu_kind))."
+  echo "Hosts of one name differ: figures from another host are comparable through the anchors' ratios, not by themselves."
   echo "1-min load average: $start_load at the start, $end_load at the end$( [ -n "$forced" ] && echo "; **measured on a busy machine ($forced): these figures may be off by up to 2x**")."
   echo
   echo "Every figure is a median; each anchor ran in the same run as the figure beside it. Run"
