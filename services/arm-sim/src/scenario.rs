@@ -79,7 +79,7 @@ pub fn parse_work_time(text: &str) -> Result<(f64, f64), String> {
 /// `--patience`: seconds above 0, or `inf` (never asks again).
 pub fn parse_patience(text: &str) -> Result<f64, String> {
     match text.trim() {
-        "inf" | "never" => Ok(f64::INFINITY),
+        "inf" => Ok(f64::INFINITY),
         t => match t.parse::<f64>() {
             Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
             _ => Err(format!("{t:?} is not a number of seconds above 0 (or `inf`: never ask again)")),
