@@ -217,7 +217,10 @@ fn only_the_executive_commands_the_arm_nobody_connects_without_a_certificate_and
         assert!(predictions.lock().unwrap().iter().all(|p| p.history_len != 99), "the recorder published a prediction");
         assert!(sequencer_wrist.lock().unwrap().is_empty(), "the sequencer read the wrist");
         let log = arm.log_text();
-        assert!(!log.contains("9001") && !log.contains("9002") && !log.contains("9003"), "{log}");
+        // by the field the arm logs a command's id with: a bare "9003" also matches a timestamp
+        // (seen: "10:01:48.639003Z")
+        assert!(["id=9001", "id=9002", "id=9003"].iter().all(|id| !log.contains(id)), "{log}");
+        assert!(log.contains("id=9004"), "the arm logs the ids it sees: {log}");
 
         for s in [operator, sequencer, recorder, imposter_arm, primitives] {
             s.close().await.unwrap();
