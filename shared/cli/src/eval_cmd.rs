@@ -282,14 +282,14 @@ fn fractions(text: &str) -> Result<Vec<f64>> {
 struct HumanLane {
     segments: Vec<Segment>,
     last_delivery: f64,
-    /// Steps whose first reach has been seen.
-    reached: std::collections::HashSet<usize>,
+    /// The step of the newest reach (steps only advance: a reach of the same step is a repeat).
+    reached: Option<usize>,
 }
 
 impl HumanLane {
     fn see(&mut self, e: &Event) {
         match e {
-            Event::ReachStarted { step, at, .. } if self.reached.insert(*step) => self.segments.push(Segment {
+            Event::ReachStarted { step, at, .. } if self.reached.replace(*step) != Some(*step) => self.segments.push(Segment {
                 lane: "human".into(),
                 kind: "working".into(),
                 start: self.last_delivery,
