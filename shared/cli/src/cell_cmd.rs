@@ -11,13 +11,13 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use aip_arm_sim::scenario::{HumanArgs, ScenarioArgs};
-use aip_arm_sim::world::Fidelity;
+use aip_arm_sim::world::{Fidelity, WorldConfig};
 use aip_cell::{CellFiles, CellLayout};
 use aip_core::LookupTable;
 use aip_core::forecast::{NextPart, PredictorKind};
 use aip_core::lookup::Init;
 use aip_core::model::Model;
-use aip_eval::{RunOut, RunRecorder, print_table, progress_line, summarize};
+use aip_eval::{HumanPace, RunOut, RunRecorder, print_table, progress_line, summarize};
 use aip_msgs::{Codec, SimEventKind, topics};
 use aip_node::{Node, NodeArgs};
 use aip_primitives::executive::{ExecConfig, Executive, Mode, Pretrigger};
@@ -442,6 +442,8 @@ pub fn run(a: CellArgs) -> Result<()> {
         s.time_scale = if a.time_scale.is_finite() { a.time_scale } else { 0.0 }; // 0: max
         s.fidelity = format!("{:?}", a.fidelity).to_lowercase();
         s.recording = record.map(|p| p.display().to_string());
+        let world = a.human.apply(WorldConfig::default());
+        s.human = Some(HumanPace::new(a.seed, world.work_time, world.patience));
         print_table(&s);
         if let Some(p) = &a.summary {
             crate::write_atomic(p, &(serde_json::to_string_pretty(&s)? + "\n"))?;

@@ -13,7 +13,7 @@ use aip_core::LookupTable;
 use aip_core::forecast::{NextPart, PredictorKind};
 use aip_core::lookup::Init;
 use aip_core::model::Model;
-use aip_eval::{RunOptions, RunOut, print_table, progress_line, summarize};
+use aip_eval::{HumanPace, RunOptions, RunOut, print_table, progress_line, summarize};
 use aip_primitives::executive::{ExecConfig, Executive, Mode, Pretrigger};
 use anyhow::{Result, bail};
 use clap::Args;
@@ -184,6 +184,8 @@ pub fn run(a: SimArgs) -> Result<()> {
     let mut s = summarize(&main, baseline.as_ref(), &labels, &layout);
     s.time_scale = a.time_scale.unwrap_or(0.0);
     s.fidelity = a.fidelity.to_string();
+    let world = a.human.apply(WorldConfig::default());
+    s.human = Some(HumanPace::new(a.seed, world.work_time, world.patience));
     print_table(&s);
     if let Some(p) = &a.summary {
         crate::write_atomic(p, &(serde_json::to_string_pretty(&s)? + "\n"))?;

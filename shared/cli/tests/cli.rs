@@ -332,7 +332,8 @@ fn sim_compares_reactive_and_anticipative_on_the_embedded_data() {
 #[test]
 fn the_human_s_pace_is_set_by_flags_and_bad_values_are_refused_by_name() {
     let d = tempfile::tempdir().unwrap();
-    let gaps = |extra: &[&str], name: &str| -> Vec<f64> {
+    // the gaps between a delivery and the next request, and the summary's record of the human
+    let gaps = |extra: &[&str], name: &str| -> (Vec<f64>, serde_json::Value) {
         let summary = d.path().join(name);
         let mut args = vec!["sim", "--sequence", "FP SP SC", "--fidelity", "kinematic", "--mode", "reactive"];
         args.extend_from_slice(extra);
@@ -342,14 +343,17 @@ fn the_human_s_pace_is_set_by_flags_and_bad_values_are_refused_by_name() {
         let h = s["handovers"].as_array().expect("handovers");
         assert_eq!(h.len(), 3, "{s}");
         let at = |r: &serde_json::Value, k: &str| r[k].as_f64().unwrap_or_else(|| panic!("{k} in {r}"));
-        h.windows(2).map(|p| at(&p[1], "requested_at") - at(&p[0], "delivered_at")).collect()
+        (h.windows(2).map(|p| at(&p[1], "requested_at") - at(&p[0], "delivered_at")).collect(), s["human"].clone())
     };
-    let fixed = gaps(&["--work-time", "2", "--patience", "inf"], "fixed.json");
+    let (fixed, human) = gaps(&["--work-time", "2", "--patience", "inf", "--seed", "7"], "fixed.json");
     assert!(fixed.iter().all(|g| (g - 3.0).abs() < 0.02), "1 s back and 2 s of work: {fixed:?}");
-    let ranged = gaps(&["--work-time", "4..6"], "ranged.json");
+    assert_eq!(human, serde_json::json!({"seed": 7, "work_time_s": [2.0, 2.0], "patience_s": null}), "never asks again: null");
+    let (ranged, human) = gaps(&["--work-time", "4..6", "--patience", "12.5"], "ranged.json");
     assert!(ranged.iter().all(|g| (4.98..=7.02).contains(g)), "{ranged:?}");
-    let default = gaps(&[], "default.json");
+    assert_eq!(human, serde_json::json!({"seed": 1, "work_time_s": [4.0, 6.0], "patience_s": 12.5}));
+    let (default, human) = gaps(&[], "default.json");
     assert!(default.iter().all(|g| (15.98..=31.02).contains(g)), "the world's 15-30 s: {default:?}");
+    assert_eq!(human, serde_json::json!({"seed": 1, "work_time_s": [15.0, 30.0], "patience_s": 10.0}), "the world's defaults");
     for cmd in ["sim", "cell"] {
         let e = fails(&[cmd, "--work-time", "30..15"]);
         assert!(e.contains("--work-time") && e.contains("minimum 30 s is above the maximum 15 s"), "aip {cmd}: {e}");

@@ -21,4 +21,4 @@ pub mod viz;
 
 pub use harness::{RunOptions, RunResult, Seen, Tap, run, run_tapped};
 pub use record::{MotionTimes, RunOut, RunRecorder, StepRecord, progress_line};
-pub use table1::{Summary, TypeSummary, paper_reduction, print_table, summarize};
+pub use table1::{HumanPace, Summary, TypeSummary, paper_reduction, print_table, summarize};

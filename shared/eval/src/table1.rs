@@ -34,6 +34,27 @@ pub struct TypeSummary {
     pub mismatch_wait_s: Option<f64>,
 }
 
+/// The simulated human of a run (`--seed`, `--work-time`, `--patience`), so that a summary
+/// says what it was measured with.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct HumanPace {
+    /// Seed of the human's randomness.
+    pub seed: u64,
+    /// The work between a part in hand and the next reach, drawn uniformly from `[min, max]`
+    /// cell s (`min == max`: always that).
+    pub work_time_s: [f64; 2],
+    /// How long the human waits with the hand out before asking again; `None` (JSON `null`):
+    /// never (`--patience inf`; JSON has no infinity).
+    pub patience_s: Option<f64>,
+}
+
+impl HumanPace {
+    /// From a world's seed, work-time range and patience (an infinite patience is `None`).
+    pub fn new(seed: u64, work_time: (f64, f64), patience: f64) -> Self {
+        HumanPace { seed, work_time_s: [work_time.0, work_time.1], patience_s: patience.is_finite().then_some(patience) }
+    }
+}
+
 /// The `--summary` JSON.
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
@@ -61,6 +82,8 @@ pub struct Summary {
     pub wall_s: f64,
     pub baseline_wall_s: Option<f64>,
     pub recording: Option<String>,
+    /// The simulated human the run was made with (`None` until the command that ran it says).
+    pub human: Option<HumanPace>,
     pub handovers: Vec<StepRecord>,
     pub baseline_handovers: Vec<StepRecord>,
 }
@@ -135,6 +158,7 @@ pub fn summarize(main: &RunOut, baseline: Option<&RunOut>, labels: &[String], la
         wall_s: main.wall_s,
         baseline_wall_s: baseline.map(|b| b.wall_s),
         recording: None,
+        human: None,
         handovers: main.steps.values().cloned().collect(),
         baseline_handovers: baseline.map(|b| b.steps.values().cloned().collect()).unwrap_or_default(),
     }
