@@ -526,6 +526,8 @@ pub fn read(path: &Path) -> Result<Vec<Recorded>> {
     if let Some(why) = &why {
         tracing::warn!(file = %path.display(), reason = %why, "reading the recording up to there");
     }
+    // each channel's encoding is checked once, at its first message
+    let mut checked = std::collections::HashSet::new();
     for m in mcap::MessageStream::new_with_options(&bytes[..sane], opts)
         .with_context(|| format!("{}: not a readable MCAP file", path.display()))?
     {
@@ -540,9 +542,20 @@ pub fn read(path: &Path) -> Result<Vec<Recorded>> {
         let enc = m.channel.metadata.get(ENCODING_KEY).ok_or_else(|| {
             anyhow!("{}: channel {} has no {ENCODING_KEY} metadata: not an aip recording", path.display(), m.channel.topic)
         })?;
-        let w = WireEncoding::parse(enc).map_err(|e| anyhow!("{}: channel {}: {e}", path.display(), m.channel.topic))?;
-        if !aip_msgs::reads_version(&w.schema, w.version) {
-            bail!("{}: channel {} holds {}/{}, which this build does not know", path.display(), m.channel.topic, w.schema, w.version);
+        if checked.insert(m.channel.id) {
+            let w = WireEncoding::parse(enc).map_err(|e| anyhow!("{}: channel {}: {e}", path.display(), m.channel.topic))?;
+            if !aip_msgs::reads_version(&w.schema, w.version) {
+                let (file, topic) = (path.display(), &m.channel.topic);
+                match aip_msgs::schema_version(&w.schema) {
+                    Some(v) => bail!(
+                        "{file}: channel {topic} holds {}/{}, and this build reads {} up to version {v} (recorded by a newer aip?)",
+                        w.schema,
+                        w.version,
+                        w.schema
+                    ),
+                    None => bail!("{file}: channel {topic} holds {}/{}, a message type this build does not have", w.schema, w.version),
+                }
+            }
         }
         out.push(Recorded { t: m.log_time as f64 / 1e9, key: m.channel.topic.clone(), encoding: enc.clone(), payload: m.data.to_vec() });
     }
@@ -773,6 +786,26 @@ mod tests {
             let back = read(&path).unwrap();
             assert_eq!(back.len(), 1, "{format:?}");
             assert_eq!(aip_msgs::decode::<SimEvent>(&back[0].encoding, &back[0].payload).unwrap(), e, "{format:?}");
+        }
+    }
+
+    /// A channel of a version this build does not read (a newer sender's), or of a type it does
+    /// not have, is an error naming the file, the channel and what this build reads.
+    #[test]
+    fn a_newer_version_or_an_unknown_type_is_refused_by_channel() {
+        let dir = tempfile::tempdir().unwrap();
+        for (name, wire, why) in [
+            ("newer.mcap", "application/json;aip.SimEvent/99", "holds aip.SimEvent/99, and this build reads aip.SimEvent up to version 2"),
+            ("unknown.mcap", "application/json;aip.Nothing/1", "holds aip.Nothing/1, a message type this build does not have"),
+        ] {
+            let path = dir.path().join(name);
+            let mut f = McapFile::create(&path, "aip", LIBRARY, &[], 4096).unwrap();
+            let meta = BTreeMap::from([(ENCODING_KEY.to_string(), wire.to_string())]);
+            let c = f.add_channel(0, "aip/t/sim/event", "json", &meta);
+            f.write(c, 0, 1_000_000_000, 1_000_000_000, b"{}").unwrap();
+            f.finish().unwrap();
+            let e = read(&path).unwrap_err().to_string();
+            assert!(e.contains(name) && e.contains("channel aip/t/sim/event") && e.contains(why), "{e}");
         }
     }
 
