@@ -55,6 +55,8 @@ fn aip_cell_runs_a_short_assembly_reports_table_1_and_serves_outside_clients() {
         assert!(s.get(k).is_some(), "no {k} in {s}");
     }
     assert_eq!((s["mode"].as_str(), s["steps"].as_u64(), s["delivered"].as_u64()), (Some("anticipative"), Some(3), Some(3)));
+    // the simulated human it ran with: the world's defaults
+    assert_eq!(s["human"], serde_json::json!({"seed": 1, "work_time_s": [15.0, 30.0], "patience_s": 10.0}), "{s}");
     for (ty, n) in [("plate", 2), ("screw", 1)] {
         let t = &s["per_type"][ty];
         for k in ["count", "correct", "pregrasp_s", "handover_s", "wait_s", "reactive_wait_s", "reduction", "mismatch_wait_s"] {
