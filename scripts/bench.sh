@@ -154,7 +154,9 @@ yes_no() { awk -v v="$1" -v g="$2" -v dir="$3" 'BEGIN { if (v == "" || v == "nan
 
 r_lookup=$(ratio "$numpy_ms" "$lookup_ms")
 r_ip=$(ratio "$mp_us" "$ip_us")
-r_phys=$(ratio "$pyb_us" "$iiwa_us")
+# the median of the per-round ratios (the two alternated) where the bench prints them
+r_phys=$(sed -n 's/.*pybullet \/ aip, per round: .*; median \([0-9.]*\)$/\1/p' "$tmp/physics")
+[ -n "$r_phys" ] || r_phys=$(ratio "$pyb_us" "$iiwa_us")
 r_lat=$(ratio "$lat_p50" "$ping_p50")
 r_lat99=$(ratio "$lat_p99" "$ping_p99")
 
@@ -182,7 +184,7 @@ r_lat99=$(ratio "$lat_p99" "$ping_p99")
   echo "| the same, one wrist sample folded into both interactions' trackers | ${phase_upd_k_us} us | | | (#12: <= 25 us) | $(yes_no "$phase_upd_k_us" 25 le) | ${loads[ipromp]} |"
   echo "| eq. (3): the robot's posterior-mean trajectory, 161 steps (what the executive computes per handover revision) | ${robot_mean_us} us | | | | | ${loads[ipromp]} |"
   echo "| its end on IK of the predicted handover point (\`handover_ik\`, per revision: the wrist at phase 1, IK from eq. (7)'s end, the blend over 161 steps) | ${handover_ik_us} us | | | | | ${loads[handover]} |"
-  echo "| physics step, 1 kHz, pybullet's kuka_iiwa URDF | ${iiwa_us} us | pybullet 3.2.7, same URDF ${pyb_us:-not measured} us | ${r_phys} | ratio >= 1.0 | $(yes_no "$r_phys" 1.0 ge) | ${loads[physics]} |"
+  echo "| physics step, 1 kHz, pybullet's kuka_iiwa URDF (both the median of 5 alternated rounds; the ratio, the median of the rounds' ratios) | ${iiwa_us} us | pybullet 3.2.7, same URDF ${pyb_us:-not measured} us | ${r_phys} | ratio >= 1.0 | $(yes_no "$r_phys" 1.0 ge) | ${loads[physics]} |"
   echo "| physics step, our arm + 5-finger hand | ${arm_us} us | | | <= 20 us | $(yes_no "$arm_us" 20 le) | ${loads[physics]} |"
   echo "| the whole simulated world (arm, hand, table, 17 parts, human), physics, as the cell steps it (a still arm's steps skipped) | ${world_us} us | | | | | ${loads[physics]} |"
   echo "| wrist sample -> revised trajectory at the arm, zenoh loopback, p50 | ${lat_p50} ms | bare zenoh round trip p50 ${ping_p50} ms | aip is ${r_lat}x the floor | <= 0.25 ms | $(yes_no "$lat_p50" 0.25 le) | ${loads[latency]} |"
@@ -206,7 +208,7 @@ r_lat99=$(ratio "$lat_p99" "$ping_p99")
   echo "- \`scripts/bench.sh\`: everything (about 10 minutes after the release build)."
   echo "- eq. (1): \`cargo bench -p aip-core --bench lookup\`; anchor \`python3 scripts/anchors/numpy_lookup.py\`."
   echo "- eq. (4)-(7): \`cargo bench -p aip-core --bench ipromp\`; anchor \`python3 scripts/anchors/mp_condition.py\`."
-  echo "- physics: \`cargo bench -p aip-arm-sim --bench rtf\` (pybullet in the same run when installed)."
+  echo "- physics: \`cargo bench -p aip-arm-sim --bench rtf\` (pybullet in the same run when installed, alternated with ours on its URDF in 5 rounds)."
   echo "- latency: \`cargo bench -p aip-eval --bench latency\` (the ping-pong anchor first, same run)."
   echo "- recording: \`cargo bench -p aip-eval --bench record\` (bytes per key as recorded)."
   echo "- The main job's wall time is measured by running it (README): it is not part of this script."

@@ -3,7 +3,9 @@
 //! installed), and our sim on that same iiwa URDF.
 //!
 //! `cargo bench -p aip-arm-sim --bench rtf` prints one line per simulator: the median time per
-//! step over 20 blocks of 1,000 steps, and the real-time factor (1 ms / step time).
+//! step over 20 blocks of 1,000 steps, and the real-time factor (1 ms / step time). pybullet
+//! and ours on its URDF run in 5 alternated rounds (pybullet, ours, pybullet, ...): their lines
+//! give the median over the rounds, and a last line the ratio per round.
 
 use std::process::Command;
 use std::time::Instant;
@@ -17,9 +19,11 @@ use aip_msgs::{Purpose, RobotCommand};
 
 const BLOCKS: usize = 20;
 const STEPS: usize = 1000;
+/// Rounds of the pybullet comparison, the two simulators alternated.
+const ROUNDS: usize = 5;
 
 fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    v.sort_by(f64::total_cmp);
     v[v.len() / 2]
 }
 
@@ -125,22 +129,40 @@ fn main() {
         }
     }
 
-    let py = Command::new("python3").arg("-c").arg(PYBULLET).output();
-    match py {
+    // pybullet and ours on its URDF, alternated round by round, so that a host whose speed
+    // drifts during the run (seen: 1.6x within minutes) slows both alike
+    let py = || Command::new("python3").arg("-c").arg(PYBULLET).output();
+    match py() {
         Ok(o) if o.status.success() => {
-            let out = String::from_utf8_lossy(&o.stdout);
-            let mut lines = out.lines();
-            let s: f64 = lines.next().and_then(|l| l.trim().parse().ok()).unwrap_or(f64::NAN);
-            report("pybullet 3.2.7: kuka_iiwa/model.urdf, position control", s);
-            if let Some(dir) = lines.next() {
-                let path = std::path::Path::new(dir.trim()).join("kuka_iiwa/model.urdf");
-                let text = std::fs::read_to_string(&path).unwrap();
-                let model = RobotModel::from_urdf_file(&path).unwrap();
-                let n = model.movable_joints().len();
-                let q0 = vec![0.0; n];
-                let q1 = vec![0.5; n];
-                report("aip arm-sim: the same kuka_iiwa/model.urdf", time_arm(&model, &text, "lbr_iiwa_link_7", &q0, &q1));
+            let out = String::from_utf8_lossy(&o.stdout).to_string();
+            let dir = out.lines().nth(1).unwrap_or_default().trim().to_string();
+            let path = std::path::Path::new(&dir).join("kuka_iiwa/model.urdf");
+            let text = std::fs::read_to_string(&path).unwrap();
+            let model = RobotModel::from_urdf_file(&path).unwrap();
+            let n = model.movable_joints().len();
+            let (q0, q1) = (vec![0.0; n], vec![0.5; n]);
+            let pybullet_step = |o: &std::process::Output| -> f64 {
+                String::from_utf8_lossy(&o.stdout).lines().next().and_then(|l| l.trim().parse().ok()).unwrap_or(f64::NAN)
+            };
+            let (mut theirs, mut ours) = (vec![pybullet_step(&o)], vec![]);
+            for round in 0..ROUNDS {
+                if round > 0 {
+                    match py() {
+                        Ok(o) if o.status.success() => theirs.push(pybullet_step(&o)),
+                        _ => theirs.push(f64::NAN),
+                    }
+                }
+                ours.push(time_arm(&model, &text, "lbr_iiwa_link_7", &q0, &q1));
             }
+            let ratios: Vec<f64> = theirs.iter().zip(&ours).map(|(t, o)| t / o).collect();
+            report("pybullet 3.2.7: kuka_iiwa/model.urdf, position control", median(theirs));
+            report("aip arm-sim: the same kuka_iiwa/model.urdf", median(ours));
+            let each: Vec<String> = ratios.iter().map(|r| format!("{r:.2}")).collect();
+            println!(
+                "(both: the median of {ROUNDS} rounds, pybullet then ours in each) ratio of the steps, pybullet / aip, per round: {}; median {:.2}",
+                each.join(" "),
+                median(ratios)
+            );
         }
         _ => println!("pybullet is not installed (pip install pybullet==3.2.7): skipped the comparison"),
     }
