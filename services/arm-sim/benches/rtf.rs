@@ -4,7 +4,7 @@
 //!
 //! `cargo bench -p aip-arm-sim --bench rtf` prints one line per simulator: the median time per
 //! step over 20 blocks of 1,000 steps, and the real-time factor (1 ms / step time). pybullet
-//! and ours on its URDF run in 5 alternated rounds (pybullet, ours, pybullet, ...): their lines
+//! and ours on its URDF run in [`ROUNDS`] alternated rounds (pybullet, ours, pybullet, ...): their lines
 //! give the median over the rounds, and a last line the ratio per round.
 
 use std::process::Command;

@@ -442,8 +442,7 @@ pub fn run(a: CellArgs) -> Result<()> {
         s.time_scale = if a.time_scale.is_finite() { a.time_scale } else { 0.0 }; // 0: max
         s.fidelity = format!("{:?}", a.fidelity).to_lowercase();
         s.recording = record.map(|p| p.display().to_string());
-        let world = a.human.apply(WorldConfig::default());
-        s.human = Some(HumanPace::new(a.seed, world.work_time, world.patience));
+        s.human = Some(HumanPace::of(&a.human.apply(WorldConfig { seed: a.seed, ..WorldConfig::default() })));
         print_table(&s);
         if let Some(p) = &a.summary {
             crate::write_atomic(p, &(serde_json::to_string_pretty(&s)? + "\n"))?;

@@ -184,8 +184,7 @@ pub fn run(a: SimArgs) -> Result<()> {
     let mut s = summarize(&main, baseline.as_ref(), &labels, &layout);
     s.time_scale = a.time_scale.unwrap_or(0.0);
     s.fidelity = a.fidelity.to_string();
-    let world = a.human.apply(WorldConfig::default());
-    s.human = Some(HumanPace::new(a.seed, world.work_time, world.patience));
+    s.human = Some(HumanPace::of(&a.human.apply(WorldConfig { seed: a.seed, ..WorldConfig::default() })));
     print_table(&s);
     if let Some(p) = &a.summary {
         crate::write_atomic(p, &(serde_json::to_string_pretty(&s)? + "\n"))?;

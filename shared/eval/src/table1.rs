@@ -49,9 +49,10 @@ pub struct HumanPace {
 }
 
 impl HumanPace {
-    /// From a world's seed, work-time range and patience (an infinite patience is `None`).
-    pub fn new(seed: u64, work_time: (f64, f64), patience: f64) -> Self {
-        HumanPace { seed, work_time_s: [work_time.0, work_time.1], patience_s: patience.is_finite().then_some(patience) }
+    /// The human of the world `cfg` (an infinite patience is `None`).
+    pub fn of(cfg: &aip_arm_sim::world::WorldConfig) -> Self {
+        let (lo, hi) = cfg.work_time;
+        HumanPace { seed: cfg.seed, work_time_s: [lo, hi], patience_s: cfg.patience.is_finite().then_some(cfg.patience) }
     }
 }
 
