@@ -84,6 +84,17 @@ pub struct EvalArgs {
     /// Candidate durations per interaction of the cross-validation's phase estimation.
     #[arg(long, default_value_t = aip_core::phase::DEFAULT_CANDIDATES)]
     pub phase_candidates: usize,
+    /// Components of a mixture of Interaction Primitives (`aip_core::mixture`, clusters of the
+    /// demonstrations' end points, at least 5 demonstrations each) that the recognition and
+    /// coordination cross-validation also conditions the robot's posture with, trained per
+    /// interaction and fold: the column "ratio, mixture of primitives". 0: none.
+    #[arg(long, default_value_t = 0)]
+    pub components: usize,
+    /// With `--components`: infer as Ewerton et al. (every component conditioned on the
+    /// observed samples, weighted by their likelihood) instead of the cascade (the components
+    /// conditioned on the whole primitive's predicted movement, weighted by its predicted end).
+    #[arg(long, requires = "components")]
+    pub direct_mixture: bool,
     /// Observed fractions of the human's movement (comma-separated).
     #[arg(long, default_value = "0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1.0")]
     pub fractions: String,
@@ -216,6 +227,8 @@ fn online(a: &EvalArgs) -> Result<Online> {
         },
         onsets: (a.onset_candidates > 1 || a.onset_centre != 0.0).then_some((a.onset_centre, a.onset_window, a.onset_candidates)),
         durations: a.phase_candidates,
+        components: a.components,
+        direct_mixture: a.direct_mixture,
     })
 }
 
@@ -961,6 +974,8 @@ pub fn run(a: EvalArgs) -> Result<()> {
             "onset_window": a.onset_window,
             "onset_centre": a.onset_centre,
             "phase_candidates": a.phase_candidates,
+            "components": a.components,
+            "direct_mixture": a.direct_mixture,
             "fractions": fr,
             "confident": CONFIDENT,
         }),

@@ -423,3 +423,26 @@ fn eval_recognition_with_the_task_prior_and_without_a_table_to_forecast_from() {
     assert_eq!(phase_row(&stdout, "10")[phase_column(&stdout, "accuracy, task prior")], "-", "{stdout}");
     assert_eq!(phase_cell(&stdout, "10", "accuracy"), alone, "the movement alone does not depend on the table");
 }
+
+/// `aip eval --recognition-only --components M`: a mixture of Interaction Primitives
+/// (`aip_core::mixture`) conditions the robot's posture beside the whole primitive, in a column
+/// of its own that is absent without the flag; on the shipped demonstrations, once 80 % of the
+/// reach is seen, its end posture is nearer the truth than the whole primitive's (measured: a
+/// ratio to the prior of 0.17 against 0.19, cascade and Ewerton et al.'s inference alike).
+/// `--direct-mixture` without `--components` is refused.
+#[test]
+fn eval_recognition_conditions_with_a_mixture_of_primitives_when_asked() {
+    const COLUMN: &str = "ratio, mixture of primitives";
+    let plain = recognition_only("0.8", &[]);
+    assert!(!plain.contains(COLUMN), "{plain}");
+    for extra in [&["--components", "2"][..], &["--components", "2", "--direct-mixture"][..]] {
+        let out = recognition_only("0.8", extra);
+        let (mixture, whole) = (phase_cell(&out, "80", COLUMN), phase_cell(&out, "80", "ratio to the prior"));
+        assert!(mixture.is_finite() && mixture > 0.0 && mixture < whole, "{extra:?}: mixture {mixture}, whole {whole}\n{out}");
+        // the rest of the row is the whole primitive's, as without the flag
+        assert_eq!(whole, phase_cell(&plain, "80", "ratio to the prior"));
+    }
+    let o = aip().args(["eval", "--recognition-only", "--direct-mixture"]).output().unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--components"), "{}", String::from_utf8_lossy(&o.stderr));
+}

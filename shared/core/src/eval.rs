@@ -119,6 +119,11 @@ pub struct HeldOut {
     /// The same under the mixture over the candidate durations
     /// ([`crate::phase::PhaseTracker::mixture`], eq. 7 with the duration integrated out).
     pub robot_final_mixture: Vec<f64>,
+    /// With phase estimation: the robot's final posture under the mixture of primitives
+    /// ([`crate::mixture`], [`Online::components`]) at the most probable duration; the whole
+    /// primitive's (`robot_final_phase`) where the fold made no components; empty when no
+    /// mixture was asked for.
+    pub robot_final_components: Vec<f64>,
     /// With phase estimation: the human DoFs the true interaction's posterior at the most
     /// probable duration predicts for the movement's end (phase 1; the executive's handover
     /// point, `primitives/handover_point`, is this plus the type's offset).
@@ -160,6 +165,12 @@ pub struct Online {
     /// Candidate durations per interaction ([`crate::phase::PhaseCandidates::covering`]); 0
     /// for [`crate::phase::DEFAULT_CANDIDATES`].
     pub durations: usize,
+    /// Components of the mixture of primitives ([`crate::mixture`]) trained per interaction
+    /// and fold ([`crate::mixture::train_components`]); 0 or 1: none.
+    pub components: usize,
+    /// Infer with the mixture as Ewerton et al. do ([`crate::mixture::condition_components`])
+    /// instead of the cascade ([`crate::mixture::condition_cascade`]).
+    pub direct_mixture: bool,
 }
 
 /// `obs` (times from the true start) as seen with its start dated `error` seconds early
@@ -221,8 +232,14 @@ pub fn cross_validate(
         for p in &mut model.interactions {
             p.obs_noise = p.obs_noise.max(online.noise_floor);
         }
-        for (s, f) in sets.iter().zip(&per_set) {
+        for ((s, f), train) in sets.iter().zip(&per_set).zip(&train) {
             let prim = model.get(&s.name).ok_or_else(|| format!("no primitive {}", s.name))?;
+            let components = if online.components > 1 {
+                crate::mixture::train_components(&s.name, human, robot, &train.demos, opts, online.components)
+                    .map_err(|e| format!("interaction {:?}: {e}", s.name))?
+            } else {
+                vec![]
+            };
             let prior_final = final_row(&prim.robot_mean(&prim.prior.prior_latent(), 2));
             let human_prior: Vec<f64> = prim.human_at(&prim.prior.prior_latent(), 1.0).0.iter().copied().collect();
             for &i in &f[fold] {
@@ -252,6 +269,24 @@ pub fn cross_validate(
                     .map_err(|e| e.to_string())?;
                     let est = ph.estimates[true_idx];
                     let mixture = trackers[true_idx].mixture();
+                    // the mixture of primitives, or the whole primitive where the fold's
+                    // demonstrations make no components (as a model without them conditions)
+                    let robot_final_components = if online.components < 2 {
+                        vec![]
+                    } else {
+                        let post = &ph.recognition.conditioned[true_idx];
+                        let posts = if components.is_empty() {
+                            None
+                        } else if online.direct_mixture {
+                            Some(crate::mixture::condition_components(&components, &obs, Some(est.peak_duration), online.noise_floor))
+                        } else {
+                            Some(crate::mixture::condition_cascade(prim, post, est.peak_duration, &components, online.noise_floor))
+                        };
+                        match posts.transpose().map_err(|e| format!("interaction {:?}: {e}", s.name))? {
+                            Some(posts) => crate::mixture::robot_mean(&components, &posts, 2).map(|m| final_row(&m)).unwrap_or_default(),
+                            None => final_row(&prim.robot_mean(post, 2)),
+                        }
+                    };
                     out.push(HeldOut {
                         interaction: s.name.clone(),
                         demo: i,
@@ -269,6 +304,7 @@ pub fn cross_validate(
                         names: ph.recognition.names.clone(),
                         robot_final_phase: final_row(&prim.robot_mean(&ph.recognition.conditioned[true_idx], 2)),
                         robot_final_mixture: final_row(&prim.robot_mean(&mixture, 2)),
+                        robot_final_components,
                         human_final_phase: prim.human_at(&ph.recognition.conditioned[true_idx], 1.0).0.iter().copied().collect(),
                         human_final_prior: human_prior.clone(),
                         duration_true: demo.duration(),

@@ -21,6 +21,7 @@ pub mod human;
 pub mod ipromp;
 pub mod kinematics;
 pub mod lookup;
+pub mod mixture;
 pub mod model;
 pub mod phase;
 pub mod pretrigger;

@@ -548,9 +548,12 @@ pub fn recognition_md(o: &mut String, recognition: &[FractionScore], decision: &
     }
     head.push_str(" accuracy, task prior |");
     sep.push_str("---|");
+    // the mixture of primitives' column only when one was evaluated (`aip eval --components`)
+    let components = recognition.iter().any(|f| f.components_error_ratio.is_some());
+    let (mix_head, mix_sep) = if components { (" ratio, mixture of primitives |", "---|") } else { ("", "") };
     let _ = writeln!(
         o,
-        "{head} error, posterior (cm) | ratio to the prior | ratio, mixture | error, end by IK (cm) | ratio, end by IK | ratio, end by IK, to the prior by IK | phase error | duration error | duration error, most probable | cases |\n{sep}---|---|---|---|---|---|---|---|---|---|"
+        "{head} error, posterior (cm) | ratio to the prior | ratio, mixture |{mix_head} error, end by IK (cm) | ratio, end by IK | ratio, end by IK, to the prior by IK | phase error | duration error | duration error, most probable | cases |\n{sep}---|---|---|{mix_sep}---|---|---|---|---|---|---|"
     );
     for f in recognition {
         let mut row = format!("| {:.0} % | {:.2} |", f.fraction * 100.0, f.accuracy_phase);
@@ -560,10 +563,11 @@ pub fn recognition_md(o: &mut String, recognition: &[FractionScore], decision: &
         let _ = write!(row, " {} |", f.accuracy_task_prior.map(|a| format!("{a:.3}")).unwrap_or_else(|| "-".into()));
         let _ = writeln!(
             o,
-            "{row} {:.1} | {:.2} | {:.2} | {:.1} | {:.2} | {:.2} | {:.3} | {:.1} % | {:.1} % | {} |",
+            "{row} {:.1} | {:.2} | {:.2} |{} {:.1} | {:.2} | {:.2} | {:.3} | {:.1} % | {:.1} % | {} |",
             f.phase_error_m * 100.0,
             f.phase_error_ratio,
             f.mixture_error_ratio,
+            if components { format!(" {:.3} |", f.components_error_ratio.unwrap_or(f64::NAN)) } else { String::new() },
             f.ik_error_m * 100.0,
             f.ik_error_ratio,
             f.ik_error_ratio_ik_prior,

@@ -114,6 +114,9 @@ pub struct FractionScore {
     /// The same ratio for eq. (7) on the mixture over the candidate durations (the duration
     /// integrated out).
     pub mixture_error_ratio: f64,
+    /// The same ratio for the mixture of Interaction Primitives (`aip_core::mixture`) at the
+    /// most probable duration; `None` without one (`aip eval --components`).
+    pub components_error_ratio: Option<f64>,
     /// With phase estimation and the end on IK (what the executive commands by default,
     /// `ExecConfig::handover_ik`): median handover error of the posture IK finds for the
     /// predicted handover point from eq. (7)'s end posture ([`ik_final`]).
@@ -644,6 +647,12 @@ pub fn fraction_scores(held: &[HeldOut], fractions: &[f64], layout: &CellLayout,
                 .zip(&prior)
                 .map(|(h, b)| handover_error(layout, &h.interaction, &h.robot_final_mixture, &h.human_final) / b.max(1e-9))
                 .collect();
+            let components_ratio: Vec<f64> = at
+                .iter()
+                .zip(&prior)
+                .filter(|(h, _)| !h.robot_final_components.is_empty())
+                .map(|(h, b)| handover_error(layout, &h.interaction, &h.robot_final_components, &h.human_final) / b.max(1e-9))
+                .collect();
             let ik: Vec<f64> = at
                 .iter()
                 .map(|h| {
@@ -688,6 +697,7 @@ pub fn fraction_scores(held: &[HeldOut], fractions: &[f64], layout: &CellLayout,
                 phase_error_m: median(&with_phase).unwrap_or(f64::NAN),
                 phase_error_ratio: median(&ratio).unwrap_or(f64::NAN),
                 mixture_error_ratio: median(&mixture_ratio).unwrap_or(f64::NAN),
+                components_error_ratio: median(&components_ratio),
                 ik_error_m: median(&ik).unwrap_or(f64::NAN),
                 ik_error_ratio: median(&ik_ratio).unwrap_or(f64::NAN),
                 prior_ik_error_m: median(&prior_ik).unwrap_or(f64::NAN),
