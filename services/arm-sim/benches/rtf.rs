@@ -137,8 +137,13 @@ fn main() {
             let out = String::from_utf8_lossy(&o.stdout).to_string();
             let dir = out.lines().nth(1).unwrap_or_default().trim().to_string();
             let path = std::path::Path::new(&dir).join("kuka_iiwa/model.urdf");
-            let text = std::fs::read_to_string(&path).unwrap();
-            let model = RobotModel::from_urdf_file(&path).unwrap();
+            // pybullet's second line names its data folder; without it (another pybullet) there
+            // is nothing to compare on
+            let (text, model) = match (std::fs::read_to_string(&path), RobotModel::from_urdf_file(&path)) {
+                (Ok(t), Ok(m)) => (t, m),
+                (Err(e), _) => return println!("{}: {e}: skipped the comparison (pybullet's data folder?)", path.display()),
+                (_, Err(e)) => return println!("{}: {e}: skipped the comparison", path.display()),
+            };
             let n = model.movable_joints().len();
             let (q0, q1) = (vec![0.0; n], vec![0.5; n]);
             let pybullet_step = |o: &std::process::Output| -> f64 {

@@ -26,8 +26,9 @@ pub struct TrainArgs {
     /// Model file to write.
     #[arg(long)]
     out: PathBuf,
-    /// Number of basis functions per DoF (K).
-    #[arg(long, default_value_t = 20)]
+    /// Number of basis functions per DoF (K); the default is the one the cell's shipped
+    /// primitives are trained with (`aip_core::ipromp::DEFAULT_BASIS`).
+    #[arg(long, default_value_t = TrainOptions::default().basis)]
     basis: usize,
     /// Basis width h (a variance in phase units); default (2/(K-1))^2, or (1/(K-1))^2 with --normalized.
     #[arg(long)]

@@ -382,6 +382,10 @@ fn condition_with_handover_ik_ends_on_the_predicted_handover_point() {
     let p = |n: &str| d.path().join(n).to_str().unwrap().to_string();
     ok(&["data", "demos", "--per-interaction", "8", "--seed", "3", "--out", &p("demos")]);
     ok(&["train", "--demos", &p("demos"), "--human-dofs", "wrist_x,wrist_y,wrist_z", "--out", &p("m.json")]);
+    // without --basis, the basis the cell's shipped primitives have (it was 20 until 2026-12-25
+    // while the cell's was 8)
+    let model = aip_core::Model::load(&d.path().join("m.json")).unwrap();
+    assert!(model.interactions.iter().all(|m| m.basis.len() == aip_core::ipromp::DEFAULT_BASIS));
     // 60 % of a plate demonstration, its wrist columns
     let demo = aip_core::demos::Trajectory::read_csv(&d.path().join("demos/plate/demo_000.csv")).unwrap();
     let n = demo.t.len() * 6 / 10;
