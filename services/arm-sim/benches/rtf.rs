@@ -139,10 +139,13 @@ fn main() {
             let path = std::path::Path::new(&dir).join("kuka_iiwa/model.urdf");
             // pybullet's second line names its data folder; without it (another pybullet) there
             // is nothing to compare on
-            let (text, model) = match (std::fs::read_to_string(&path), RobotModel::from_urdf_file(&path)) {
-                (Ok(t), Ok(m)) => (t, m),
-                (Err(e), _) => return println!("{}: {e}: skipped the comparison (pybullet's data folder?)", path.display()),
-                (_, Err(e)) => return println!("{}: {e}: skipped the comparison", path.display()),
+            let text = match std::fs::read_to_string(&path) {
+                Ok(t) => t,
+                Err(e) => return println!("{}: {e}: skipped the comparison (pybullet's data folder?)", path.display()),
+            };
+            let model = match RobotModel::from_urdf_str(&text, &path.display().to_string(), path.parent()) {
+                Ok(m) => m,
+                Err(e) => return println!("{}: {e}: skipped the comparison", path.display()),
             };
             let n = model.movable_joints().len();
             let (q0, q1) = (vec![0.0; n], vec![0.5; n]);

@@ -234,12 +234,15 @@ pub fn cross_validate(
         }
         for ((s, f), train) in sets.iter().zip(&per_set).zip(&train) {
             let prim = model.get(&s.name).ok_or_else(|| format!("no primitive {}", s.name))?;
-            let components = if online.components > 1 {
+            let mut components = if online.components > 1 {
                 crate::mixture::train_components(&s.name, human, robot, &train.demos, opts, online.components)
                     .map_err(|e| format!("interaction {:?}: {e}", s.name))?
             } else {
                 vec![]
             };
+            for c in &mut components {
+                c.primitive.obs_noise = c.primitive.obs_noise.max(online.noise_floor);
+            }
             let prior_final = final_row(&prim.robot_mean(&prim.prior.prior_latent(), 2));
             let human_prior: Vec<f64> = prim.human_at(&prim.prior.prior_latent(), 1.0).0.iter().copied().collect();
             for &i in &f[fold] {
@@ -278,9 +281,9 @@ pub fn cross_validate(
                         let posts = if components.is_empty() {
                             None
                         } else if online.direct_mixture {
-                            Some(crate::mixture::condition_components(&components, &obs, Some(est.peak_duration), online.noise_floor))
+                            Some(crate::mixture::condition_components(&components, &obs, Some(est.peak_duration)))
                         } else {
-                            Some(crate::mixture::condition_cascade(prim, post, est.peak_duration, &components, online.noise_floor))
+                            Some(crate::mixture::condition_cascade(prim, post, est.peak_duration, &components))
                         };
                         match posts.transpose().map_err(|e| format!("interaction {:?}: {e}", s.name))? {
                             Some(posts) => crate::mixture::robot_mean(&components, &posts, 2).map(|m| final_row(&m)).unwrap_or_default(),

@@ -168,33 +168,18 @@ fn normalised(logs: &[f64]) -> Option<Vec<f64>> {
     Some(w.into_iter().map(|v| v / s).collect())
 }
 
-/// Eq. (7) within component `c` on `obs` at `duration` s, its `σ²` raised to `noise_floor`.
-fn condition_one(
-    c: &Component,
-    obs: &HumanObservation,
-    duration: Option<f64>,
-    noise_floor: f64,
-) -> Result<(f64, LatentPosterior), PrimitiveError> {
-    let p = &c.primitive;
-    let (o, _) = p.observation(obs, duration);
-    p.prior
-        .condition_with_likelihood(&p.basis, &o, p.obs_noise.max(noise_floor))
-        .ok_or_else(|| PrimitiveError::Numeric(format!("{}: the innovation covariance is not positive definite", p.name)))
-}
-
 /// Ewerton et al.'s inference: every component conditioned on `obs` at `duration` seconds (the
-/// demonstrated mean when `None`), its `σ²` raised to at least `noise_floor` (eq. 7), and its
-/// responsibility `p(k | y) ∝ π_k p(y | k)` (eq. 4 and 5 among the components).
+/// demonstrated mean when `None`; eq. 7 with the component's own `σ²`), and its responsibility
+/// `p(k | y) ∝ π_k p(y | k)` (eq. 4 and 5 among the components).
 pub fn condition_components(
     components: &[Component],
     obs: &HumanObservation,
     duration: Option<f64>,
-    noise_floor: f64,
 ) -> Result<Vec<ComponentPosterior>, PrimitiveError> {
     let mut logs = Vec::with_capacity(components.len());
     let mut posts = Vec::with_capacity(components.len());
     for c in components {
-        let (ll, post) = condition_one(c, obs, duration, noise_floor)?;
+        let (ll, post) = c.primitive.condition(obs, duration)?;
         logs.push(c.weight.ln() + ll);
         posts.push(post);
     }
@@ -225,14 +210,13 @@ pub fn end_responsibilities(components: &[Component], end: &(DVector<f64>, DMatr
 
 /// The cascade (module documentation): `whole`'s posterior `post` predicts the human's
 /// movement over `duration` seconds; each component is conditioned on its mean at
-/// [`CASCADE_PHASES`] evenly spaced phases (eq. 7, the component's `σ²` raised to
-/// `noise_floor`), and weighted by [`end_responsibilities`] of `whole`'s predicted end.
+/// [`CASCADE_PHASES`] evenly spaced phases (eq. 7 with the component's own `σ²`), and weighted
+/// by [`end_responsibilities`] of `whole`'s predicted end.
 pub fn condition_cascade(
     whole: &InteractionPrimitive,
     post: &LatentPosterior,
     duration: f64,
     components: &[Component],
-    noise_floor: f64,
 ) -> Result<Vec<ComponentPosterior>, PrimitiveError> {
     if !(duration > 0.0 && duration.is_finite()) {
         return Err(PrimitiveError::Numeric(format!("duration {duration} s must be positive and finite")));
@@ -248,7 +232,7 @@ pub fn condition_cascade(
         .iter()
         .zip(r)
         .map(|(c, responsibility)| {
-            Ok(ComponentPosterior { responsibility, posterior: condition_one(c, &predicted, Some(duration), noise_floor)?.1 })
+            Ok(ComponentPosterior { responsibility, posterior: c.primitive.condition(&predicted, Some(duration))?.1 })
         })
         .collect()
 }
@@ -329,9 +313,7 @@ mod tests {
         // the whole primitive: an affine map of |e| on symmetric e is flat near the mean of |e|
         let whole_err = (end(whole.robot_mean(&post, 2)) - 0.65).abs();
         assert!(whole_err > 0.05, "the whole primitive's error {whole_err}");
-        for posts in
-            [condition_components(&comps, &obs, Some(1.0), 0.0).unwrap(), condition_cascade(&whole, &post, 1.0, &comps, 0.0).unwrap()]
-        {
+        for posts in [condition_components(&comps, &obs, Some(1.0)).unwrap(), condition_cascade(&whole, &post, 1.0, &comps).unwrap()] {
             let r: Vec<f64> = posts.iter().map(|p| p.responsibility).collect();
             assert!((r.iter().sum::<f64>() - 1.0).abs() < 1e-12, "{r:?}");
             let mix_err = (end(robot_mean(&comps, &posts, 2).unwrap()) - 0.65).abs();
@@ -339,9 +321,9 @@ mod tests {
         }
         // a reach to the other side goes to the other component
         let obs = HumanObservation::from_trajectory(&demo(-0.65), &names("hx")).unwrap();
-        let posts = condition_components(&comps, &obs, Some(1.0), 0.0).unwrap();
+        let posts = condition_components(&comps, &obs, Some(1.0)).unwrap();
         let (_, post) = whole.condition(&obs, Some(1.0)).unwrap();
-        let cascade = condition_cascade(&whole, &post, 1.0, &comps, 0.0).unwrap();
+        let cascade = condition_cascade(&whole, &post, 1.0, &comps).unwrap();
         for p in [&posts, &cascade] {
             let best = argmax(2, |k| p[k].responsibility);
             assert!(comps[best].primitive.mean[comps[best].primitive.basis.len() - 1] < 0.0, "the component of negative ends");
@@ -363,7 +345,7 @@ mod tests {
         let comps = train_components("reach", &names("hx"), &names("ry"), &demos(), &opts(), 2).unwrap();
         let post = whole.prior.prior_latent();
         for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
-            assert!(condition_cascade(&whole, &post, bad, &comps, 0.0).is_err(), "duration {bad}");
+            assert!(condition_cascade(&whole, &post, bad, &comps).is_err(), "duration {bad}");
         }
         // an end of the wrong dimension has no responsibilities
         assert!(end_responsibilities(&comps, &(DVector::zeros(2), DMatrix::identity(2, 2))).is_none());
